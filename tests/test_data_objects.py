@@ -133,3 +133,25 @@ def test_object_bundle_roundtrip(tmp_path, monkeypatch):
     objects._get_object_cached.cache_clear()
     assert got.from_cache and np.array_equal(got.points, ref.points) and np.array_equal(got.sdf.values, ref.sdf.values)
     assert got.volume == ref.volume and len(got.hulls) == len(ref.hulls)
+
+
+def test_compact_object_bundle_rebuilds_sdf(tmp_path, monkeypatch):
+    """A compact bundle entry (float32, no SDF values) is a fraction of the size and loads back to the same object:
+    the SDF grid rebuilt from its mesh equals the cached one to float32 rounding."""
+    from sdjax.data import objects
+
+    name = "contactdb+cube_small"
+    ref = objects.get_object(name)
+    (full,) = objects.export_bundle([name], tmp_path / "full")
+    (path,) = objects.export_bundle([name], tmp_path / "compact", compact=True)
+    assert path.stat().st_size < 0.5 * full.stat().st_size
+    monkeypatch.setenv(objects.BUNDLE_ENV, str(tmp_path / "compact"))
+    objects._get_object_cached.cache_clear()
+    monkeypatch.setattr(objects, "load_mesh", lambda n: (_ for _ in ()).throw(AssertionError("mesh was loaded")))
+    got = objects.get_object(name)
+    objects._get_object_cached.cache_clear()
+    assert got.from_cache and got.points.dtype == np.float64
+    np.testing.assert_allclose(got.points, ref.points, atol=1e-7)
+    np.testing.assert_allclose(got.sdf.values, ref.sdf.values, atol=1e-6)
+    np.testing.assert_allclose(got.sdf.origin, ref.sdf.origin, atol=1e-8)
+    assert got.mass == ref.mass and len(got.hulls) == len(ref.hulls)

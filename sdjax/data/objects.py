@@ -187,15 +187,18 @@ def bundle_path(name: str, bundle_dir: str | os.PathLike) -> Path:
     return Path(bundle_dir) / (name.replace("+", "__").replace("/", "_") + ".npz")
 
 
-def export_bundle(names: list[str], out_dir: str | os.PathLike) -> list[Path]:
-    """Write the built SimObjects of ``names`` into a bundle folder (see :func:`bundle_path`)."""
+def export_bundle(names: list[str], out_dir: str | os.PathLike, *, compact: bool = False) -> list[Path]:
+    """Write the built SimObjects of ``names`` into a bundle folder (see :func:`bundle_path`).
+
+    ``compact``: compressed float32 geometry without the SDF values, which the reader rebuilds from the mesh
+    (about 0.35 MB instead of 1.8 MB an object; what lets all 58 objects travel to a GPU host with the wheels)."""
     from sdjax.data.sim_object import _save
 
     out = []
     for n in names:
         p = bundle_path(n, out_dir)
         p.parent.mkdir(parents=True, exist_ok=True)
-        _save(p, get_object(n))
+        _save(p, get_object(n), compact=compact)
         out.append(p)
     return out
 
@@ -338,10 +341,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--export-bundle", default=None, metavar="DIR",
                     help="write the built objects (--only NAMES, or the --list split) to a name-keyed bundle folder "
                          f"that ${BUNDLE_ENV} can point at on a machine without the source meshes")
+    ap.add_argument("--compact", action="store_true",
+                    help="with --export-bundle: compressed float32 entries without SDF values (rebuilt on load)")
     a = ap.parse_args(argv)
     if a.export_bundle:
         names = a.only or list_objects(a.list or "all")
-        for p in export_bundle(names, a.export_bundle):
+        for p in export_bundle(names, a.export_bundle, compact=a.compact):
             print(p)
         return 0
     if a.check_sdf:

@@ -179,17 +179,27 @@ def _params_key(seed, n_points, sdf_resolution, coacd_settings) -> str:
                            coacd=coacd_settings, density=DENSITY), sort_keys=True)
 
 
-def _save(path: Path, obj: SimObject) -> None:
+def _save(path: Path, obj: SimObject, *, compact: bool = False) -> None:
+    """Write ``obj`` to ``path`` (npz). ``compact``: a transport form for object bundles (compressed, float32
+    geometry, no SDF values: :func:`_load` rebuilds the grid from the stored mesh, 1-3 s per object on a CPU,
+    bit-identical to the grid built from the float64 mesh up to the float32 rounding of the vertices)."""
     hv = [v for v, _ in obj.hulls]
     hf = [f for _, f in obj.hulls]
+    f32 = (lambda a: np.asarray(a, np.float32)) if compact else np.asarray
+    i32 = (lambda a: np.asarray(a, np.int32)) if compact else np.asarray
+    arrays = dict(vertices=f32(obj.vertices), faces=i32(obj.faces),
+                  hull_verts=np.concatenate(hv), hull_faces=np.concatenate(hf),
+                  hull_nv=np.array([len(v) for v in hv]), hull_nf=np.array([len(f) for f in hf]),
+                  volume=obj.volume, mass=obj.mass, com=obj.com, inertia=obj.inertia, points=f32(obj.points),
+                  normals=f32(obj.normals), sdf_origin=obj.sdf.origin, sdf_spacing=obj.sdf.spacing)
+    meta = dict(mesh_hash=obj.mesh_hash, repair=obj.repair, decomposition=obj.decomposition,
+                build_seconds=obj.build_seconds)
+    if compact:
+        meta["sdf_resolution"] = int(obj.sdf.values.shape[0])
+    else:
+        arrays["sdf_values"] = obj.sdf.values
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, vertices=obj.vertices, faces=obj.faces,
-             hull_verts=np.concatenate(hv), hull_faces=np.concatenate(hf),
-             hull_nv=np.array([len(v) for v in hv]), hull_nf=np.array([len(f) for f in hf]),
-             volume=obj.volume, mass=obj.mass, com=obj.com, inertia=obj.inertia, points=obj.points,
-             normals=obj.normals, sdf_origin=obj.sdf.origin, sdf_spacing=obj.sdf.spacing, sdf_values=obj.sdf.values,
-             meta=json.dumps(dict(mesh_hash=obj.mesh_hash, repair=obj.repair, decomposition=obj.decomposition,
-                                  build_seconds=obj.build_seconds)))
+    (np.savez_compressed if compact else np.savez)(tmp, meta=json.dumps(meta), **arrays)
     os.replace(tmp, path)  # atomic: a half-written cache file is never read
 
 
@@ -198,10 +208,15 @@ def _load(path: Path, name: str) -> SimObject:
     nv, nf = np.cumsum(z["hull_nv"])[:-1], np.cumsum(z["hull_nf"])[:-1]
     hulls = tuple(zip(np.split(z["hull_verts"], nv), np.split(z["hull_faces"], nf)))
     meta = json.loads(str(z["meta"]))
-    return SimObject(name=name, vertices=z["vertices"], faces=z["faces"], hulls=hulls, volume=float(z["volume"]),
-                     mass=float(z["mass"]), com=z["com"], inertia=z["inertia"], points=z["points"],
-                     normals=z["normals"],
-                     sdf=SDFGrid(origin=z["sdf_origin"], spacing=z["sdf_spacing"], values=z["sdf_values"]),
+    vertices, faces = np.asarray(z["vertices"], np.float64), np.asarray(z["faces"], np.int64)
+    if "sdf_values" in z.files:
+        sdf = SDFGrid(origin=z["sdf_origin"], spacing=z["sdf_spacing"], values=z["sdf_values"])
+    else:  # compact bundle entry: rebuild the grid exactly as build_sim_object does
+        sdf = build_sdf_grid(vertices, faces, n=meta["sdf_resolution"], pad=SDF_PAD, seed=0)
+    return SimObject(name=name, vertices=vertices, faces=faces, hulls=hulls, volume=float(z["volume"]),
+                     mass=float(z["mass"]), com=z["com"], inertia=z["inertia"],
+                     points=np.asarray(z["points"], np.float64), normals=np.asarray(z["normals"], np.float64),
+                     sdf=sdf,
                      mesh_hash=meta["mesh_hash"], repair=meta["repair"], decomposition=meta["decomposition"],
                      build_seconds=meta["build_seconds"], from_cache=True)
 
