@@ -39,7 +39,7 @@ def run(loaded, cfg, base_args, tables=("a4", "a5"), log=print) -> dict:
     mod = experiments.get("path_scenes")
     ep = mod.test_episodes(cfg, base_args.max_episodes, base_args.seed)
     log(f"{len(ep)} test episodes in {len(ep.names)} scenes")
-    head = mod.evaluate(cfg, loaded, _args(base_args, no_astar=False), ep=ep)
+    head = mod.evaluate(cfg, loaded, base_args, ep=ep)
     rec = {k: v for k, v in head.items() if not k.startswith("_")}
     log(f"headline: {({k: rec[k] for k in KEYS})}")
     rows_a4, rows_a5 = [], []
@@ -168,6 +168,10 @@ def main(argv=None):
     rec = results.stamp({"experiment": "path_scenes", "checkpoint": str(args.ckpt), "step": loaded.step, **rec})
     if "dataset" in old:
         rec["dataset"] = old["dataset"]
+    if "astar_success" not in rec and old.get("episodes") == rec.get("episodes") and "astar_success" in old:
+        # --no-astar: keep the A* baseline measured earlier on the same test episodes (it is deterministic)
+        rec.update({k: v for k, v in old.items() if k.startswith("astar_")})
+        rec["astar_machine"] = old.get("astar_machine", old.get("machine"))
     results.write_json(args.out, rec)
     Path(args.md).write_text(markdown(rec))
     print(f"wrote {args.out} and {args.md}")

@@ -32,6 +32,16 @@ def test_build_cache_and_split(data_dir):
     assert abs(np.percentile(s.points[:, 2], 1)) < 1e-5
 
 
+def test_parallel_build_writes_the_same_files(data_dir, tmp_path):
+    """Scenes are seeded by index: a 2-process build writes byte-identical scene, height and path files."""
+    par = dataset.build(CFG, tmp_path, workers=2)
+    files = sorted(q.relative_to(data_dir) for q in data_dir.rglob("*") if q.is_file() and q.name != "meta.json")
+    assert files and files == sorted(q.relative_to(par) for q in par.rglob("*") if q.is_file() and q.name != "meta.json")
+    for f in files:
+        assert (data_dir / f).read_bytes() == (par / f).read_bytes(), f
+    assert dataset.load_meta(par)["scenes"] == dataset.load_meta(data_dir)["scenes"]
+
+
 def test_train_batch_is_a_rotated_dataset_window(data_dir):
     scenes = dataset.load_split(data_dir, "train")
     td = PathTrainData(scenes, n_points=2048)

@@ -73,26 +73,55 @@ def synth_one(cfg: SynthConfig, index: int, name: str):
     return sc, hm, navgraph.graph_to_node_link(G), paths
 
 
-def build(cfg: SynthConfig = SynthConfig(), cache_dir: str | os.PathLike | None = None, *, verbose: bool = False) -> Path:
+def _cpu_worker() -> None:
+    """Process-pool initializer: synthesis is NumPy work; keep any JAX use in workers off the accelerator."""
+    import jax
+
+    jax.config.update("jax_platforms", "cpu")
+
+
+def _synth_write(cfg: SynthConfig, out: Path, k: int, name: str) -> dict:
+    """Synthesise scene ``k`` (seeded by its index, so any process order gives the same files) and write it."""
+    sc, hm, graph, paths = synth_one(cfg, k, name)
+    scannet_path.write_scene(out, name, sc.scannet_array(), hm, paths, graph)
+    return {"scan": name, "nodes": len(graph["nodes"]), "edges": len(graph["links"]), "paths": len(paths),
+            "mean_len": float(np.mean([len(p) for _, p in paths])) if paths else 0.0}
+
+
+def build(cfg: SynthConfig = SynthConfig(), cache_dir: str | os.PathLike | None = None, *, verbose: bool = False,
+          workers: int | None = None) -> Path:
     """Synthesise (or reuse) the dataset; returns its folder ``cache_dir/<cfg.key()>``.
 
     A ``meta.json`` with the config, the split and per-scene statistics is written last, so a folder with a
-    ``meta.json`` is complete.
+    ``meta.json`` is complete. ``workers``: processes (default ``$SDJAX_WORKERS`` or 1); every scene is seeded by
+    its index, so the files do not depend on the number of workers.
     """
     root = Path(cache_dir) if cache_dir is not None else DEFAULT_CACHE
     out = root / cfg.key()
     if (out / "meta.json").exists():
         return out
     train, test = scene_names(cfg)
-    stats = []
+    names = train + test
+    workers = int(workers or os.environ.get("SDJAX_WORKERS", 1))
     t0 = time.perf_counter()
-    for k, name in enumerate(train + test):
-        sc, hm, graph, paths = synth_one(cfg, k, name)
-        scannet_path.write_scene(out, name, sc.scannet_array(), hm, paths, graph)
-        stats.append({"scan": name, "nodes": len(graph["nodes"]), "edges": len(graph["links"]), "paths": len(paths),
-                      "mean_len": float(np.mean([len(p) for _, p in paths])) if paths else 0.0})
-        if verbose:
-            print(f"{name}: {stats[-1]} ({time.perf_counter() - t0:.1f} s)")
+    if workers > 1:
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        with cf.ProcessPoolExecutor(min(workers, len(names)), mp_context=mp.get_context("spawn"),
+                                   initializer=_cpu_worker) as ex:
+            futs = [ex.submit(_synth_write, cfg, out, k, n) for k, n in enumerate(names)]
+            stats = []
+            for f in futs:
+                stats.append(f.result())
+                if verbose:
+                    print(f"{stats[-1]['scan']}: {stats[-1]} ({time.perf_counter() - t0:.1f} s)")
+    else:
+        stats = []
+        for k, name in enumerate(names):
+            stats.append(_synth_write(cfg, out, k, name))
+            if verbose:
+                print(f"{name}: {stats[-1]} ({time.perf_counter() - t0:.1f} s)")
     meta = {"config": dataclasses.asdict(cfg), "train": train, "test": test, "scenes": stats,
             "n_paths": int(sum(s["paths"] for s in stats)), "synth_s": time.perf_counter() - t0}
     tmp = out / "meta.json.tmp"
