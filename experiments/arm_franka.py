@@ -87,6 +87,12 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--batch-size", type=int, default=0, help="episodes per jitted batch (0: all at once)")
     parser.add_argument("--guidance", default="all_frame_exp", help="all_frame_exp | last_frame | all_frame | none")
     parser.add_argument("--guidance-scale", type=float, default=0.2)
+    parser.add_argument("--collision-scale", type=float, default=0.0,
+                        help="lambda of the scene-collision guide (sdjax addition; 0: off, as the original)")
+    parser.add_argument("--collision-margin", type=float, default=0.03,
+                        help="clearance (m) below which an arm sphere is pushed out of its scene's geoms")
+    parser.add_argument("--collision-frames", type=int, default=16,
+                        help="plan frames (after the inpainted frame 0) the collision guide acts on")
     parser.add_argument("--max-steps", type=int, default=300)
     parser.add_argument("--ompl-time", type=float, default=2.0, help="RRT-Connect time limit per problem (s)")
     parser.add_argument("--ompl-cases-per-scene", type=int, default=-1,
@@ -122,9 +128,11 @@ def test_cases(data, n_train_scenes: int, cases_per_scene: int, max_scenes: int 
 
 def make_plan_fn(loaded, guide, horizon: int, *, sampler: str = "ddpm", ddim_steps: int = 5,
                  clip_x0: float | None = 1.0):
-    """plan_fn(state=(params, context), x_now, goal, key) -> (B, 65, 7): guided DDPM (or DDIM) with frame 0
-    inpainted to the current state; ``guide`` None samples without guidance. ``clip_x0`` clips the predicted
-    x0 to +-clip_x0 (normalised joints lie in [-1, 1]); None or 0 leaves it free, as the original."""
+    """plan_fn(state=(params, context[, geoms]), x_now, goal, key) -> (B, 65, 7): guided DDPM (or DDIM) with
+    frame 0 inpainted to the current state. ``guide``: None (no guidance), a Guide or a tuple of Guides; a state
+    with per-world scene ``geoms`` puts them in the guidance cond (``cond["geoms"]``, for the collision guide).
+    ``clip_x0`` clips the predicted x0 to +-clip_x0 (normalised joints lie in [-1, 1]); None or 0 leaves it
+    free, as the original."""
     from flax import nnx
 
     from sdjax import diffusion
@@ -135,19 +143,21 @@ def make_plan_fn(loaded, guide, horizon: int, *, sampler: str = "ddpm", ddim_ste
     graphdef, _ = nnx.split(module)
     sched = loaded.schedule
     L = horizon
-    guides = () if guide is None else (guide,)
+    guides = () if guide is None else tuple(guide) if isinstance(guide, (tuple, list)) else (guide,)
     clip_x0 = float(clip_x0) if clip_x0 else None
 
     def eps_fn(st, x_t, t, cond):
         return nnx.merge(graphdef, st)(x_t, t, cond["context"])
 
     def plan_fn(state, x_now, goal, key):
-        st, context = state
+        st, context, *geoms = state
         B = x_now.shape[0]
         values = jnp.zeros((B, L, 7), x_now.dtype).at[:, 0].set(x_now)
         mask = jnp.zeros((B, L, 7), bool).at[:, 0].set(True)
         obs = diffusion.Observation(values=values, mask=mask)
         cond = {"context": context, "goal": goal}
+        if geoms:
+            cond["geoms"] = geoms[0]
         if sampler == "ddim":
             return diffusion.sample_ddim(eps_fn, st, sched, cond, key, (B, L, 7), num_steps=ddim_steps, eta=0.0,
                                          guides=guides, obs=obs, clip_x0=clip_x0)
@@ -175,7 +185,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     from sdjax.data import tabletop as tt
     from sdjax.robots import franka
     from sdjax.sim import arm_rollout as ar
-    from sdjax.tasks.arm.objectives import goal_guide
+    from sdjax.tasks.arm.objectives import collision_guide, goal_guide
 
     opt = lambda name, default: getattr(args, name, default)  # noqa: E731
     if opt("sim", "mjx") != "mjx":
@@ -201,7 +211,10 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                                                replace=len(data.pcds[s]) < cfg.data.n_points), :3]
                       for s in uniq + uniq[:1] * n_pad])
     kind = opt("guidance", "all_frame_exp")
-    guide = None if kind == "none" else goal_guide(kind, scale=opt("guidance_scale", 0.2))
+    guide = () if kind == "none" else (goal_guide(kind, scale=opt("guidance_scale", 0.2)),)
+    col_scale = opt("collision_scale", 0.0)
+    if col_scale > 0:
+        guide += (collision_guide(col_scale, opt("collision_margin", 0.03), opt("collision_frames", 16)),)
     sampler, ddim_steps = opt("sampler", "ddpm"), opt("ddim_steps", 5)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=opt("clip_x0", 1.0))
@@ -218,7 +231,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         net = nnx.merge(graphdef, st)
         ctx = jax.lax.map(net.condition, points_u.reshape((-1, chunk) + points_u.shape[1:]))  # once per episode
         context = ctx.reshape((-1,) + ctx.shape[2:])[scene_idx]
-        return ar.rollout(mx, model, plan_fn, (st, context), q0, qg, geoms, key, max_steps=max_steps)
+        state = (st, context, geoms) if col_scale > 0 else (st, context)
+        return ar.rollout(mx, model, plan_fn, state, q0, qg, geoms, key, max_steps=max_steps)
 
     bs, spans = _chunks(n, opt("batch_size", 0))
 
@@ -244,7 +258,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         planner=planner, wall_s=wall, wall_s_per_episode=wall / n, compile_s=compile_s, batch_size=bs, scenes=int(len(set(sids))),
         cases_per_scene=opt("cases_per_scene", 64), max_steps=max_steps, sampler=sampler,
         ddim_steps=ddim_steps if sampler == "ddim" else None, diffusion_steps=cfg.diffusion.steps,
-        guidance=kind, guidance_scale=opt("guidance_scale", 0.2), clip_x0=opt("clip_x0", 1.0),
+        guidance=kind, guidance_scale=opt("guidance_scale", 0.2), collision_scale=col_scale,
+        collision_margin=opt("collision_margin", 0.03) if col_scale > 0 else None,
+        collision_frames=opt("collision_frames", 16) if col_scale > 0 else None, clip_x0=opt("clip_x0", 1.0),
         schedule=cfg.diffusion.schedule,
         mean_min_clearance_m=float(np.mean(res["min_clearance"])),
         mean_start_dist_rad=float(np.mean(np.linalg.norm(q0 - qg, axis=-1))),

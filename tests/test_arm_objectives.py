@@ -66,3 +66,40 @@ def test_l1_variants_closed_form():
     np.testing.assert_allclose(ga, -np.sign(np.asarray(x - c["goal"][None])) / (5 * 7))
     with pytest.raises(ValueError, match="expected one of"):
         ob.goal_guide("nope")
+
+
+def _one_box_scene(center, half):
+    from sdjax.data import tabletop as tt
+
+    K = 8
+    kind = np.full(K, tt.EMPTY, np.int32)
+    kind[0] = tt.BOX
+    pos = np.zeros((K, 3)); pos[0] = center
+    size = np.zeros((K, 3)); size[0] = half
+    return tt.scene_arrays(tt.TabletopScene(kind=kind, pos=pos, size=size, yaw=np.zeros(K), seed=0))
+
+
+def test_collision_objective_penetration_value_and_ascent_clears_the_box():
+    """A box around the hand's spheres: phi equals minus the summed margin violations (checked against
+    sphere_clearance directly), the gradient-ascent step reduces the violation, and a clear scene gives phi = 0."""
+    from sdjax.data import tabletop as tt
+    from sdjax.robots import franka
+
+    model = franka.load_franka()
+    q = jnp.asarray(franka.Q_READY)
+    c = franka.sphere_centers(model, q)
+    hand = np.asarray(c[np.asarray(model.sphere_link) == 7]).mean(0)
+    geoms = {k: jnp.asarray(v) for k, v in _one_box_scene(hand, [0.04, 0.04, 0.04]).items()}
+    x = jnp.tile(franka.normalize_joints(q)[None], (20, 1))
+    phi = ob.collision_objective(model, margin=0.03, frames=16)
+    cl = tt.sphere_clearance(geoms, c, jnp.asarray(model.sphere_radius, jnp.float32))
+    ref = -16 * float(jnp.sum(jnp.where(jnp.asarray(model.sphere_link) > 0, jax.nn.relu(0.03 - cl), 0.0)))
+    v = float(phi(x, {"geoms": geoms}))
+    assert v < -0.1 and v == pytest.approx(ref, rel=1e-5)
+    g = jax.grad(phi)(x, {"geoms": geoms})
+    assert float(jnp.abs(g[0]).max()) == 0.0 and float(jnp.abs(g[17:]).max()) == 0.0  # frame 0 and late frames
+    x2 = x + 0.01 * g / jnp.abs(g).max()
+    assert float(phi(x2, {"geoms": geoms})) > v
+    far = {k: jnp.asarray(v_) for k, v_ in _one_box_scene([5.0, 5.0, 0.1], [0.05, 0.05, 0.05]).items()}
+    far["pos"] = far["pos"].at[0].set(jnp.array([5.0, 5.0, 5.0]))  # the table far away too
+    assert float(phi(x, {"geoms": far})) == 0.0

@@ -134,14 +134,21 @@ def stack_scene_arrays(scenes: list[TabletopScene]) -> dict[str, np.ndarray]:
     return {k: np.stack([a[k] for a in arrs]) for k in arrs[0]}
 
 
+def _norm(v):
+    """Euclidean norm with a zero (not NaN) gradient at v = 0, so the SDFs stay differentiable inside a geom."""
+    sq = jnp.sum(v * v)
+    ok = sq > 0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
+
+
 def _sd_box(p, h):
     q = jnp.abs(p) - h
-    return jnp.linalg.norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q), 0.0)
+    return _norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q), 0.0)
 
 
 def _sd_cyl(p, r, hh):
-    q = jnp.stack([jnp.linalg.norm(p[:2]) - r, jnp.abs(p[2]) - hh])
-    return jnp.linalg.norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q), 0.0)
+    q = jnp.stack([_norm(p[:2]) - r, jnp.abs(p[2]) - hh])
+    return _norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q), 0.0)
 
 
 def point_sdf(geoms: dict, x: jax.Array) -> jax.Array:
@@ -149,7 +156,7 @@ def point_sdf(geoms: dict, x: jax.Array) -> jax.Array:
 
     def one(kind, pos, rot, size):
         p = rot.T @ (x - pos)
-        d = jnp.stack([_sd_box(p, size), _sd_cyl(p, size[0], size[1]), jnp.linalg.norm(p) - size[0]])
+        d = jnp.stack([_sd_box(p, size), _sd_cyl(p, size[0], size[1]), _norm(p) - size[0]])
         return jnp.where(kind < 0, jnp.inf, d[jnp.clip(kind, 0, 2)])
 
     return jax.vmap(one)(geoms["kind"], geoms["pos"], geoms["rot"], geoms["size"])

@@ -84,3 +84,53 @@ def goal_guide(kind: str = "all_frame_exp", scale: float = 0.2, clip: float = 0.
     if kind not in OBJECTIVES:
         raise ValueError(f"goal guidance kind {kind!r}: expected one of {sorted(OBJECTIVES)}")
     return Guide(OBJECTIVES[kind], scale=scale, mode="div_var", clip=clip, clip_order="after_scale")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Scene-collision guidance (an sdjax addition; the original guides toward the goal only and never counts collisions).
+
+COLLISION_MARGIN = 0.03  # m
+COLLISION_FRAMES = 16  # the first frames of each plan; frame 10 is the executed target
+
+
+def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = COLLISION_FRAMES):
+    """phi(x (L, 7), cond) = -sum over frames 1..frames and arm spheres (link0 excluded) of
+    max(0, margin - clearance) (m), the clearance of each collision sphere to the nearest geom of the sample's own
+    scene (``cond["geoms"]``, one scene's :func:`sdjax.data.tabletop.scene_arrays`). x is in normalised joints.
+    Zero (with zero gradient) once every sphere clears every geom by ``margin``."""
+    from sdjax.data import tabletop as tt
+    from sdjax.robots import franka
+
+    mask = jnp.asarray(model.sphere_link > 0)
+    radii = jnp.asarray(model.sphere_radius, jnp.float32)
+
+    def phi(x, cond):
+        q = franka.denormalize_joints(x[1 : frames + 1])  # frame 0 is the inpainted current state
+
+        def one(qi):
+            c = franka.sphere_centers(model, qi)
+            cl = tt.sphere_clearance(cond["geoms"], c, radii)
+            return jnp.sum(jnp.where(mask, jax.nn.relu(margin - cl), 0.0))
+
+        return -jnp.sum(jax.vmap(one)(q))
+
+    return phi
+
+
+@functools.lru_cache(maxsize=8)
+def _collision_guide_cached(model_key, scale, margin, frames, clip):
+    from sdjax.diffusion import Guide
+    from sdjax.robots import franka
+
+    model = franka.load_franka()
+    return Guide(collision_objective(model, margin, frames), scale=scale, mode="div_var", clip=clip,
+                 clip_order="after_scale")
+
+
+def collision_guide(scale: float = 1.0, margin: float = COLLISION_MARGIN, frames: int = COLLISION_FRAMES,
+                    clip: float = 0.1):
+    """A ``Guide`` pushing the first ``frames`` frames of each plan out of its scene's geoms (needs
+    ``cond["geoms"]``). Cached per settings, so repeated calls give the same (hashable) guide and no recompile."""
+    if not scale > 0:
+        raise ValueError(f"collision guidance scale: expected > 0, got {scale!r}")
+    return _collision_guide_cached("panda", float(scale), float(margin), int(frames), float(clip))
