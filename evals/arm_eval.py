@@ -60,9 +60,11 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
                              f"{run.get('episodes')}: they must be the same problems")
         run["ompl"] = o
     old = results.read_json(path, default={}) or {}
-    same = lambda r: (r.get("machine"), r.get("sampler", "ddpm")) == (run.get("machine"), run.get("sampler", "ddpm"))  # noqa: E731
-    runs = [r for r in old.get("runs", []) if not same(r)] + [run]
-    runs.sort(key=lambda r: (_PREFERENCE.get(r.get("machine"), 2), r.get("sampler", "ddpm") != "ddpm"))
+    key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("collision_scale") or 0.0)  # noqa: E731
+    runs = [r for r in old.get("runs", []) if key(r) != key(run)] + [run]
+    # headline: the preferred machine, DDPM, the original's goal-only guidance
+    runs.sort(key=lambda r: (_PREFERENCE.get(r.get("machine"), 2), r.get("sampler", "ddpm") != "ddpm",
+                             (r.get("collision_scale") or 0.0) > 0))
     top = {k: v for k, v in runs[0].items()}
     top["runs"] = runs
     results.write_json(path, top)
@@ -108,6 +110,8 @@ def render(rec: dict) -> str:
         o = r.get("ompl", {}) or {}
         sampler = r.get("sampler", "ddpm")
         guidance = "none" if r.get("planner") == "straight_line" else f"{r.get('guidance')} x {r.get('guidance_scale')}"
+        if r.get("collision_scale"):
+            guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m)"
         sampler = (f"DDIM {r.get('ddim_steps')}" if sampler == "ddim" else "straight line, no model"
                    if sampler == "straight_line" else f"DDPM {r.get('diffusion_steps', 30)}")
         lines.append(

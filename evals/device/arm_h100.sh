@@ -2,9 +2,9 @@
 # arm_franka (preset device) on the GPU for a wall-clock budget while the OMPL baseline solves the test problems on
 # the CPU cores, then roll out all 40 unseen scenes x 64 cases in MJX and write the results under $OUT.
 #
-# Carry: .whl (mujoco, mujoco-mjx, trimesh, websockets, gymnasium-robotics, plus ompl-2.0.1 cp312, 4.6 MB:
+# Carry: .whl (mujoco, mujoco-mjx, trimesh, websockets, gymnasium-robotics) and .whl_arm (ompl-2.0.1 cp312, 4.6 MB:
 # `pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp
-#  --platform manylinux2014_x86_64 -d .whl ompl==2.0.1`) and runs/cache/panda (the extracted Panda assets,
+#  --platform manylinux2014_x86_64 -d .whl_arm ompl==2.0.1`) and runs/cache/panda (the extracted Panda assets,
 # `cp -r ~/.cache/sdjax/panda runs/cache/panda`, 0.7 MB). Budgets: GEN_S, TRAIN_S (s), SAMPLER=ddpm|ddim, DDIM_STEPS.
 # Local logic test (CPU, tiny): ARM_LOCAL=1 PATH=.venv/bin:$PATH OUT=/tmp/out GEN_S=.. TRAIN_S=.. CASES=2
 #   DATA_ARGS="--n-scenes 3 --n-train-scenes 1 ..." TRAIN_ARGS="--model.d_model 32 ..." bash evals/device/arm_h100.sh
@@ -38,6 +38,13 @@ python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-sce
   --sampler $SAMPLER --ddim-steps $DDIM_STEPS --max-steps $MAX_STEPS --ompl-cases-per-scene 0 \
   --out $OUT/arm_eval_h100.json 2>&1 | grep -v Warning | tail -6
 echo "eval done at $((SECONDS - T0)) s"
+# 3b. Optional: the same cases with the scene-collision guide added (COL_SCALE, e.g. 1.0).
+if [ -n "$COL_SCALE" ]; then
+  python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES \
+    --sampler $SAMPLER --ddim-steps $DDIM_STEPS --max-steps $MAX_STEPS --ompl-cases-per-scene 0 \
+    --collision-scale $COL_SCALE --out $OUT/arm_eval_h100_col.json 2>&1 | grep -v Warning | tail -6
+  echo "collision-guided eval done at $((SECONDS - T0)) s"
+fi
 wait $OMPL_PID
 tail -2 $OUT/arm_ompl_log.txt
 RES=${RES:-docs/results/arm_franka.json}; MD=${MD:-docs/results_arm.md}
