@@ -229,7 +229,7 @@ def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_ob
     clouds = jnp.asarray(np.stack([o.points[: d.num_points] for o in objs]), jnp.float32)  # first N points
     points = jnp.einsum("gij,gnj->gni", R, clouds[obj_index])
     guides = ()
-    if guidance_scale > 0:
+    if callable(guidance_scale) or guidance_scale > 0:  # a callable = a lambda(t) schedule (appendix F)
         hand = load_hand(d.hand)
         objective = task.PenetrationObjective(build_kinematics(hand), stack_sdf_grids([o.sdf for o in objs]), norm,
                                               original_frame=original_frame)
@@ -334,11 +334,12 @@ def grasp_penetration(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> 
     return pen
 
 
-def summarize(kin, qpos, object_name, success, names, mu, sd) -> dict:
-    """The results-file metrics (fractions, rad, mm) from per-grasp verdicts."""
+def summarize(kin, qpos, object_name, success, names, mu, sd, pen=None) -> dict:
+    """The results-file metrics (fractions, rad, mm) from per-grasp verdicts (``pen``: precomputed
+    :func:`grasp_penetration`, m)."""
     from sdjax.tasks.grasp_metrics import grasp_metrics
 
-    pen = grasp_penetration(kin, qpos, object_name, names)
+    pen = grasp_penetration(kin, qpos, object_name, names) if pen is None else pen
     m = grasp_metrics(qpos[:, 9:33], success, object_name, penetration=pen, mu=mu, sigma=sd)
     ks = m.get("ksigma", {})
 
@@ -370,9 +371,13 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                           euler_rotations=args.euler_rotations, clip=args.guidance_clip,
                           original_frame=args.original_frame, original_back_transform=args.original_back_transform,
                           timing=timing, clip_x0=None if args.no_clip_x0 else 1.0)
+        pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)
+        g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
         for proto in args.protocol:
             success, sim_s = physics_test(hand, names, g["qpos"], g["object_name"], proto, args.sim, args.workers)
-            out.setdefault(proto, {})[label] = summarize(kin, g["qpos"], g["object_name"], success, names, mu, sd)
+            g.setdefault("success", success)  # verdicts of the first protocol, for figures and the viewer
+            out.setdefault(proto, {})[label] = summarize(kin, g["qpos"], g["object_name"], success, names, mu, sd,
+                                                         pen=pen)
             out["timing"][f"{label}_{proto}"] = {"sample_s": timing["sample_s"], "simulate_s": sim_s,
                                                  "grasps": int(len(g["qpos"]))}
         out.setdefault("_grasps", {})[label] = g
@@ -396,3 +401,22 @@ def print_table(rec: dict) -> None:
                                                                             "success_3sigma", "success_all")),
                       f"{m['diversity_rad']:.4f}", f"{m['penetration_mm']:.2f}", str(m["grasps"]))
         Console().print(t)
+
+
+def figures(cfg: ExperimentConfig, res: dict, out_dir, *, n: int = 8, max_faces: int = 2500) -> list[Path]:
+    """``grasps_<setting>.png``: a grid of sampled grasps on the unseen objects (one per object first), green where
+    the physics test passed, red where it failed, with the penetration depth; one figure per sampling setting."""
+    import matplotlib.pyplot as plt
+
+    from sdjax.viz import figures as F
+
+    paths = []
+    for label, g in res.get("_grasps", {}).items():
+        r = {"kind": np.array("grasps"), "hand": np.array(cfg.data.hand),
+             **{k: g[k] for k in ("qpos", "object_name", "success", "penetration_mm") if k in g}}
+        path = Path(out_dir) / f"grasps_{label}.png"
+        fig = F.grasp_grid(r, path, n=n, max_faces=max_faces, title=f"grasp_multidex, {label.replace('_', ' ')}: "
+                           "green = passes the physics test")
+        plt.close(fig)
+        paths.append(path)
+    return paths

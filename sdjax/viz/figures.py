@@ -82,6 +82,15 @@ def _equal_box(ax, pts: np.ndarray, pad: float = 0.0):
     ax.set_axis_off()
 
 
+def _finish(fig, title: str | None = None):
+    """tight_layout, with room for a figure title when given."""
+    if title:
+        fig.suptitle(title, fontsize=11)
+        fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / fig.get_figheight()))
+    else:
+        fig.tight_layout()
+
+
 def _save(fig, out_path):
     if out_path is not None:
         os.makedirs(os.path.dirname(os.path.abspath(out_path)) or ".", exist_ok=True)
@@ -100,6 +109,7 @@ def grasp_grid(
     max_faces: int = 4000,
     elev: float = 20.0,
     azim: float = -60.0,
+    title: str | None = None,
 ):
     """A grid of grasps on their objects.
 
@@ -109,6 +119,7 @@ def grasp_grid(
       indices: which grasps to draw (default: the first ``n``, one per object first, then the rest).
       cols: panels per row. hand: hand name (default: the file's ``hand`` or "shadowhand").
       max_faces: faces drawn per mesh (vertex-clustering simplification when larger; matplotlib is slow).
+      title: a figure title above the panels.
     """
     from sdjax.viz.files import validate
 
@@ -137,11 +148,11 @@ def grasp_grid(
         _add_mesh(ax, hv, hf, col, max_faces)
         _equal_box(ax, ov, pad=0.06)  # framed on the object: the forearm runs out of the panel
         ax.view_init(elev=elev, azim=azim)
-        title = f"{names[i]} #{i}"
+        label = f"{names[i]} #{i}"
         if "penetration_mm" in r:
-            title += f"\n{float(r['penetration_mm'][i]):.1f} mm"
-        ax.set_title(title, fontsize=8)
-    fig.tight_layout()
+            label += f"\n{float(r['penetration_mm'][i]):.1f} mm"
+        ax.set_title(label, fontsize=8)
+    _finish(fig, title)
     return _save(fig, out_path)
 
 
