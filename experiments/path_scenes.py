@@ -142,7 +142,36 @@ def evaluate(cfg: ExperimentConfig, loaded, args, ep=None) -> dict:
     if not getattr(args, "no_astar", False):
         out.update(E.astar_baseline(ep))
     out["_result"] = res
+    out["_episodes"] = ep
     return out
+
+
+def figures(cfg: ExperimentConfig, res: dict, out_dir, *, label: str | None = None, max_scenes: int = 2) -> list:
+    """``paths_[<label>_]<scene>.png``: the executed paths of each test scene (first ``max_scenes``) over its top
+    view, green where the robot reached the goal, red where it did not; start dot, goal star."""
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    from sdjax.viz import figures as F
+
+    ep, r = res["_episodes"], res["_result"]
+    setting = (f"collision lambda {res.get('optimizer_scale')}, goal lambda {res.get('planner_scale')}"
+               f" ({res.get('method')})")
+    paths = []
+    for s in np.unique(ep.scene_idx)[:max_scenes]:
+        sel = np.flatnonzero(ep.scene_idx == s)
+        pts = np.asarray(ep.points[s])
+        col = (pts[:, 3:6] * 255).clip(0, 255).astype(np.uint8) if pts.shape[1] >= 6 else None
+        name = ep.names[s]
+        path = Path(out_dir) / f"paths_{label + '_' if label else ''}{name}.png"
+        succ = np.asarray(r["success"])[sel]
+        fig = F.path_topview(np.asarray(r["traj"])[sel], path, scene_points=pts[:, :3], scene_colors=col,
+                             success=succ, goals=ep.goal[sel],
+                             title=f"{name}: {int(succ.sum())}/{len(sel)} reached\n{setting}")
+        plt.close(fig)
+        paths.append(path)
+    return paths
 
 
 def print_table(rec: dict) -> None:

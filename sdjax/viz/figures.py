@@ -201,8 +201,12 @@ def path_topview(
     height_bounds: tuple[float, float, float, float] | None = None,
     success: np.ndarray | None = None,
     title: str | None = None,
+    goals: np.ndarray | None = None,
 ):
-    """Paths (E, T, 2) over the scene's top view: the cloud sorted by z (top surfaces drawn last) or a height map."""
+    """Paths (E, T, 2) over the scene's top view: the cloud sorted by z (top surfaces drawn last) or a height map.
+
+    Start: green dot; goal: red star at ``goals`` (E, 2) when given, else at each path's last point. Paths are blue,
+    or green / red by ``success`` (E,)."""
     paths = np.asarray(paths, np.float64)
     if paths.ndim == 2:
         paths = paths[None]
@@ -219,8 +223,8 @@ def path_topview(
         ax.scatter(sp[floor, 0], sp[floor, 1], s=0.5, c="0.88")  # the floor as a pale background
         order = np.flatnonzero(~floor)[np.argsort(sp[~floor, 2])]
         c = None if scene_colors is None else np.asarray(scene_colors)[order]
-        if c is not None and c.dtype.kind in "ui":
-            c = c / 255.0
+        if c is not None and (c.dtype.kind in "ui" or c.max() > 1.0):  # 0-255 colours (uint8 or float)
+            c = np.clip(c / 255.0, 0.0, 1.0)
         if c is None:
             ax.scatter(sp[order, 0], sp[order, 1], s=1.0, c=sp[order, 2], cmap="viridis")
         else:
@@ -229,7 +233,7 @@ def path_topview(
         col = "tab:blue" if success is None else ("tab:green" if success[e] else "tab:red")
         ax.plot(p[:, 0], p[:, 1], "-", color=col, lw=2)
         ax.plot(*p[0], "o", color="tab:green", ms=6)
-        ax.plot(*p[-1], "*", color="tab:red", ms=10)
+        ax.plot(*(p[-1] if goals is None else np.asarray(goals)[e]), "*", color="tab:red", ms=10)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

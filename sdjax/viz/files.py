@@ -133,7 +133,8 @@ def load_result(path: str | os.PathLike) -> dict[str, np.ndarray]:
     return validate(arrays)
 
 
-def save_result(path: str | os.PathLike, kind: str, **arrays) -> None:
-    """Write a result ``.npz`` with its ``kind`` (validated first)."""
+def save_result(path: str | os.PathLike, kind: str, /, **arrays) -> None:
+    """Write a result ``.npz`` with its ``kind`` (validated first). ``path`` and ``kind`` are positional only, so
+    a path result's own ``path`` array can be passed by name: ``save_result(f, "path", path=xy, ...)``."""
     a = validate({"kind": np.array(kind), **arrays})
     np.savez(os.fspath(path), **a)
