@@ -185,6 +185,8 @@ def main(argv=None) -> int:
                                                run_s=tm["run_s"], env_steps_per_s=b * steps / tm["run_s"],
                                                devices=len(jax.local_devices()))))
                 last = (b, tm["run_s"], tm["compile_s"])
+                if not a.no_save:  # after every row, so a run cut off by a time limit keeps what it measured
+                    merge_results(Path(a.out), runs, None)
                 if v_m is None and b >= n_agree:
                     v_m = verdicts_from_trajectories(pos[:n_agree], pen[:n_agree], scene.from_sim(targets[:n_agree]),
                                                      finite[:n_agree], pr, "mjx")

@@ -53,6 +53,10 @@ CONFIG = ExperimentConfig(
 )
 
 PRESETS = {
+    # one-GPU run (evals/device/path_h100.sh): the reference network on 4096 of the 65536 stored points (16
+    # PointTransformer tokens). At 32768 points every PointTransformer kNN is a 32768^2 matrix per sample, a few
+    # seconds a training step at batch 128; with 4096 a 4-minute budget gives thousands of steps.
+    "device": {"model.n_points": 4096},
     # small CPU run: 4 scenes, 4096 points (16 PointTransformer tokens), a narrow net
     "cpu": {"data.n_scenes": 4, "data.n_test": 1, "data.scene_points": 16384, "data.max_test_episodes": 16,
             "model.n_points": 4096, "model.d_model": 64, "model.nblocks": 1, "model.num_heads": 2,

@@ -1,9 +1,14 @@
-# One device call: MJX grasp-test throughput (issue 3) and grasp synthesis throughput (issue 10) on the GPU.
+# One device call (or the tail of one): MJX grasp-test throughput (issue 3) and grasp synthesis throughput
+# (issue 10) on the GPU. BENCH_S / SYNTH_S bound each part; PROTOCOLS, BATCHES choose the benchmark rows
+# (each (protocol, batch) pair is one MJX compile, tens of seconds on a GPU).
 set -x
 source evals/device/setup.sh || exit 1
-timeout 300 python3 evals/bench_grasp_eval.py --backends mjx --protocols scenediffuser,strict --batches 1024,4096,8192 \
-  --max-seconds 130 --out docs/results/bench_grasp_eval.json 2>&1 | grep -v Warning
+BENCH_S=${BENCH_S:-300}; SYNTH_S=${SYNTH_S:-110}
+PROTOCOLS=${PROTOCOLS:-scenediffuser,strict}; BATCHES=${BATCHES:-1024,4096,8192}
+timeout $BENCH_S python3 evals/bench_grasp_eval.py --backends mjx --protocols $PROTOCOLS --batches $BATCHES \
+  --max-seconds $((BENCH_S / 2)) --out docs/results/bench_grasp_eval.json 2>&1 | grep -v Warning
 cp docs/results/bench_grasp_eval.json $OUT/
-timeout 110 python3 evals/bench_synth.py --batch 1024 --sim mjx --batches 2 2>&1 | grep -v Warning
+timeout $SYNTH_S python3 evals/bench_synth.py --batch 1024 --sim mjx --batches 2 --objects cube_medium cylinder_small \
+  2>&1 | grep -v Warning
 cp docs/results/grasp_data.json $OUT/ 2>/dev/null
 true

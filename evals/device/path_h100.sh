@@ -4,8 +4,8 @@
 set -x
 source evals/device/setup.sh || exit 1
 export SDJAX_WORKERS=${SDJAX_WORKERS:-14}
-TRAIN_S=${TRAIN_S:-270}; TABLES=${TABLES:-}
-python3 -m sdjax.cli.train --exp path_scenes --out runs/path_scenes --train.time_limit_s $TRAIN_S \
+TRAIN_S=${TRAIN_S:-270}; TABLES=${TABLES:-}; PRESET=${PRESET:-device}
+python3 -m sdjax.cli.train --exp path_scenes --preset $PRESET --out runs/path_scenes --train.time_limit_s $TRAIN_S \
   --train.steps 200000 --train.log_every 200 --no-progress --resume 2>&1 | grep -v Warning | tail -8
 cp runs/path_scenes/metrics.jsonl $OUT/path_metrics.jsonl
 python3 evals/path_ablation.py --ckpt runs/path_scenes --tables "$TABLES" --method ddim --ddim-steps 10 --batch-size 0 \
