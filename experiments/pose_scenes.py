@@ -180,6 +180,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
         out["test_data"]["poses"] = int(sum(r["data_poses"] for r in per_room))
     out["per_room"] = [{k: v for k, v in r.items() if not k.startswith("_")} for r in per_room]
     out["_poses"] = [r["_poses"] for r in per_room]
+    out["_rooms"] = rooms
     if getattr(args, "results", False):
         write_results(out, cfg)
     return out
@@ -191,7 +192,8 @@ _TABLE_KEYS = ("apd_transl", "std_transl", "apd_params", "std_params", "apd_mark
 
 
 def write_results(out: dict, cfg: ExperimentConfig, path=None, md_path=None) -> dict:
-    """Write docs/results/pose_scenes.json (stamped with command, date, machine) and render docs/results_human.md."""
+    """Write docs/results/pose_scenes.json (stamped with command, date, machine) and render docs/results_human.md
+    (with the motion section of docs/results/motion_scenes.json when it exists)."""
     from pathlib import Path
 
     from sdjax import results
@@ -203,9 +205,36 @@ def write_results(out: dict, cfg: ExperimentConfig, path=None, md_path=None) -> 
                      "train.steps": cfg.train.steps, "train.batch_size": cfg.train.batch_size}
     path = Path(path) if path else results.RESULTS_DIR / "pose_scenes.json"
     results.write_json(path, rec)
-    md_path = Path(md_path) if md_path else results.RESULTS_DIR.parent / "results_human.md"
-    md_path.write_text(render_markdown(rec))
+    render_human_md(md_path, pose_rec=rec)
     return rec
+
+
+def render_human_md(md_path=None, *, pose_rec: dict | None = None, motion_rec: dict | None = None):
+    """Render docs/results_human.md: the pose section, then the motion section (experiments/motion_scenes.py).
+
+    A record not given is read from docs/results/{pose,motion}_scenes.json when ``md_path`` is the default one.
+    """
+    import json
+    from pathlib import Path
+
+    from sdjax import results
+
+    default = md_path is None
+    md_path = Path(md_path) if md_path else results.RESULTS_DIR.parent / "results_human.md"
+    recs = {"pose": pose_rec, "motion": motion_rec}
+    for name in recs:
+        f = results.RESULTS_DIR / f"{name}_scenes.json"
+        if recs[name] is None and default and f.exists():
+            recs[name] = json.loads(f.read_text())
+    parts = []
+    if recs["pose"] is not None:
+        parts.append(render_markdown(recs["pose"]))
+    if recs["motion"] is not None:
+        from experiments import motion_scenes
+
+        parts.append(motion_scenes.render_section(recs["motion"]))
+    md_path.write_text("\n".join(parts))
+    return md_path
 
 
 def render_markdown(rec: dict) -> str:
@@ -267,3 +296,55 @@ def print_table(rec: dict) -> None:
         a, b = rec.get("without_guidance", {}).get(k), rec.get("with_guidance", {}).get(k)
         if a is not None:
             print(f"{k:<22}{a:>14.4g}{b:>14.4g}")
+
+
+def pose_vertices(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Built-in body meshes of poses (K, 27): (vertices (K, V, 3) m, faces (F, 3))."""
+    import jax
+    import jax.numpy as jnp
+
+    from sdjax.bodies.builtin import builtin_vertices, load_builtin_body
+
+    body = load_builtin_body()
+    v = jax.jit(jax.vmap(lambda x: builtin_vertices(body, x)[0]))(jnp.asarray(poses, jnp.float32))
+    return np.asarray(v), np.asarray(body.faces)
+
+
+def pose_figure(room, poses: np.ndarray, out_path=None, *, titles=None, title=None, radius: float = 1.6,
+                scene_points: int = 4000):
+    """Bodies of ``poses`` (K, 27) in ``room`` (a :class:`~sdjax.tasks.human.pose.PoseRoom`), one panel each, the
+    room cloud cropped to ``radius`` m around each body and below 2 m (no ceiling). Returns the figure."""
+    from sdjax.viz import figures as F
+
+    v, f = pose_vertices(poses)
+    low = np.flatnonzero(room.points[:, 2] < room.floor_z + 2.0)
+    clouds, colours = [], []
+    for ve in v:
+        near = low[np.linalg.norm(room.points[low, :2] - ve[:, :2].mean(0), axis=1) < radius]
+        near = np.random.default_rng(0).permutation(near)[:scene_points]
+        clouds.append(room.points[near])
+        colours.append(room.colors[near])
+    return F.body_poses(v, f, out_path, scene_points=clouds, scene_colors=colours, cols=min(len(v), 4),
+                        titles=titles, title=title)
+
+
+def figures(cfg: ExperimentConfig, res: dict, out_dir, *, n: int = 4, max_rooms: int = 1) -> list:
+    """``poses_<room>_<setting>.png``: the first ``n`` sampled bodies of each test room (first ``max_rooms``) in
+    the room (:func:`pose_figure`), with and without guidance."""
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for room, poses in list(zip(res["_rooms"], res["_poses"]))[:max_rooms]:
+        for label, x in poses.items():
+            x = np.asarray(x)[:n]
+            x = x[np.all(np.isfinite(x), axis=1)]
+            if not len(x):
+                continue
+            path = Path(out_dir) / f"poses_{room.name}_{label}.png"
+            fig = pose_figure(room, x, path, titles=[f"sample {i}" for i in range(len(x))],
+                              title=f"pose_scenes, {room.name}, {label.replace('_', ' ')}")
+            plt.close(fig)
+            paths.append(path)
+    return paths

@@ -253,8 +253,13 @@ def body_poses(
     max_faces: int = 4000,
     elev: float = 25.0,
     azim: float = -60.0,
+    scene_colors: np.ndarray | None = None,
+    titles: list[str] | None = None,
+    title: str | None = None,
 ):
-    """Body meshes (E, V, 3) with shared faces (F, 3), one panel each, over an optional scene cloud."""
+    """Body meshes (E, V, 3) with shared faces (F, 3), one panel each, over an optional scene cloud (N, 3) coloured
+    by ``scene_colors`` (N, 3), 0-255 or 0-1, else grey. A list of E clouds (and colours) gives each panel its own
+    (e.g. the room cropped around each body). ``titles``: one per panel; ``title``: above the figure."""
     vertices = np.asarray(vertices, np.float64)
     if vertices.ndim == 2:
         vertices = vertices[None]
@@ -269,10 +274,17 @@ def body_poses(
         _add_mesh(ax, vertices[e], faces, (0.6, 0.67, 0.9), max_faces)
         pts = [vertices[e]]
         if scene_points is not None:
-            sp = np.asarray(scene_points)
-            ax.scatter(sp[:, 0], sp[:, 1], sp[:, 2], s=0.3, c="0.5", alpha=0.3)
+            per_panel = isinstance(scene_points, (list, tuple))
+            sp = np.asarray(scene_points[e] if per_panel else scene_points)
+            pc = "0.5"
+            if scene_colors is not None:
+                pc = np.asarray(scene_colors[e] if per_panel else scene_colors, np.float64)
+                pc = np.clip(pc / 255.0 if pc.max() > 1.0 else pc, 0.0, 1.0)
+            ax.scatter(sp[:, 0], sp[:, 1], sp[:, 2], s=0.6, c=pc, alpha=0.5)
             pts.append(sp)
         _equal_box(ax, np.concatenate(pts))
         ax.view_init(elev=elev, azim=azim)
-    fig.tight_layout()
+        if titles is not None:
+            ax.set_title(titles[e], fontsize=8)
+    _finish(fig, title)
     return _save(fig, out_path)
