@@ -167,6 +167,50 @@ def make_plan_fn(loaded, guide, horizon: int, *, sampler: str = "ddpm", ddim_ste
     return module, plan_fn
 
 
+def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance: str = "all_frame_exp",
+                 guidance_scale: float = 0.2, sampler: str = "ddpm", ddim_steps: int = 5,
+                 clip_x0: float | None = 1.0, seed: int = 0) -> dict:
+    """One open-loop plan (the model's ``horizon`` frames from the start, frame 0 inpainted) per problem, scored
+    kinematically against the scene's primitives; no physics (``evaluate`` runs the closed loop in MJX).
+
+    Args:
+      data: the FK2Plan dataset (:func:`sdjax.data.fk2plan.load_fk2plan`). sids (C,), q0, qg (C, 7): problems
+        as from :func:`test_cases`. guidance: a goal-guidance kind or "none".
+    Returns:
+      dict with qpos (C, L, 7) planned joints (rad, clipped to the limits), scene_points (C, N, 3) the clouds the
+      model saw, goal_xyz (C, 3) end-effector goal positions, min_clearance (C,) m over the plan's frames,
+      collided (C,) bool, start_dist / final_dist (C,) rad from the first / last frame to the goal.
+    """
+    from flax import nnx
+
+    from sdjax.data import fk2plan
+    from sdjax.data import tabletop as tt
+    from sdjax.robots import franka
+    from sdjax.tasks.arm.objectives import goal_guide
+
+    sids, q0, qg = np.asarray(sids), np.asarray(q0, np.float32), np.asarray(qg, np.float32)
+    guide = None if guidance == "none" else goal_guide(guidance, scale=guidance_scale)
+    module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
+                                   clip_x0=clip_x0)
+    _, st = nnx.split(module)
+    rng = np.random.default_rng(seed)
+    n = cfg.data.n_points
+    pts = np.stack([data.pcds[s][rng.choice(len(data.pcds[s]), n, replace=len(data.pcds[s]) < n), :3]
+                    for s in sids]).astype(np.float32)
+    context = module.condition(jnp.asarray(pts))
+    x = jax.jit(plan_fn)((st, context), franka.normalize_joints(jnp.asarray(q0)),
+                         franka.normalize_joints(jnp.asarray(qg)), jax.random.PRNGKey(seed))
+    model = franka.load_franka()
+    q = np.clip(np.asarray(franka.denormalize_joints(x)), np.asarray(model.lower), np.asarray(model.upper))
+    clearance = fk2plan.make_clearance_fn(model)
+    min_cl = np.array([float(np.min(clearance({k: jnp.asarray(v) for k, v in tt.scene_arrays(data.primitives[s]).items()},
+                                              jnp.asarray(q[c], jnp.float32)))) for c, s in enumerate(sids)])
+    goal_xyz = np.stack([np.asarray(franka.ee_pose(model, jnp.asarray(g))[0]) for g in qg])
+    return {"qpos": q, "scene_points": pts, "goal_xyz": goal_xyz, "min_clearance": min_cl, "collided": min_cl < 0,
+            "start_dist": np.linalg.norm(q[:, 0] - qg, axis=-1), "final_dist": np.linalg.norm(q[:, -1] - qg, axis=-1),
+            "scene_id": sids}
+
+
 def _chunks(n: int, batch_size: int):
     """[(start, stop)] covering range(n) in equal static-size batches (the last one is padded by the caller)."""
     bs = n if batch_size <= 0 else min(batch_size, n)
@@ -273,6 +317,11 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
               "trajectories": len(data.trajs), "test_problems": "test_problems.pkl" if data.problems else
               "start/goal of test trajectories"},
     )
+    if opt("figures", False) and planner == "diffusion":  # open-loop plans of each scene's first case, to draw
+        first = np.array([int(np.flatnonzero(sids == s)[0]) for s in uniq[:4]])
+        out["_plans"] = plan_motions(cfg, loaded, data, sids[first], q0[first], qg[first], guidance=kind,
+                                     guidance_scale=opt("guidance_scale", 0.2), sampler=sampler, ddim_steps=ddim_steps,
+                                     clip_x0=opt("clip_x0", 1.0), seed=opt("seed", 0))
     # OMPL baseline on the same problems (the first --ompl-cases-per-scene of each scene).
     per = opt("ompl_cases_per_scene", -1)
     if per != 0:
@@ -303,3 +352,29 @@ def print_table(rec: dict) -> None:
     if o:
         print(f"  OMPL RRT-Connect on {o['cases']} of the same problems: success {o['success']:.3f}, mean plan "
               f"{o['mean_plan_s']:.3f} s")
+
+
+def figures(cfg: ExperimentConfig, res: dict, out_dir, *, label: str | None = None, frames: int = 5,
+            max_plans: int = 2) -> list:
+    """``arm_[<label>_]<case>.png``: planned motions (``res["_plans"]``, from :func:`plan_motions`; ``evaluate``
+    adds them with ``--figures``) as frame strips over the scene cloud, the goal's end-effector position in red."""
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    from sdjax.viz import figures as F
+
+    plans = res.get("_plans")
+    if plans is None:
+        return []
+    paths = []
+    for c in range(min(max_plans, len(plans["qpos"]))):
+        path = Path(out_dir) / f"arm_{label + '_' if label else ''}{c}.png"
+        state = "collides" if plans["collided"][c] else f"clearance {100 * plans['min_clearance'][c]:.1f} cm"
+        fig = F.arm_strip(plans["qpos"][c], path, frames=frames, scene_points=plans["scene_points"][c],
+                          goal=plans["goal_xyz"][c],
+                          title=f"arm_franka plan {c} ({label or res.get('guidance', '')}): {state}, distance to goal "
+                                f"{plans['start_dist'][c]:.2f} -> {plans['final_dist'][c]:.2f} rad")
+        plt.close(fig)
+        paths.append(path)
+    return paths

@@ -165,6 +165,7 @@ def arm_strip(
     goal: np.ndarray | None = None,
     elev: float = 25.0,
     azim: float = -50.0,
+    title: str | None = None,
 ):
     """One Franka trajectory (T, 7) drawn at ``frames`` evenly spaced times, side by side, over the scene cloud."""
     qpos = np.asarray(qpos, np.float64)
@@ -187,7 +188,7 @@ def arm_strip(
         _equal_box(ax, np.concatenate(pts), pad=0.05)
         ax.view_init(elev=elev, azim=azim)
         ax.set_title(f"t = {t}", fontsize=9)
-    fig.tight_layout()
+    _finish(fig, title)
     return _save(fig, out_path)
 
 
