@@ -139,6 +139,11 @@ def render(rec: dict) -> str:
         "1 rad/s joint-velocity limit. Pipeline: `sdjax.robots.franka` (robosuite Panda, sphere collision model),",
         "`sdjax.data.tabletop` + `sdjax.data.fk2plan` (scenes, OMPL RRT-Connect trajectories, test problems),",
         "`experiments/arm_franka.py` (model, evaluation), `sdjax.sim.arm_rollout` (the jitted MJX loop).",
+        "",
+        "Scene-collision guidance (an sdjax addition, off by default; `--collision-scale`): a second guide on the",
+        "first 16 plan frames ascends phi = -sum max(0, 0.03 m - clearance) over the arm's collision spheres, the",
+        "clearance taken to the sample's own scene geoms by their exact signed distances",
+        "(`sdjax.tasks.arm.objectives.collision_objective`). Rows with it say `+ collision x lambda`.",
     ]
     lines += ["", "## Against the issue's goals", ""]
     for r in runs:
@@ -161,7 +166,8 @@ def render(rec: dict) -> str:
         m, d = r.get("model", {}), r.get("data", {})
         o = r.get("ompl", {}) or {}
         lines += [
-            f"### {r.get('machine')}, {r.get('planner', 'diffusion')} / {r.get('sampler')} ({r.get('date')})",
+            f"### {r.get('machine')}, {r.get('planner', 'diffusion')} / {r.get('sampler')}"
+            f"{' + collision guide x ' + str(r['collision_scale']) if r.get('collision_scale') else ''} ({r.get('date')})",
             "",
             f"- command: `{r.get('command')}`",
             f"- checkpoint: `{r.get('checkpoint')}` at step {r.get('step')}; model: {m.get('encoder')} encoder, "
