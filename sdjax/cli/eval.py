@@ -26,6 +26,15 @@ def _public(result: dict) -> dict:
     return {k: v for k, v in result.items() if not k.startswith("_")}
 
 
+def write_figures(mod, cfg, res: dict, out_dir) -> list[Path]:
+    """The experiment module's ``figures(cfg, res, out_dir)`` (PNG paths); a warning when it has none."""
+    if not hasattr(mod, "figures"):
+        print(f"sdjax-eval: experiment {cfg.name!r} has no figures; --figures ignored", file=sys.stderr)
+        return []
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    return [Path(p) for p in mod.figures(cfg, res, Path(out_dir))]
+
+
 def main(argv=None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "grasp":
@@ -38,7 +47,9 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--ckpt", required=True, help="training output directory holding checkpoints/")
     parser.add_argument("--out", default=None, help="where to write eval.json (default: <ckpt>/eval.json)")
-    parser.add_argument("--figures", action="store_true", help="also write figures next to the tables")
+    parser.add_argument("--figures", action="store_true",
+                        help="also write the experiment's figures (PNG) next to eval.json: grasps on the unseen "
+                             "objects, arm frame strips, paths over the scene's top view, bodies in the rooms")
     if mod is not None and hasattr(mod, "add_eval_arguments"):
         mod.add_eval_arguments(parser)
     args = parser.parse_args(argv)
@@ -51,15 +62,18 @@ def main(argv=None) -> None:
     if loaded.cfg.name != args.exp:
         sys.exit(f"sdjax-eval: checkpoint {args.ckpt} was trained for experiment {loaded.cfg.name!r}, not {args.exp!r}")
     res = mod.evaluate(loaded.cfg, loaded, args)
-    if args.figures and hasattr(mod, "figures"):
-        mod.figures(loaded.cfg, res, Path(args.out or args.ckpt).parent if args.out else Path(args.ckpt))
-    rec = results.stamp({"experiment": args.exp, "checkpoint": str(args.ckpt), "step": loaded.step, **_public(res)})
     out = Path(args.out) if args.out else Path(args.ckpt) / "eval.json"
+    figs = write_figures(mod, loaded.cfg, res, out.parent) if args.figures else []
+    rec = results.stamp({"experiment": args.exp, "checkpoint": str(args.ckpt), "step": loaded.step, **_public(res)})
+    if figs:
+        rec["figures"] = [str(f) for f in figs]
     results.write_json(out, rec)
     if hasattr(mod, "print_table"):
         mod.print_table(rec)
     else:
         print(json.dumps(_public(res), indent=2, default=str))
+    for f in figs:
+        print(f"wrote {f}")
     print(f"wrote {out}")
 
 
