@@ -1,4 +1,6 @@
-"""Render docs/results_grasp.md from docs/results/grasp_multidex.json (written by `sdjax-eval --exp grasp_multidex`).
+"""Render docs/results_grasp.md from docs/results/grasp_multidex.json (written by `sdjax-eval --exp grasp_multidex`),
+plus the ablation tables of docs/results/grasp_ablation.json (evals/grasp_ablation.py) and the learned guidance scale
+of docs/results/grasp_lambda_fit.json (evals/grasp_lambda_fit.py) when those files exist.
 
     python evals/render_grasp.py
 """
@@ -51,8 +53,142 @@ def main() -> None:
     L += ["", "Sigma columns: success rate within the subset whose 24 joints all lie within mu +- k sigma of the "
           "training set's joint statistics (n/a when that subset is empty). Penetration: per-grasp max depth of hand "
           "surface points inside the object (nearest-point rule, 4096 object points), mean over successful grasps.", ""]
+    abl = ROOT / "docs/results/grasp_ablation.json"
+    if abl.exists():
+        L += ablation_markdown(json.loads(abl.read_text()))
+    fit = ROOT / "docs/results/grasp_lambda_fit.json"
+    if fit.exists():
+        L += lambda_fit_markdown(json.loads(fit.read_text()))
+    L += [COMMANDS]
     (ROOT / "docs/results_grasp.md").write_text("\n".join(L))
     print(f"wrote {ROOT / 'docs/results_grasp.md'}")
+
+
+TABLE_TITLES = {"encoder": "Scene encoder (Table A1)", "attention": "eps-model attention (Table A2)",
+                "T": "Diffusion steps T (Table A3, w/o and w/ opt.)", "lambda": "Guidance scale lambda (Table A3)",
+                "Txlambda": "Diffusion steps x guidance scale (Table A3)", "lambdaxT": "Guidance scale x diffusion steps (Table A3)"}
+
+
+def _pct_short(v):
+    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.2f}"
+
+
+def _num(v, scale=1.0, digits=2):
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{scale * v:.{digits}f}"
+
+
+def _overrides(rec: dict) -> str:
+    ov = rec.get("train_overrides") or {}
+    return f" (with {', '.join(f'{k}={v}' for k, v in ov.items())})" if ov else ""
+
+
+def ablation_markdown(rec: dict) -> list[str]:
+    """The ablation section (evals/grasp_ablation.py): one table per grid group, ours beside the paper's numbers."""
+    proto = rec["protocols"][0]
+    b = rec["base"]
+    L = ["## Ablations (appendix Tables A1-A3)", "",
+         f"Generated from `docs/results/grasp_ablation.json`. Command: `{rec['command']}`  ",
+         f"Machine: **{rec['machine']}**, {rec['date']}; preset `{rec['preset']}`, {rec['train_steps']} training steps "
+         f"per configuration{_overrides(rec)} on `{rec['dataset'] or 'the config dataset'}`; protocol `{proto}`, backend "
+         f"`{rec['backend']}`; {len(rec['objects'])} unseen objects x {rec['per_object']} uniformly random SO(3) "
+         f"rotations (same rotations and noise in every row); base configuration {b['encoder']} / {b['attention']} "
+         f"attention / T = {b['T']}; 'w/ opt.' rows use lambda = {rec['opt_lambda']}; {rec['wall_s']:.0f} s in all.",
+         "", "Ours: success % at 1 / 2 / 3 sigma / all, diversity (rad), penetration (mm, mean over successful grasps, "
+         "as the paper), and the mean penetration depth over all grasps (mm, clipped at 0; it shows the guidance's "
+         "effect when few grasps succeed); paper: the same columns from "
+         "the reference's tables (IsaacGym, MultiDex, 640 grasps; A1/A2 have no 3 sigma column). n/a = empty "
+         "k-sigma subset (or no successful grasp for diversity / penetration).", ""]
+    if rec.get("quick") or rec["machine"] == "cpu":
+        L += [f"These are CPU-sized runs ({rec['train_steps']} steps of the `{rec['preset']}` model, "
+              f"{len(rec['objects']) * rec['per_object']} grasps per row): they exercise the pipeline and are far too "
+              "small to rank the settings; the GPU run is `evals/device/grasp_ablation_h100.sh`.", ""]
+    for name, rows in rec["tables"].items():
+        L += [f"### {TABLE_TITLES.get(name, name)}", "",
+              "| encoder | attention | T | lambda | 1 sigma | 2 sigma | 3 sigma | all | div (rad) | pen (mm) | "
+              "depth, all grasps (mm) | paper 1 sigma | 2 sigma | 3 sigma | all | div | pen |",
+              "|---|---|---|---|" + "---|" * 13]
+        for r in rows:
+            m, p = r[proto], r.get("paper") or {}
+            lam = "w/o" if r["lambda"] == 0 else f"{r['lambda']:g}"
+            ours = [_pct_short(m[k]) for k in ("success_1sigma", "success_2sigma", "success_3sigma", "success_all")]
+            ours += [_num(m["diversity_rad"], digits=4), _num(m["penetration_mm"]),
+                     _num(m.get("mean_penetration_all_mm"))]
+            theirs = ([_num(p.get(k)) for k in ("success_1sigma", "success_2sigma", "success_3sigma", "success_all")]
+                      + [_num(p.get("diversity_rad"), digits=4), _num(p.get("penetration_mm"))]) if p else ["-"] * 6
+            L.append(f"| {r['encoder']} | {r['attention']} | {r['T']} | {lam} | " + " | ".join(ours + theirs) + " |")
+        L.append("")
+    L += ["Paper rows: Table A1's PointNet rows equal Table A2's CrossAttn rows, and A1's PointNet++ rows equal A3's "
+          "T = 1000 rows (w/o and lambda = 1.0), so A1/A2 were most likely run at T = 1000 with lambda = 1.0; they "
+          "are shown beside our rows with the same encoder / attention and lambda (0 or 1.0). A3 rows are matched on "
+          "(T, lambda); the paper's A3 uses PointNet++ with cross-attention.", "",
+          "Checkpoints:", "", "| encoder | attention | T | steps | final loss | train (s) | reused | dir |",
+          "|---|---|---|---|---|---|---|---|"]
+    for c in rec["checkpoints"]:
+        L.append(f"| {c['encoder']} | {c['attention']} | {c['T']} | {c['step']} | {_num(c['final_loss'], digits=4)} | "
+                 f"{c['train_s']:.0f} | {'yes' if c['reused'] else 'no'} | `runs/{c['dir'].split('runs/')[-1]}` |")
+    return L + [""]
+
+
+def lambda_fit_markdown(rec: dict) -> list[str]:
+    """The trainable-guidance-scale section (evals/grasp_lambda_fit.py)."""
+    fit = rec["fit"]
+    tab = rec["lambda_table"]
+    T = len(tab)
+    L = ["## Trainable guidance scale (appendix F)", "",
+         f"Generated from `docs/results/grasp_lambda_fit.json`. Command: `{rec['command']}`  ",
+         f"Machine: **{rec['machine']}**, {rec['date']}; checkpoint `{rec['checkpoint']}` (frozen, T = {T}). "
+         f"A GuidanceScaleMLP (timestep embedding -> softplus -> lambda) starts at the constant lambda = "
+         f"{fit['config']['init_scale']} and is fitted by Adam ({fit['config']['iters']} steps of "
+         f"{fit['config']['batch']} (seen object, random rotation) pairs, gradients through the whole guided reverse "
+         f"process{'; guidance gradient held constant' if fit['config'].get('first_order') else ''}) on "
+         f"{fit['config']['w_pen']} x penetration (m, summed over hand points) + {fit['config']['w_contact']} x contact "
+         f"distance (mm, mean of the {fit['config']['contact_k']} nearest hand points) + {fit['config']['w_prox']} x "
+         "squared distance to the unguided sample with the same noise. Fit time "
+         f"{fit['seconds']:.0f} s.", "",
+         "![learned lambda](img/grasp_learned_lambda.png)", "",
+         f"Learned lambda(t): {_num(tab[-1], digits=4)} at the first denoising step (t = {T - 1}), "
+         f"{_num(tab[T // 2], digits=4)} at t = {T // 2}, {_num(tab[0], digits=4)} at the last (t = 0); min "
+         f"{_num(min(tab), digits=4)}, max {_num(max(tab), digits=4)}, mean {_num(sum(tab) / T, digits=4)}.", "",
+         f"Fit objective on a fixed batch of {fit['config']['eval_batch']} (seen objects):", "",
+         "| lambda | objective | penetration sum (m) | contact (mm) | distance to unguided |", "|---|---|---|---|---|"]
+    ob = [("0 (unguided)", fit["unguided"])] + [(f"{k} (constant)", v) for k, v in fit["constants"].items()]
+    ob += [("learned", fit["after"])]
+    for name, v in ob:
+        L.append(f"| {name} | {v['loss']:.5f} | {v['pen']:.4f} | {v['contact']:.3f} | {v['prox']:.5f} |")
+    ev = rec.get("evaluation")
+    if ev:
+        proto = ev["protocol"]
+        L += ["", f"Guided sampling on {len(ev['objects'])} unseen objects x {ev['per_object']} rotations "
+              f"(protocol `{proto}`, backend `{ev['backend']}`):", "",
+              "| lambda | 1 sigma % | 2 sigma % | 3 sigma % | all % | diversity (rad) | penetration (mm) | "
+              "mean depth, all grasps (mm) | grasps |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in ev["rows"]:
+            m = r[proto]
+            L.append(f"| {r['label']} | {_pct_short(m['success_1sigma'])} | {_pct_short(m['success_2sigma'])} | "
+                     f"{_pct_short(m['success_3sigma'])} | {_pct_short(m['success_all'])} | "
+                     f"{_num(m['diversity_rad'], digits=4)} | "
+                     f"{_num(m['penetration_mm'])} | {_num(m.get('mean_penetration_all_mm'))} | {m['grasps']} |")
+    if ev:
+        L += ["", f"Each row is {ev['rows'][0][ev['protocol']]['grasps']} grasps with the same rotations and noise; a "
+              "difference of a few grasps in success is within noise at this size."]
+    return L + [""]
+
+
+COMMANDS = """## Reproduce
+
+    # headline table (this file's first section)
+    sdjax-eval --exp grasp_multidex --ckpt runs/grasp_demo --sim mujoco --per-object 8 --guidance-scale 0.1 \\
+        --out docs/results/grasp_multidex.json
+    # ablations, CPU-sized (docs/results/grasp_ablation.json; trains 6 small models into runs/grasp_ablation/)
+    python evals/grasp_ablation.py --quick --workers 2
+    # trainable guidance scale, CPU-sized (docs/results/grasp_lambda_fit.json, docs/img/grasp_learned_lambda.png)
+    python evals/grasp_lambda_fit.py --quick --workers 2
+    # at the h100 preset size on the GPU (device tool, carry .whl and runs/object_bundle; see the script's header)
+    bash evals/device/grasp_ablation_h100.sh              # ablations
+    MODE=lambda TRAIN_S=60 bash evals/device/grasp_ablation_h100.sh   # trainable guidance scale
+    # re-render this file
+    python evals/render_grasp.py
+"""
 
 
 if __name__ == "__main__":
