@@ -42,3 +42,23 @@ def test_screenshot_shows_scene(tmp_path):
     # And the object's beige is there too (r > b by a margin, not grey, not green).
     beige = (canvas[:, 0] > 150) & (canvas[:, 0] > canvas[:, 2] + 20) & (canvas[:, 1] < canvas[:, 0] + 5)
     assert beige.sum() > 200
+
+
+def test_screenshot_shows_pose_body(tmp_path):
+    """A pose result (the built-in body standing, no scene) renders as the body's blue, not a blank canvas."""
+    import jax.numpy as jnp
+
+    from sdjax.bodies.builtin import builtin_vertices, load_builtin_body, standing_pose
+    from sdjax.viz import view
+    from sdjax.viz.browser import screenshot
+
+    body = load_builtin_body()
+    v, _ = builtin_vertices(body, jnp.asarray(standing_pose(), jnp.float32))
+    data = {"kind": np.array("pose"), "vertices": np.asarray(v)[None], "faces": np.asarray(body.faces)}
+    with view(data, fps=0) as vw:
+        img, frac = screenshot(vw.url, tmp_path / "pose.png", width=640, height=480, timeout=120, hide_gui=True,
+                               region=(0, 1, 0, 1), min_fraction=0.01)
+    assert frac > 0.01, f"only {frac:.3%} of the canvas differs from the background"  # a thin body: ~2 %
+    canvas = img.reshape(-1, 3).astype(int)
+    blue = (canvas[:, 2] > canvas[:, 0] + 30) & (canvas[:, 2] > canvas[:, 1] + 15)  # BODY_RGB (150, 170, 230), shaded
+    assert blue.sum() > 500, f"{blue.sum()} blue pixels; expected the body"

@@ -193,14 +193,18 @@ class BodyScene(_TrajScene):
     """Body meshes: ``vertices`` (E, V, 3) poses or (E, T, V, 3) motions, shared ``faces``."""
 
     key = "vertices"
+    point_size = 0.015
 
     def __init__(self, server, data):
         self.has_time = str(data["kind"]) == "motion"
         super().__init__(server, data)
-        v = np.asarray(data["vertices"]).reshape(-1, 3)
+        v = np.asarray(data["vertices"][0]).reshape(-1, 3)  # the first case's body
         c = v.mean(axis=0)
         server.initial_camera.look_at = tuple(float(x) for x in c)
-        server.initial_camera.position = tuple(float(x) for x in c + np.array([2.5, -2.5, 1.8]))
+        # without a scene, close to the body; in a room, from above the walls (they would hide a low camera)
+        size = max(float(np.ptp(v, axis=0).max()), 0.5)
+        off = np.array([0.9, -1.9, 2.7]) if "scene_points" in data else size * np.array([1.1, -1.1, 0.6])
+        server.initial_camera.position = tuple(float(x) for x in c + off)
         self.update()
 
     def states(self, e):

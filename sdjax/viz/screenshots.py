@@ -4,7 +4,9 @@
 
 Without ``--file`` a small demonstration result is built from the real models (a Shadow hand placed palm-first
 next to YCB objects by a fixed rule, verdicts from the rule's own penetration depth: it shows the viewer, not a
-trained model). For ``path`` the demo is dataset paths of a procedural indoor scene (:func:`demo_paths`).
+trained model). For ``path`` the demo is dataset paths of a procedural indoor scene (:func:`demo_paths`), for
+``arm`` OMPL trajectories of a tabletop scene (:func:`demo_arm`), for ``pose`` generator poses in a furnished room
+(:func:`demo_pose`).
 With ``--file`` the given result is shown instead.
 """
 
@@ -131,16 +133,44 @@ def demo_arm(seed: int = 0, horizon: int = 64) -> dict:
             "scene_id": np.array([fk2plan.scene_id(seed)] * len(qs))}
 
 
+def demo_pose(seed: int = 0, n_poses: int = 4) -> dict:
+    """A pose result for the viewer demo: poses of the built-in body made by the pose generator in one
+    procedural furnished room.
+
+    From ``sdjax.data.human_scenes.generate_poses`` (2 candidates per support, 60 refinement steps; the pose task's
+    dataset generator) in a ``sdjax.data.indoor_scenes`` room; up to ``n_poses`` kept poses, a sitting one first
+    when there is one. Dataset poses, not model samples.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from sdjax.bodies.builtin import builtin_vertices, load_builtin_body
+    from sdjax.data import human_scenes as hs
+    from sdjax.data.indoor_scenes import generate_scene
+
+    body = load_builtin_body()
+    scene = generate_scene(np.random.default_rng([seed, 0]), name="room0000", n_points=32768, max_splits=1)
+    out = hs.generate_poses(body, scene, seed, hs.PoseGenConfig(candidates=2, steps=60, n_points=2048))
+    if not len(out["poses"]):
+        raise RuntimeError(f"pose demo room {seed} gave no poses; try another seed")
+    order = np.argsort([{"sit": 0, "lie": 1, "stand": 2}.get(str(k), 3) for k in out["kind"]], kind="stable")
+    x = out["poses"][order[:n_poses]]
+    v = np.asarray(jax.jit(jax.vmap(lambda p: builtin_vertices(body, p)[0]))(jnp.asarray(x)))
+    return {"kind": np.array("pose"), "vertices": v, "faces": np.asarray(body.faces), "params": x,
+            "scene_points": scene.points, "scene_colors": scene.colors,
+            "scene_id": np.array([f"{scene.name} ({k})" for k in out["kind"][order[:n_poses]]])}
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(prog="python -m sdjax.viz.screenshots", description=__doc__.splitlines()[0])
     p.add_argument("task", choices=["grasps", "arm", "path", "pose", "motion"])
-    p.add_argument("--file", default=None, help="result .npz to show (default: the built-in demo, grasps only)")
+    p.add_argument("--file", default=None, help="result .npz to show (default: the task's built-in demo)")
     p.add_argument("--out", default="docs/img", help="output folder")
     args = p.parse_args(argv)
     from sdjax.viz.browser import screenshot
     from sdjax.viz.viewer import view
 
-    demos = {"grasps": demo_grasps, "path": demo_paths, "arm": demo_arm}
+    demos = {"grasps": demo_grasps, "path": demo_paths, "arm": demo_arm, "pose": demo_pose}
     if args.file is None and args.task not in demos:
         sys.exit(f"no built-in demo for {args.task!r}: pass --file")
     src = args.file if args.file is not None else demos[args.task]()
