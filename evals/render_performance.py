@@ -41,6 +41,101 @@ def _commands(rows):
     return "\n".join(f"- `{c}` ({m}, {d})" for m, c, d in cmds)
 
 
+MULTI_GPU_HOWTO = """\
+How to run on several GPUs:
+
+- **One host.** `sdjax-train` and the MJX grasp test use every GPU JAX sees: training is data-parallel over a
+  `jax.sharding.Mesh` with one `data` axis (state replicated, the batch split along axis 0, XLA all-reduces the
+  gradients; `train.batch_size` is the global batch and must be divisible by the GPU count), and the MJX backend
+  shards its grasp batch over the local GPUs with the model replicated. Choose GPUs with `CUDA_VISIBLE_DEVICES`.
+  The benchmark: `python evals/bench_multi_gpu.py` (counts 1, 2, 4, 8 capped at the GPUs present; the 1-GPU
+  baseline runs in the same call); through the device tool with a multi-GPU kind: `bash evals/device/multi_gpu.sh`
+  with carry `[".whl"]`.
+- **Several hosts.** Start the same command on every host with `--distributed`, which calls
+  `jax.distributed.initialize` before JAX is used: `python evals/bench_multi_gpu.py --distributed --coordinator
+  HOST0:PORT --num-processes H --process-id I --gpus 1,2,4,8,16` (or set `JAX_COORDINATOR_ADDRESS`,
+  `JAX_NUM_PROCESSES`, `JAX_PROCESS_ID`; under SLURM or Open MPI `--distributed` alone lets JAX detect them).
+  Device counts then count global devices; every process builds the same deterministic global batch for the
+  global mesh, each host tests its own rows of the grasp batch on its local GPUs, and only process 0 writes the
+  results. `sdjax-train` itself has no `--distributed` flag yet. The multi-process path has run only as two
+  CPU processes on one machine (jax.distributed with Gloo collectives, below), never on several real hosts.
+- **Equality.** Each run checks that sharding changes nothing: the loss after `--check-steps` training steps from
+  the same state on the same batches, n devices vs one, and the MJX verdict of every grasp of the n-device batch
+  vs the same grasp in the 1-device run. Parameter differences after the check steps are recorded too; they stay
+  near `2 x lr x steps` at most, because Adam normalises gradients that are zero up to rounding.
+"""
+
+
+def _multi_gpu_section(m) -> str:
+    rows = (m["rows"] if isinstance(m, dict) else m) if m else []
+    is_cpu = [r for r in rows if r.get("platform") == "cpu" or "cpu" in str(r.get("machine", ""))]
+    gpu = [r for r in rows if r not in is_cpu]
+    out = ["## Multi-GPU scaling (`evals/bench_multi_gpu.py`)\n", MULTI_GPU_HOWTO]
+    cols = ["machine", "gpus", "train_samples_per_s", "train_efficiency", "eval_grasp_tests_per_s", "eval_efficiency"]
+    heads = ["machine", "GPUs", "train samples/s", "train eff.", "grasp tests/s", "eval eff."]
+    if gpu:
+        out.append("Targets: efficiency >= 0.85 at 2 GPUs and >= 0.75 at 4 GPUs, for training and evaluation.\n")
+        out.append(_table(gpu, cols, heads))
+        out.append("\n" + _run_settings(m, gpu))
+        out.append(_equality_table(gpu))
+        out.append("\nCommands:\n" + _commands(gpu) + "\n")
+    else:
+        out.append("**No multi-GPU machine has been lent to this project yet** (the device tool has offered only "
+                   "single-GPU kinds), so there are no GPU scaling figures: the 85 % (2 GPUs) and 75 % (4 GPUs) "
+                   "efficiency targets are unmeasured.\n")
+    if is_cpu:
+        out.append("### CPU checks of the code path (forced host devices, CPU processes: not GPU numbers)\n")
+        out.append("XLA CPU devices forced with `XLA_FLAGS=--xla_force_host_platform_device_count=N`, and CPU "
+                   "processes joined by `--distributed`, share the same CPU cores (here 2, also used by other jobs), "
+                   "so these rows show that the sharded programs run and give the single-device results; their "
+                   "throughput and efficiency say nothing about GPU scaling.\n")
+        out.append(_table(is_cpu, cols, ["machine", "devices"] + heads[2:]))
+        out.append("\n" + _run_settings(m, is_cpu))
+        out.append(_equality_table(is_cpu))
+        out.append("\nCommands:\n" + _commands(is_cpu) + "\n")
+    return "\n".join(out)
+
+
+def _run_settings(m, rows) -> str:
+    """One line per machine: the model and the batch sizes behind its rows."""
+    runs = {r.get("machine"): r for r in (m.get("runs", []) if isinstance(m, dict) else [])}
+    lines = []
+    for machine in dict.fromkeys(r.get("machine") for r in rows):
+        run, mine = runs.get(machine, {}), [r for r in rows if r.get("machine") == machine]
+        bits = []
+        if run.get("model_params"):
+            bits.append(f"grasp_multidex model preset `{run.get('preset') or 'none (the real model)'}`"
+                        + (f", overrides {run['overrides']}" if run.get("overrides") else "")
+                        + f", {run['model_params']:,} parameters, {run.get('train_data', '?')} batches of "
+                          f"{mine[0].get('train_per_device_batch', '?')} per device")
+        if "eval_per_device_batch" in mine[0]:
+            bits.append(f"MJX: protocol `{mine[0].get('protocol')}`, {mine[0]['eval_per_device_batch']} grasps per "
+                        f"device")
+        if bits:
+            lines.append(f"- {machine}: " + "; ".join(bits) + ".")
+    return ("Settings:\n" + "\n".join(lines) + "\n") if lines else ""
+
+
+def _equality_table(rows) -> str:
+    flat = []
+    for r in rows:
+        tr, ev = r.get("equality", {}).get("train", {}), r.get("equality", {}).get("eval", {})
+        if r.get("gpus", 1) == 1:
+            continue
+        flat.append({"machine": r.get("machine", ""), "gpus": r.get("gpus", ""),
+                     "check": f"{tr['check_steps']} steps, batch {tr['check_batch']}" if "loss_sharded" in tr else "",
+                     "loss_single": f"{tr['loss_single']:.7f}" if "loss_sharded" in tr else "",
+                     "loss_sharded": f"{tr['loss_sharded']:.7f}" if "loss_sharded" in tr else "",
+                     "loss_diff": f"{tr['loss_abs_diff']:.1e}" if "loss_abs_diff" in tr else "",
+                     "verdicts": (f"{ev['verdicts_compared'] - ev['verdict_mismatches']}/{ev['verdicts_compared']} "
+                                  "identical") if ev else ""})
+    if not flat:
+        return ""
+    return "Sharded vs one device:\n\n" + _table(
+        flat, ["machine", "gpus", "check", "loss_single", "loss_sharded", "loss_diff", "verdicts"],
+        ["machine", "devices", "training check", "loss, 1 device", "loss, sharded", "abs. diff", "MJX verdicts"])
+
+
 def main() -> None:
     parts = ["# Performance\n",
              "Every table below is generated by `python evals/render_performance.py` from the JSON files in "
@@ -72,13 +167,7 @@ def main() -> None:
         parts.append("## Grasp synthesis (`evals/bench_synth.py`)\n")
         parts.append(_table([{"machine": k, "validated_per_s": v} for k, v in d["synth_validated_per_s"].items()],
                             ["machine", "validated_per_s"], ["machine", "physics-validated grasps/s"]) + "\n")
-    m = _load("bench_multi_gpu.json")
-    if m:
-        rows = m["rows"] if isinstance(m, dict) else m
-        parts.append("## Multi-GPU scaling (`evals/bench_multi_gpu.py`)\n")
-        parts.append(_table(rows, ["gpus", "train_samples_per_s", "eval_grasp_tests_per_s", "train_efficiency",
-                                   "eval_efficiency"], ["GPUs", "train samples/s", "grasp tests/s", "train eff.",
-                                                        "eval eff."]) + "\n")
+    parts.append(_multi_gpu_section(_load("bench_multi_gpu.json")))
     (ROOT / "docs" / "performance.md").write_text("\n".join(parts))
     print(f"wrote {ROOT / 'docs' / 'performance.md'}")
 
