@@ -148,7 +148,11 @@ def lambda_fit_markdown(rec: dict) -> list[str]:
          "![learned lambda](img/grasp_learned_lambda.png)", "",
          f"Learned lambda(t): {_num(tab[-1], digits=4)} at the first denoising step (t = {T - 1}), "
          f"{_num(tab[T // 2], digits=4)} at t = {T // 2}, {_num(tab[0], digits=4)} at the last (t = 0); min "
-         f"{_num(min(tab), digits=4)}, max {_num(max(tab), digits=4)}, mean {_num(sum(tab) / T, digits=4)}.", "",
+         f"{_num(min(tab), digits=4)}, max {_num(max(tab), digits=4)}, mean {_num(sum(tab) / T, digits=4)}. Mean over "
+         f"the first half of the denoising (t >= {T // 2}): {_num(sum(tab[T // 2:]) / (T - T // 2), digits=4)}; over "
+         f"the last tenth (t < {max(1, T // 10)}): {_num(sum(tab[:max(1, T // 10)]) / max(1, T // 10), digits=4)} "
+         "(appendix Fig. A2 reports the same shape: a scale much smaller at the beginning of the denoising than at "
+         "the end).", "",
          f"Fit objective on a fixed batch of {fit['config']['eval_batch']} (seen objects):", "",
          "| lambda | objective | penetration sum (m) | contact (mm) | distance to unguided |", "|---|---|---|---|---|"]
     ob = [("0 (unguided)", fit["unguided"])] + [(f"{k} (constant)", v) for k, v in fit["constants"].items()]

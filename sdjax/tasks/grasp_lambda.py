@@ -17,8 +17,8 @@ averaged over a batch of (object, random rotation) pairs, with
   equal with and without guidance), so that the guided grasp stays a grasp the model would have produced.
 
 Gradients flow through every denoising step (x_t depends on all earlier lambdas), through the frozen eps-net and
-through the guidance gradient itself (a Hessian-vector product of the penetration objective); only the MLP's
-parameters change. ``lambda_table`` evaluates the learned lambda at every t for plotting and for sampling with a
+through the guidance gradient itself (a Hessian-vector product of the penetration objective; ``first_order=True``
+holds that gradient constant, about 3x cheaper); only the MLP's parameters change. ``lambda_table`` evaluates the learned lambda at every t for plotting and for sampling with a
 fixed table (``scale = lambda t: table[t]``).
 """
 
