@@ -119,8 +119,21 @@ def print_table(rec: dict) -> None:
     Console().print(t)
 
 
+def viewer_file(res: dict, path, scene: int = 0):
+    """Write the guided samples of test scene ``scene`` with its ring cloud as an sdjax ``path`` result (for
+    ``sdjax-view``); returns the path."""
+    from sdjax.viz import save_result
+
+    sel = res["_idx"] == scene
+    x = res["_samples"]["with_guidance"][sel]
+    save_result(path, "path", path=x, goal=res["_goal"][sel], start=x[:, 0],
+                scene_points=res["_scenes"].points[scene], scene_id=np.array([f"ring {scene}"] * len(x)))
+    return path
+
+
 def figures(cfg: ExperimentConfig, res: dict, out_dir) -> list:
-    """A grid of test scenes: ring cloud, unguided samples (blue), guided samples (orange), goal (star)."""
+    """A grid of test scenes: ring cloud, unguided samples (blue), guided samples (orange), goal (star); and the
+    guided samples of the first scene as ``toy2d_samples.npz`` for the viewer (:func:`viewer_file`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -148,4 +161,4 @@ def figures(cfg: ExperimentConfig, res: dict, out_dir) -> list:
     path = Path(out_dir) / "toy2d_samples.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return [path]
+    return [path, viewer_file(res, Path(out_dir) / "toy2d_samples.npz")]

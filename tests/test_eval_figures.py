@@ -19,8 +19,12 @@ def test_eval_cli_writes_figures_next_to_the_table(tmp_path):
     eval_cli.main(["--exp", "toy2d", "--ckpt", str(tmp_path / "run"), "--out", str(out), "--figures",
                    "--samples-per-scene", "1"])
     rec = json.loads(out.read_text())
-    assert rec["figures"] == [str(tmp_path / "eval" / "toy2d_samples.png")]
+    assert rec["figures"] == [str(tmp_path / "eval" / "toy2d_samples.png"), str(tmp_path / "eval" / "toy2d_samples.npz")]
     assert (tmp_path / "eval" / "toy2d_samples.png").stat().st_size > 1000
+    from sdjax.viz import load_result
+
+    r = load_result(tmp_path / "eval" / "toy2d_samples.npz")  # the guided samples of one scene, for sdjax-view
+    assert str(r["kind"]) == "path" and r["path"].shape == (1, cfg.model.horizon, 2)
 
 
 def test_grasp_figures_one_grid_per_setting(tmp_path):

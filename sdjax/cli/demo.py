@@ -25,6 +25,9 @@ def main(argv=None) -> None:
     print(f"== evaluating {out}")
     eval_cli.main(["--exp", args.exp, "--ckpt", str(out), "--figures"])
     print(f"== done: results in {out}/eval.json, figures in {out}/")
+    viewer_files = sorted(out.glob("*.npz"))
+    if viewer_files:
+        print(f"== look at it: .venv/bin/sdjax-view {viewer_files[0]}   (then open http://127.0.0.1:8080)")
 
 
 if __name__ == "__main__":
