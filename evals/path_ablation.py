@@ -68,11 +68,16 @@ def markdown(rec: dict) -> str:
          f"command `{rec.get('command')}`). Do not edit by hand.", ""]
     if "success" in rec:
         L += ["## Headline (unseen test scenes)", "",
-              "| episodes | success | mean steps | collision rate | length ratio | A* success | A* steps | wall (s) |",
-              "|---|---|---|---|---|---|---|---|",
-              f"| {rec['episodes']} | {100 * rec['success']:.2f} % | {rec['avg_steps']:.2f} | {rec['collision_rate']:.4f} | "
-              f"{rec['path_length_ratio']:.3f} | {100 * rec.get('astar_success', float('nan')):.2f} % | "
-              f"{rec.get('astar_avg_steps', float('nan')):.2f} | {rec['wall_s']:.1f} |", ""]
+              "| machine | checkpoint (step) | episodes | success | mean steps | collision rate | length ratio "
+              "| A* success | A* steps | wall (s) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in rec.get("runs") or [rec]:
+            L.append(f"| {r.get('machine')} | `{r.get('checkpoint')}` ({r.get('step')}) | {r['episodes']} | "
+                     f"{100 * r['success']:.2f} % | {r['avg_steps']:.2f} | {r['collision_rate']:.4f} | "
+                     f"{r['path_length_ratio']:.3f} | {100 * r.get('astar_success', float('nan')):.2f} % | "
+                     f"{r.get('astar_avg_steps', float('nan')):.2f} | {r['wall_s']:.1f} |")
+        L += ["", "The first row is the headline; the tables below come from it. Each row's command is in "
+              "`docs/results/path_scenes.json` (`runs`).", ""]
     if rec.get("table_a4"):
         L += ["## Table A4: fixed frames x planner scale", "", "| fixed frames | planner scale | success | steps | paper success | paper steps |",
               "|---|---|---|---|---|---|"]
@@ -83,6 +88,11 @@ def markdown(rec: dict) -> str:
               "| objective | eq. | success | steps | paper success | paper steps |", "|---|---|---|---|---|---|"]
         L += [f"| {r['objective']} | {r['equation']} | {100 * r['success']:.2f} % | {r['avg_steps']:.2f} | "
               f"{r['paper_success']:.2f} % | {r['paper_avg_steps']:.2f} |" for r in rec["table_a5"]] + [""]
+    if rec.get("astar_full") and "success" in rec:
+        a = rec["astar_full"]
+        L += [f"A* on all {a['episodes']} test episodes (`{a.get('command')}`, {a.get('machine')}): success "
+              f"{100 * a['astar_success']:.2f} %, mean steps {a['astar_avg_steps']:.2f}, length / shortest path "
+              f"{a['astar_path_length_ratio']:.3f}.", ""]
     if "astar_success" in rec and "success" not in rec:
         L += ["## A* baseline (occupancy grid, 0.04 m cells, no model)", "",
               f"{rec['episodes']} test episodes: success {100 * rec['astar_success']:.2f} %, mean steps "
@@ -168,13 +178,46 @@ def main(argv=None):
     rec = results.stamp({"experiment": "path_scenes", "checkpoint": str(args.ckpt), "step": loaded.step, **rec})
     if "dataset" in old:
         rec["dataset"] = old["dataset"]
-    if "astar_success" not in rec and old.get("episodes") == rec.get("episodes") and "astar_success" in old:
+    full = _astar_full(old)
+    if "astar_success" not in rec and full and full.get("episodes") == rec.get("episodes"):
         # --no-astar: keep the A* baseline measured earlier on the same test episodes (it is deterministic)
-        rec.update({k: v for k, v in old.items() if k.startswith("astar_")})
-        rec["astar_machine"] = old.get("astar_machine", old.get("machine"))
+        rec.update({k: v for k, v in full.items() if k.startswith("astar_")})
+        rec["astar_machine"] = full.get("machine")
+    rec = _with_runs(rec, old)
     results.write_json(args.out, rec)
     Path(args.md).write_text(markdown(rec))
     print(f"wrote {args.out} and {args.md}")
+
+
+def _astar_full(old: dict) -> dict | None:
+    """The A* baseline on every test episode (``--dataset-only``), as kept in the results file."""
+    if old.get("astar_full"):
+        return old["astar_full"]
+    if "astar_success" in old and "success" not in old:
+        return {"episodes": old.get("episodes"), **{k: v for k, v in old.items() if k.startswith("astar_")},
+                "machine": old.get("machine"), "command": old.get("command"), "date": old.get("date")}
+    return None
+
+
+def _rank(r: dict) -> tuple:
+    """Headline preference: a GPU machine, then more episodes, then the later date."""
+    return (str(r.get("machine", "")).lower().startswith(("h100", "h200", "gpu")), r.get("episodes", 0),
+            r.get("date", ""))
+
+
+def _with_runs(rec: dict, old: dict) -> dict:
+    """Keep one entry per (machine, checkpoint, episodes) under ``runs``; the top level is the preferred run."""
+    key = lambda r: (r.get("machine"), r.get("checkpoint"), r.get("episodes"))  # noqa: E731
+    entry = {k: v for k, v in rec.items() if k not in ("runs", "dataset")}
+    runs = [r for r in old.get("runs", []) if key(r) != key(entry)] + [entry]
+    runs.sort(key=_rank, reverse=True)
+    top = dict(runs[0])
+    top["runs"] = runs
+    if "dataset" in rec:
+        top["dataset"] = rec["dataset"]
+    if _astar_full(old):
+        top["astar_full"] = _astar_full(old)
+    return top
 
 
 if __name__ == "__main__":

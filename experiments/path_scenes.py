@@ -57,9 +57,11 @@ PRESETS = {
     # PointTransformer tokens). At 32768 points every PointTransformer kNN is a 32768^2 matrix per sample, a few
     # seconds a training step at batch 128; with 4096 a 4-minute budget gives thousands of steps.
     "device": {"model.n_points": 4096},
-    # CPU run on the full 61-scene data: a narrow net on 2048 points (8 tokens); evaluates the first 256 test paths
-    "cpu_full": {"model.n_points": 2048, "model.d_model": 128, "model.nblocks": 2, "model.num_heads": 4,
-                 "model.dim_head": 32, "model.encoder_width": 0.25, "train.batch_size": 32, "train.steps": 4000,
+    # CPU run on the full 61-scene data: a narrow net with a PointNet encoder (8 tokens) on 2048 points (the
+    # PointTransformer's N^2 kNN ran at 0.1 steps/s on the shared 2-core CPU); evaluates the first 256 test paths
+    "cpu_full": {"model.n_points": 2048, "model.encoder": "pointnet", "model.num_tokens": 8, "model.d_model": 128,
+                 "model.nblocks": 2, "model.num_heads": 4, "model.dim_head": 32, "model.encoder_width": 0.5,
+                 "train.batch_size": 32, "train.steps": 4000,
                  "train.log_every": 100, "train.ckpt_every": 500, "data.max_test_episodes": 256},
     # small CPU run: 4 scenes, 4096 points (16 PointTransformer tokens), a narrow net
     "cpu": {"data.n_scenes": 4, "data.n_test": 1, "data.scene_points": 16384, "data.max_test_episodes": 16,
