@@ -110,6 +110,8 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--collision-weight", type=float, default=1.0, help="alpha_1 (A6)")
     parser.add_argument("--contact-weight", type=float, default=0.02, help="alpha_2 (A7)")
     parser.add_argument("--smoothness-weight", type=float, default=0.001, help="alpha_3 (A8)")
+    parser.add_argument("--guide-points", type=int, default=0,
+                        help="room points of the contact guidance (0 = the checkpoint's data.guide_points)")
     parser.add_argument("--max-rooms", type=int, default=0, help="evaluate the first N test rooms (0 = all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--results", action="store_true",
@@ -158,7 +160,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
         rng = np.random.default_rng([seed, ri])
         feats = room.features(d.use_color)
         pts = feats[rng.choice(len(feats), cfg.model.n_points, replace=False)][None]
-        gpts = room.points[rng.choice(len(room.points), min(d.guide_points, len(room.points)), replace=False)]
+        n_guide = int(getattr(args, "guide_points", 0)) or d.guide_points
+        gpts = room.points[rng.choice(len(room.points), min(n_guide, len(room.points)), replace=False)]
         sdf = P.room_sdf(room, d.sdf_dim)
         tree = cKDTree(np.asarray(room.points, np.float64))
         if len(room.poses) >= 2:  # the generator's own motions of this unseen room, as a reference row
@@ -189,6 +192,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                  "frames": T, "observation": bool(d.observation), "scale": scale, "alpha_collision": w.collision,
                  "alpha_contact": w.contact, "alpha_smoothness": w.smoothness, "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
+                 "guide_points": int(getattr(args, "guide_points", 0)) or d.guide_points,
                  "train_step": int(getattr(loaded, "step", 0))}
     for name in ("without_guidance", "with_guidance"):
         agg = {k: float(np.mean([r[name][k] for r in per_case])) for k in per_case[0][name]}
@@ -244,7 +248,8 @@ def render_section(rec: dict) -> str:
              f"guidance lambda {rec.get('scale')} (alpha collision {rec.get('alpha_collision')}, contact "
              f"{rec.get('alpha_contact')}, smoothness {rec.get('alpha_smoothness')}), contact threshold "
              f"{rec.get('contact_threshold_m')} m by true distance, {rec.get('markers')} marker vertices, "
-             f"{rec.get('model_points')} model points.", "",
+             f"{rec.get('model_points')} model points, {rec.get('guide_points')} room points in the contact "
+             "guidance.", "",
              "| metric | without guidance | with guidance | test-room data motions (generator) |", "|---|---|---|---|"]
     for k in TABLE_KEYS:
         a, b = rec.get("without_guidance", {}).get(k), rec.get("with_guidance", {}).get(k)

@@ -63,9 +63,13 @@ def collision_loss_batch(vertices: jax.Array, sdf: SceneSDF, *, pool_over_batch:
 def nearest_distance(queries: jax.Array, points: jax.Array, *, squared: bool = False) -> jax.Array:
     """Distance from each query (Q, 3) to its nearest point in points (N, 3) -> (Q,), metres (or m^2 if squared).
 
-    The true distance uses a gradient-safe square root (no NaN at zero distance).
+    The true distance uses a gradient-safe square root (no NaN at zero distance). The nearest point is found without
+    gradient and the distance recomputed to it, which has the value and gradient of the min (up to ties) but keeps no
+    (Q, N) residuals for the backward pass (the motion guidance takes it over B x frames bodies).
     """
-    d2 = jnp.min(jnp.sum((queries[:, None, :] - points[None, :, :]) ** 2, -1), axis=1)
+    q0, p0 = jax.lax.stop_gradient(queries), jax.lax.stop_gradient(points)
+    idx = jnp.argmin(jnp.sum((q0[:, None, :] - p0[None, :, :]) ** 2, -1), axis=1)
+    d2 = jnp.sum((queries - points[idx]) ** 2, -1)
     if squared:
         return d2
     return jnp.sqrt(jnp.maximum(d2, 1e-12))
