@@ -69,18 +69,19 @@ def test_motion_smoothness_objective_gradient_matches_finite_differences(body):
     def a8(q):
         return smoothness_loss(jax.vmap(lambda f: builtin_vertices(body, f)[0])(q))
 
-    g = np.asarray(jax.grad(a8)(jnp.asarray(x, jnp.float32)), np.float64)
+    vg = jax.jit(jax.value_and_grad(a8))  # one compiled program for the value and the gradient
+    g = np.asarray(vg(jnp.asarray(x, jnp.float32))[1], np.float64)
     for _ in range(3):
         u = rng.normal(size=x.shape)
         u /= np.linalg.norm(u)
         eps = 1e-2
-        fd = (float(a8(jnp.asarray(x + eps * u, jnp.float32))) - float(a8(jnp.asarray(x - eps * u, jnp.float32)))) / (
-            2 * eps)
+        fd = (float(vg(jnp.asarray(x + eps * u, jnp.float32))[0])
+              - float(vg(jnp.asarray(x - eps * u, jnp.float32))[0])) / (2 * eps)
         assert np.sum(g * u) == pytest.approx(fd, rel=3e-2, abs=1e-6)
     # a rigid, constant-velocity translation has zero A8
     lin = np.repeat(standing_pose()[None], T, 0)
     lin[:, 0] = np.linspace(0, 0.4, T)
-    assert float(a8(jnp.asarray(lin, jnp.float32))) < 1e-9
+    assert float(vg(jnp.asarray(lin, jnp.float32))[0]) < 1e-9
 
 
 def test_rotate_motions_keeps_bodies_and_continuity(body):
@@ -118,7 +119,7 @@ def test_cropped_paper_non_collision_equals_all_points(body):
 def test_tiny_train_sample_evaluate_with_start_frame(body, tmp_path):
     import experiments
 
-    T = 8
+    T = 6
     cfg = experiments.load_config("motion_scenes", "cpu", {
         # a PointNet encoder and T = 10 keep the compile short; the experiment itself uses the PointTransformer
         "diffusion.steps": 10, "model.horizon": T, "model.encoder": "pointnet", "model.num_tokens": 4,
@@ -134,7 +135,8 @@ def test_tiny_train_sample_evaluate_with_start_frame(body, tmp_path):
     loaded = train_lib.LoadedModel(cfg=cfg, model=res.model, params=res.state.params, stats=res.state.stats,
                                    step=2, meta=data.metadata())
     room = _room(11, 3, T, "room0600")
-    args = argparse.Namespace(samples=4, cases_per_room=1, scale=2.5, seed=0, results=False)
+    # K = 3 samples and 3 data motions in the test room: one compiled metrics program serves both
+    args = argparse.Namespace(samples=3, cases_per_room=1, scale=2.5, seed=0, results=False)
     out = mod.evaluate(cfg, loaded, args, rooms=[room])
     for name in ("with_guidance", "without_guidance"):
         m = out[name]
