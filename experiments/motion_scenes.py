@@ -226,7 +226,7 @@ def write_results(out: dict, cfg: ExperimentConfig, path=None, md_path=None) -> 
                      "model.nblocks": cfg.model.nblocks, "model.encoder_width": cfg.model.encoder_width,
                      "data.n_rooms": cfg.data.n_rooms, "data.n_test": cfg.data.n_test,
                      "data.observation": cfg.data.observation, "train.steps": cfg.train.steps,
-                     "train.batch_size": cfg.train.batch_size}
+                     "train.time_limit_s": cfg.train.time_limit_s, "train.batch_size": cfg.train.batch_size}
     path = Path(path) if path else results.RESULTS_DIR / "motion_scenes.json"
     results.write_json(path, rec)
     import experiments.pose_scenes as pose_exp

@@ -386,7 +386,8 @@ def generate_motions(body: BuiltinBody, scene, seed: int, cfg: MotionGenConfig =
         (built here if None).
     Returns:
       dict with ``motions (K, T, 27)`` float32 (root axis-angle unwrapped in time), ``kind (K,)`` str,
-      ``min_non_collision (K,)``, ``contact (K,)`` of the kept motions, ``tried`` and ``tried_by_kind``.
+      ``min_non_collision (K,)``, ``contact (K,)`` of the kept motions, ``tried`` and ``tried_by_kind`` (refined
+      candidates; a ``rise`` is a kept ``sit`` reversed, not a candidate of its own).
     """
     from scipy.spatial import cKDTree
 
@@ -395,7 +396,7 @@ def generate_motions(body: BuiltinBody, scene, seed: int, cfg: MotionGenConfig =
     tree = cKDTree(np.asarray(scene.points, np.float64))
     lo, hi = np.asarray(body.lower), np.asarray(body.upper)
     keep, kinds, keep_nc, keep_c = [], [], [], []
-    tried = {k: 0 for k in MOTION_KINDS}
+    tried = {k: 0 for k in MOTION_KINDS if k != "rise"}  # refined candidates (rises are reversed kept sits)
     T = cfg.frames
     for kind, xref, act in _references(body, scene, rng, cfg, pose_refine):
         x0s, refs = [], []
@@ -433,7 +434,6 @@ def generate_motions(body: BuiltinBody, scene, seed: int, cfg: MotionGenConfig =
                 kinds.append("rise")
                 keep_nc.append(mnc[i])
                 keep_c.append(ct[i])
-                tried["rise"] += 1
     motions = np.stack(keep).astype(np.float32) if keep else np.zeros((0, T, POSE_DIM), np.float32)
     return dict(motions=motions, kind=np.asarray(kinds, dtype="U5"), min_non_collision=np.asarray(keep_nc),
                 contact=np.asarray(keep_c), tried=int(sum(tried.values())), tried_by_kind=tried)
