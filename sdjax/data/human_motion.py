@@ -5,7 +5,7 @@ Kinds (all ``frames`` long at ``fps``, default 60 frames at 30 fps = 2 s):
 - ``walk``: from one free floor spot near furniture to another 1.0-2.2 m away along a straight, clear path
   (0.3 m clearance from every box at shin, hip and chest height). Reference: the torso moves at constant speed
   with eased ends, faces the walking direction and bobs slightly; a procedural gait (hip flexion, knee and ankle
-  angles in anti-phase between the legs, about 0.9 strides per second) fades in over the first and out over the
+  angles in anti-phase between the legs, one gait cycle per 1.1 m) fades in over the first and out over the
   last 12 frames, so the motion starts and ends standing.
 - ``sit``: sitting down onto a chair seat or a sofa base (the seats of :func:`sdjax.data.human_scenes
   .find_supports`). Key poses: standing 0.5 m in front of the seat facing away from it, and a seated pose optimised
@@ -18,8 +18,7 @@ Kinds (all ``frames`` long at ``fps``, default 60 frames at 30 fps = 2 s):
 
 Each reference gets ``candidates`` copies, all but the first jittered (a constant joint, yaw and translation offset
 per copy, so the jitter is smooth in time; joints only for sits; walks also take a random cadence and gait
-amplitude) that are refined together by Adam
-(a jitted ``lax.scan``, vmapped over the copies) on
+amplitude) that are refined together by Adam (a jitted ``lax.scan``, vmapped over the copies) on
 
     E = w_collision * A6 collision (mean over frames, scene SDF) + w_contact * contact + w_smooth * A8 smoothness
         + w_prior * ||q - q_ref||^2 (joints, mean over frames) + w_transl * ||t - t_ref||^2 + w_root * ||r - r_ref||^2
@@ -28,12 +27,14 @@ amplitude) that are refined together by Adam
 where ``contact`` sums, per frame, the mean of the 4 smallest |SDF| over the vertices of each active support group
 (the foot soles in every frame; also the gluteus and back of the thighs in seated frames), i.e. it pulls a few
 vertices of each support onto the nearest surface. The SDF is the exact box-union-plus-floor field of the room,
-sampled on a local ``sdf_dim``^3 grid over the motion's region.
+sampled on a local ``sdf_dim``^3 grid over the motion's region (96^3 by default: 2-3 cm, so 4 cm chair legs are
+seen). Defaults: w_collision 4, w_contact 1, w_smooth 300, w_prior 0.05, w_transl 0.5, w_root 0.2.
 
 Checks (exact, after refinement): every frame keeps at least ``min_non_collision`` of its body vertices outside the
 room's geometry (exact box SDF, floor included), and at least ``min_contact_frames`` of the frames have a
 contact-part vertex within 0.02 m (true distance) of the room's stored surface samples (the evaluation's contact
-score at the same threshold). Only motions passing both (and finite) are kept.
+score at the same threshold); defaults 0.98 and 0.9 (below 1 because a flat foot can miss every surface sample
+in some frames). Only motions passing both (and finite) are kept.
 """
 
 from __future__ import annotations
