@@ -68,14 +68,17 @@ def markdown(rec: dict) -> str:
          f"command `{rec.get('command')}`). Do not edit by hand.", ""]
     if "success" in rec:
         L += ["## Headline (unseen test scenes)", "",
-              "| machine | checkpoint (step) | episodes | success | mean steps | collision rate | length ratio "
-              "| A* success | A* steps | wall (s) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "| machine | checkpoint (step) | sampler | episodes | success | mean steps | collision rate "
+              "| length ratio | A* success | A* steps | wall (s) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rec.get("runs") or [rec]:
-            L.append(f"| {r.get('machine')} | `{r.get('checkpoint')}` ({r.get('step')}) | {r['episodes']} | "
+            smp = f"DDIM {r.get('ddim_steps')}" if r.get("method") == "ddim" else "DDPM (all T steps)"
+            L.append(f"| {r.get('machine')} | `{r.get('checkpoint')}` ({r.get('step')}) | {smp} | {r['episodes']} | "
                      f"{100 * r['success']:.2f} % | {r['avg_steps']:.2f} | {r['collision_rate']:.4f} | "
-                     f"{r['path_length_ratio']:.3f} | {100 * r.get('astar_success', float('nan')):.2f} % | "
-                     f"{r.get('astar_avg_steps', float('nan')):.2f} | {r['wall_s']:.1f} |")
+                     f"{r['path_length_ratio']:.3f} | "
+                     + (f"{100 * r['astar_success']:.2f} % | {r['astar_avg_steps']:.2f}" if "astar_success" in r
+                        else "not run (100 % on all episodes, below) | n/a")
+                     + f" | {r['wall_s']:.1f} |")
         L += ["", "The first row is the headline; the tables below come from it. Each row's command is in "
               "`docs/results/path_scenes.json` (`runs`).", ""]
     if rec.get("table_a4"):
@@ -206,8 +209,10 @@ def _rank(r: dict) -> tuple:
 
 
 def _with_runs(rec: dict, old: dict) -> dict:
-    """Keep one entry per (machine, checkpoint, episodes) under ``runs``; the top level is the preferred run."""
-    key = lambda r: (r.get("machine"), r.get("checkpoint"), r.get("episodes"))  # noqa: E731
+    """Keep one entry per (machine, checkpoint, episodes, sampler) under ``runs``; the top level is the preferred
+    run."""
+    key = lambda r: (r.get("machine"), r.get("checkpoint"), r.get("episodes"), r.get("method"),  # noqa: E731
+                     r.get("ddim_steps") if r.get("method") == "ddim" else None)
     entry = {k: v for k, v in rec.items() if k not in ("runs", "dataset")}
     runs = [r for r in old.get("runs", []) if key(r) != key(entry)] + [entry]
     runs.sort(key=_rank, reverse=True)
