@@ -187,7 +187,7 @@ COMMANDS = """## Reproduce
     python evals/grasp_ablation.py --quick --workers 2
     # trainable guidance scale, CPU-sized (docs/results/grasp_lambda_fit.json, docs/img/grasp_learned_lambda.png)
     python evals/grasp_lambda_fit.py --quick --workers 2
-    # at the h100 preset size on the GPU (device tool, carry .whl and runs/object_bundle; see the script's header)
+    # at the h100 preset size on the GPU (device tool, carry .whl and .objbundle; see the script's header)
     bash evals/device/grasp_ablation_h100.sh              # ablations
     MODE=lambda TRAIN_S=60 bash evals/device/grasp_ablation_h100.sh   # trainable guidance scale
     # re-render this file

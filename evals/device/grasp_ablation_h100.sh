@@ -1,12 +1,11 @@
 # One device call (<= 9 min): the grasp_multidex ablations of appendix Tables A1-A3 (evals/grasp_ablation.py) at the
 # full model size, or (MODE=lambda) the trainable guidance scale of appendix F (evals/grasp_lambda_fit.py).
 #
-# Carry: .whl (see setup.sh) and runs/object_bundle, the built objects (the GPU host has no meshes): the 10 unseen
-# test objects and 4 of the training objects that MODE=lambda fits on (all 18 would pass the 64 MiB carry limit):
-#   python -m sdjax.data.objects --export-bundle runs/object_bundle --list unseen
-#   python -m sdjax.data.objects --export-bundle runs/object_bundle --only $FIT_OBJECTS   (the list below)
-# (.whl 37 MB + bundle 24 MB.) Training itself reads the clouds from assets/grasps_small/object_pcds_nors.pkl.
-# Usage (device tool): bash evals/device/grasp_ablation_h100.sh   with carry [".whl", "runs/object_bundle"]
+# Carry: .whl (see setup.sh) and .objbundle, the built objects in compact form (the GPU host has no meshes; all 58
+# objects in 12 MB, SDF grids rebuilt on load; setup.sh exports it as $SDJAX_OBJECT_BUNDLE):
+#   python -m sdjax.data.objects --export-bundle .objbundle --list all --compact
+# Training itself reads the clouds from assets/grasps_small/object_pcds_nors.pkl.
+# Usage (device tool): bash evals/device/grasp_ablation_h100.sh   with carry [".whl", ".objbundle"]
 #   MODE=ablation (default): GRID (default all four axes: 6 training configurations, PointNet / PointNet++, cross /
 #     self attention, T 30 / 100 / 500 / 1000) trained for TRAIN_S seconds each at the h100 preset size on
 #     assets/grasps_small, then every sampling setting (lambda 0 / 0.1 / 0.5 / 1.0 on the base checkpoint, w/o and
@@ -21,8 +20,7 @@
 # docs/results_grasp.md and the logs. Commit them from the lead's checkout after checking machine == "h100".
 set -x
 source evals/device/setup.sh || exit 1
-export SDJAX_OBJECT_BUNDLE=$PWD/runs/object_bundle
-[ -d runs/object_bundle ] || { echo "carry runs/object_bundle (see the header)"; exit 1; }
+[ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (see the header)"; exit 1; }
 MODE=${MODE:-ablation}
 TRAIN_S=${TRAIN_S:-20}  # MODE=lambda: the base model's training seconds (60 recommended)
 N_OBJECTS=${N_OBJECTS:-3}
