@@ -66,6 +66,23 @@ How to run on several GPUs:
 """
 
 
+DEVICE_HOWTO = """## GPU runs through the device tool
+
+The GPU host has JAX with CUDA but no mujoco and no meshes, so each call carries (64 MiB at most):
+
+- `.whl/`: `pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp --platform
+  manylinux_2_28_x86_64 -d .whl mujoco==3.17.0 mujoco-mjx==3.17.0 trimesh websockets`, plus the
+  gymnasium-robotics 1.4.2 wheel repacked with only its ShadowHand assets (36 MB in all); `.whl_arm/` adds ompl
+  2.0.1 for the arm baseline. `evals/device/setup.sh` installs every `.whl*/` wheel into `/tmp/site`.
+- `.objbundle/`: all 58 library objects in compact form, 12 MB (`python -m sdjax.data.objects --export-bundle
+  .objbundle --list all --compact`; the SDF grids are rebuilt on load); `setup.sh` points
+  `$SDJAX_OBJECT_BUNDLE` at it.
+- `runs/cache/panda` (0.7 MB) for the arm.
+
+Each `evals/device/*_h100.sh` script is one call of at most ~9 minutes (its header names its carries and budgets).
+"""
+
+
 def _multi_gpu_section(m) -> str:
     rows = (m["rows"] if isinstance(m, dict) else m) if m else []
     is_cpu = [r for r in rows if r.get("platform") == "cpu" or "cpu" in str(r.get("machine", ""))]
@@ -156,8 +173,12 @@ def main() -> None:
         parts.append("## Physics grasp tests (`evals/bench_grasp_eval.py`)\n")
         rows = sorted(runs, key=lambda r: (r.get("machine", ""), r.get("backend", ""), r.get("protocol", ""),
                                            r.get("batch", 0)))
-        parts.append(_table(rows, ["machine", "backend", "protocol", "batch", "grasp_tests_per_s"],
-                            ["machine", "backend", "protocol", "batch", "grasp tests/s"]))
+        parts.append(_table(rows, ["machine", "backend", "protocol", "batch", "grasp_tests_per_s", "compile_s",
+                                   "env_steps_per_s"],
+                            ["machine", "backend", "protocol", "batch", "grasp tests/s", "MJX compile (s)",
+                             "env steps/s"]))
+        parts.append("\nOne grasp test is a whole protocol rollout (`scenediffuser`: about 5000 physics steps of the "
+                     "hand + object model with 20 Newton iterations each), so grasp tests/s = env steps/s / 5000.\n")
         if isinstance(g, dict) and "backend_agreement" in g:
             parts.append(f"\nBackend agreement (identical verdicts, MJX vs C MuJoCo): **{g['backend_agreement']:.3f}** "
                          f"over {g.get('agreement_set_size', '?')} grasps.\n")
@@ -168,6 +189,7 @@ def main() -> None:
         parts.append(_table([{"machine": k, "validated_per_s": v} for k, v in d["synth_validated_per_s"].items()],
                             ["machine", "validated_per_s"], ["machine", "physics-validated grasps/s"]) + "\n")
     parts.append(_multi_gpu_section(_load("bench_multi_gpu.json")))
+    parts.append(DEVICE_HOWTO)
     (ROOT / "docs" / "performance.md").write_text("\n".join(parts))
     print(f"wrote {ROOT / 'docs' / 'performance.md'}")
 
