@@ -164,52 +164,42 @@ def fit_motion_bounds(motions: np.ndarray, *, rotate: bool = True, n_angles: int
     return P.fit_bounds(np.concatenate(allm).reshape(-1, POSE_DIM), rotate=False, margin=margin)
 
 
-class MotionTrainData:
+class MotionTrainData(P.PoseTrainData):
     """``batch(rng, B)`` -> {'x' (B, T, 27) normalised, 'points' (B, N, C)} (+ 'obs_values'/'obs_mask' with
     ``observation``: the first frame) float32 for :func:`sdjax.train.train`; rooms and motions rotate together
-    about z with ``rotate``."""
+    about z with ``rotate`` (the room sampling of :class:`sdjax.tasks.human.pose.PoseTrainData`)."""
+
+    KINDS = ("walk", "sit", "rise", "stand")
+    _ITEMS = "motions"
 
     def __init__(self, rooms: list[P.PoseRoom], *, n_points: int, rotate: bool = True, use_color: bool = True,
                  observation: bool = False, xmin=None, xmax=None):
-        rooms = [r for r in rooms if len(r.poses)]
-        if not rooms:
-            raise ValueError("rooms: expected at least one room with motions")
-        for r in rooms:
-            if len(r.points) < n_points:
-                raise ValueError(f"room {r.name}: {len(r.points)} points < n_points = {n_points}")
-        self.rooms, self.n_points, self.rotate, self.use_color = rooms, n_points, rotate, use_color
+        super().__init__(rooms, n_points=n_points, rotate=rotate, use_color=use_color, xmin=xmin, xmax=xmax)
         self.observation = observation
-        self.motions = np.concatenate([r.poses for r in rooms]).astype(np.float64)
-        self.room_of = np.concatenate([np.full(len(r.poses), i) for i, r in enumerate(rooms)])
-        if xmin is None or xmax is None:
-            xmin, xmax = fit_motion_bounds(self.motions, rotate=rotate)
-        self.xmin, self.xmax = np.asarray(xmin, np.float32), np.asarray(xmax, np.float32)
-        self.feats = [r.features(use_color) for r in rooms]
 
-    def __len__(self) -> int:
-        return len(self.motions)
+    @property
+    def motions(self) -> np.ndarray:
+        """(M, T, 27) training motions (the base class's ``poses``)."""
+        return self.poses
+
+    @staticmethod
+    def _fit_bounds(items, *, rotate):
+        return fit_motion_bounds(items, rotate=rotate)
+
+    @staticmethod
+    def _rotate_z(items, theta):
+        return rotate_motions_z(items, theta)
+
+    def _to_x(self, items) -> np.ndarray:
+        return P.normalize(items, self.xmin, self.xmax).astype(np.float32)
 
     def metadata(self) -> dict:
-        kinds = np.concatenate([r.kind for r in self.rooms])
-        return {"xmin": self.xmin.tolist(), "xmax": self.xmax.tolist(), "n_items": int(len(self.motions)),
-                "n_rooms": len(self.rooms), "frames": int(self.motions.shape[1]),
-                "kinds": {k: int(np.sum(kinds == k)) for k in ("walk", "sit", "rise", "stand")}}
+        return {**super().metadata(), "frames": int(self.poses.shape[1])}
 
     def batch(self, rng: np.random.Generator, batch_size: int) -> dict:
-        idx = rng.integers(len(self.motions), size=batch_size)
-        th = rng.uniform(-np.pi, np.pi, batch_size) if self.rotate else np.zeros(batch_size)
-        mot = rotate_motions_z(self.motions[idx], th)
-        c, s = np.cos(th), np.sin(th)
-        pts = np.empty((batch_size, self.n_points, self.feats[0].shape[1]), np.float32)
-        for b in range(batch_size):
-            f = self.feats[self.room_of[idx[b]]]
-            p = f[rng.choice(len(f), self.n_points, replace=False)]
-            x, y = p[:, 0].copy(), p[:, 1].copy()
-            p[:, 0], p[:, 1] = c[b] * x - s[b] * y, s[b] * x + c[b] * y
-            pts[b] = p
-        x = P.normalize(mot, self.xmin, self.xmax).astype(np.float32)
-        out = {"x": x, "points": pts}
+        out = super().batch(rng, batch_size)
         if self.observation:
+            x = out["x"]
             mask = np.zeros(x.shape, bool)
             mask[:, 0] = True
             out["obs_values"] = np.where(mask, x, 0.0).astype(np.float32)

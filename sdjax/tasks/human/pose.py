@@ -297,11 +297,13 @@ class PoseTrainData:
       n_points: points per item. rotate: z-rotation augmentation. use_color: c = 6 (else 3).
     """
 
+    KINDS = ("sit", "lie", "stand")  # item kinds counted in metadata()
+
     def __init__(self, rooms: list[PoseRoom], *, n_points: int, rotate: bool = True, use_color: bool = True,
                  xmin=None, xmax=None):
         rooms = [r for r in rooms if len(r.poses)]
         if not rooms:
-            raise ValueError("rooms: expected at least one room with poses")
+            raise ValueError(f"rooms: expected at least one room with {self._ITEMS}")
         for r in rooms:
             if len(r.points) < n_points:
                 raise ValueError(f"room {r.name}: {len(r.points)} points < n_points = {n_points}")
@@ -309,9 +311,23 @@ class PoseTrainData:
         self.poses = np.concatenate([r.poses for r in rooms]).astype(np.float64)
         self.room_of = np.concatenate([np.full(len(r.poses), i) for i, r in enumerate(rooms)])
         if xmin is None or xmax is None:
-            xmin, xmax = fit_bounds(self.poses, rotate=rotate)
+            xmin, xmax = self._fit_bounds(self.poses, rotate=rotate)
         self.xmin, self.xmax = np.asarray(xmin, np.float32), np.asarray(xmax, np.float32)
         self.feats = [r.features(use_color) for r in rooms]
+
+    _ITEMS = "poses"
+
+    @staticmethod
+    def _fit_bounds(items, *, rotate):
+        return fit_bounds(items, rotate=rotate)
+
+    @staticmethod
+    def _rotate_z(items, theta):
+        return rotate_poses_z(items, theta)
+
+    def _to_x(self, items) -> np.ndarray:
+        """Normalised model input of rotated items: (B, 1, 27) for poses."""
+        return normalize(items, self.xmin, self.xmax).astype(np.float32)[:, None, :]
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -319,12 +335,12 @@ class PoseTrainData:
     def metadata(self) -> dict:
         kinds = np.concatenate([r.kind for r in self.rooms])
         return {"xmin": self.xmin.tolist(), "xmax": self.xmax.tolist(), "n_items": int(len(self.poses)),
-                "n_rooms": len(self.rooms), "kinds": {k: int(np.sum(kinds == k)) for k in ("sit", "lie", "stand")}}
+                "n_rooms": len(self.rooms), "kinds": {k: int(np.sum(kinds == k)) for k in self.KINDS}}
 
     def batch(self, rng: np.random.Generator, batch_size: int) -> dict:
         idx = rng.integers(len(self.poses), size=batch_size)
         th = rng.uniform(-np.pi, np.pi, batch_size) if self.rotate else np.zeros(batch_size)
-        poses = rotate_poses_z(self.poses[idx], th)
+        items = self._rotate_z(self.poses[idx], th)
         c, s = np.cos(th), np.sin(th)
         pts = np.empty((batch_size, self.n_points, self.feats[0].shape[1]), np.float32)
         for b in range(batch_size):
@@ -333,8 +349,7 @@ class PoseTrainData:
             x, y = p[:, 0].copy(), p[:, 1].copy()
             p[:, 0], p[:, 1] = c[b] * x - s[b] * y, s[b] * x + c[b] * y
             pts[b] = p
-        x = normalize(poses, self.xmin, self.xmax).astype(np.float32)[:, None, :]
-        return {"x": x, "points": pts}
+        return {"x": self._to_x(items), "points": pts}
 
 
 # ------------------------------------------------------------------------------------- guidance + sampling
