@@ -79,18 +79,23 @@ def markdown(rec: dict) -> str:
                      + (f"{100 * r['astar_success']:.2f} % | {r['astar_avg_steps']:.2f}" if "astar_success" in r
                         else "not run (100 % on all episodes, below) | n/a")
                      + f" | {r['wall_s']:.1f} |")
-        L += ["", "The first row is the headline; the tables below come from it. Each row's command is in "
-              "`docs/results/path_scenes.json` (`runs`).", ""]
-    if rec.get("table_a4"):
+        L += ["", "The first row is the headline. Each row's command is in `docs/results/path_scenes.json` (`runs`).",
+              ""]
+    src = next((r for r in (rec.get("runs") or [rec]) if r.get("table_a4") or r.get("table_a5")), rec)
+    if src is not rec or (rec.get("runs") and (src.get("table_a4") or src.get("table_a5"))):
+        smp = f"DDIM {src.get('ddim_steps')}" if src.get("method") == "ddim" else "DDPM"
+        L += [f"Ablation tables from the `{src.get('machine')}` run of `{src.get('checkpoint')}` on the first "
+              f"{src.get('episodes')} test episodes ({smp}; command `{src.get('command')}`).", ""]
+    if src.get("table_a4"):
         L += ["## Table A4: fixed frames x planner scale", "", "| fixed frames | planner scale | success | steps | paper success | paper steps |",
               "|---|---|---|---|---|---|"]
         L += [f"| {r['fixed_frames']} | {r['planner_scale']} | {100 * r['success']:.2f} % | {r['avg_steps']:.2f} | "
-              f"{r['paper_success']:.2f} % | {r['paper_avg_steps']:.2f} |" for r in rec["table_a4"]] + [""]
-    if rec.get("table_a5"):
+              f"{r['paper_success']:.2f} % | {r['paper_avg_steps']:.2f} |" for r in src["table_a4"]] + [""]
+    if src.get("table_a5"):
         L += ["## Table A5: goal objectives (15 fixed frames, scale 0.2)", "",
               "| objective | eq. | success | steps | paper success | paper steps |", "|---|---|---|---|---|---|"]
         L += [f"| {r['objective']} | {r['equation']} | {100 * r['success']:.2f} % | {r['avg_steps']:.2f} | "
-              f"{r['paper_success']:.2f} % | {r['paper_avg_steps']:.2f} |" for r in rec["table_a5"]] + [""]
+              f"{r['paper_success']:.2f} % | {r['paper_avg_steps']:.2f} |" for r in src["table_a5"]] + [""]
     if rec.get("astar_full") and "success" in rec:
         a = rec["astar_full"]
         L += [f"A* on all {a['episodes']} test episodes (`{a.get('command')}`, {a.get('machine')}): success "
