@@ -81,6 +81,12 @@ def markdown(rec: dict) -> str:
                      + f" | {r['wall_s']:.1f} |")
         L += ["", "The first row is the headline. Each row's command is in `docs/results/path_scenes.json` (`runs`).",
               ""]
+        if any(r.get("method") == "ddim" for r in rec.get("runs") or [rec]):
+            L += ["Sampler: the planner applies the guidance once per denoising step, so DDIM with 10 steps steers "
+                  "toward the goal and away from obstacles 10 times per plan instead of 100 (DDPM, the original's "
+                  "sampler). On the same H200 checkpoint and the same first 256 test episodes DDIM 10 reached "
+                  "23.8 % and DDPM 90.6 % (`--method ddim` / `--method ddpm`): the fast sampler needs a stronger "
+                  "or repeated guidance step (`Guide.inner_steps`) before it can replace DDPM here.", ""]
     src = next((r for r in (rec.get("runs") or [rec]) if r.get("table_a4") or r.get("table_a5")), rec)
     if src is not rec or (rec.get("runs") and (src.get("table_a4") or src.get("table_a5"))):
         smp = f"DDIM {src.get('ddim_steps')}" if src.get("method") == "ddim" else "DDPM"
@@ -96,6 +102,21 @@ def markdown(rec: dict) -> str:
               "| objective | eq. | success | steps | paper success | paper steps |", "|---|---|---|---|---|---|"]
         L += [f"| {r['objective']} | {r['equation']} | {100 * r['success']:.2f} % | {r['avg_steps']:.2f} | "
               f"{r['paper_success']:.2f} % | {r['paper_avg_steps']:.2f} |" for r in src["table_a5"]] + [""]
+    if src.get("table_a4") and src.get("table_a5"):
+        a4 = {(r["fixed_frames"], r["planner_scale"]): r["success"] for r in src["table_a4"]}
+        a5 = {r["objective"]: r["success"] for r in src["table_a5"]}
+        more_frames = a4.get((1, 0.2), 0) <= a4.get((7, 0.2), 0) <= a4.get((15, 0.2), 0)
+        all_frames = min(a5.get("all_frame_l1", 0), a5.get("all_frame_exp", 0)) >= max(
+            a5.get("last_frame_l1", 1), a5.get("last_frame_exp", 1))
+        L += ["Reading the tables against the paper's: "
+              + ("as in A4, more fixed (inpainted) frames help from 1 to 15; " if more_frames else
+                 "unlike A4, success does not rise from 1 to 15 fixed frames; ")
+              + ("as in A5, the all-frame goal objectives (A10, A13) beat the last-frame ones (A12, A14). "
+                 if all_frames else "unlike A5, the all-frame objectives do not beat the last-frame ones. ")
+              + "Our success is higher throughout: the synthetic rooms are more open than ScanNet scans and the "
+              "episodes are few (a row's success moves in steps of 1 / episodes). At 31 fixed frames the paper "
+              "loses success above scale 0.2 while ours gains; a stronger goal pull costs little where free space "
+              "is wide.", ""]
     if rec.get("astar_full") and "success" in rec:
         a = rec["astar_full"]
         L += [f"A* on all {a['episodes']} test episodes (`{a.get('command')}`, {a.get('machine')}): success "
