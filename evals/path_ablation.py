@@ -113,10 +113,11 @@ def markdown(rec: dict) -> str:
                  "unlike A4, success does not rise from 1 to 15 fixed frames; ")
               + ("as in A5, the all-frame goal objectives (A10, A13) beat the last-frame ones (A12, A14). "
                  if all_frames else "unlike A5, the all-frame objectives do not beat the last-frame ones. ")
-              + "Our success is higher throughout: the synthetic rooms are more open than ScanNet scans and the "
+              + "Our success is higher throughout, probably because the synthetic rooms are simpler than ScanNet scans (not "
+              "measured), and the "
               "episodes are few (a row's success moves in steps of 1 / episodes). At 31 fixed frames the paper "
-              "loses success above scale 0.2 while ours gains; a stronger goal pull costs little where free space "
-              "is wide.", ""]
+              "loses success above scale 0.2 while ours gains (a stronger goal pull probably costs little where free "
+              "space is wide).", ""]
     if rec.get("astar_full") and "success" in rec:
         a = rec["astar_full"]
         L += [f"A* on all {a['episodes']} test episodes (`{a.get('command')}`, {a.get('machine')}): success "
