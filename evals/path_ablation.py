@@ -73,6 +73,8 @@ def markdown(rec: dict) -> str:
               "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rec.get("runs") or [rec]:
             smp = f"DDIM {r.get('ddim_steps')}" if r.get("method") == "ddim" else "DDPM (all T steps)"
+            if r.get("guide_steps", 1) > 1:
+                smp += f", {r['guide_steps']} guidance steps"
             L.append(f"| {r.get('machine')} | `{r.get('checkpoint')}` ({r.get('step')}) | {smp} | {r['episodes']} | "
                      f"{100 * r['success']:.2f} % | {r['avg_steps']:.2f} | {r['collision_rate']:.4f} | "
                      f"{r['path_length_ratio']:.3f} | "
@@ -86,7 +88,9 @@ def markdown(rec: dict) -> str:
                   "toward the goal and away from obstacles 10 times per plan instead of 100 (DDPM, the original's "
                   "sampler). On the same H200 checkpoint and the same first 256 test episodes DDIM 10 reached "
                   "23.8 % and DDPM 90.6 % (`--method ddim` / `--method ddpm`): the fast sampler needs a stronger "
-                  "or repeated guidance step (`Guide.inner_steps`) before it can replace DDPM here.", ""]
+                  "or repeated guidance step before it can replace DDPM here: `--guide-steps 10` (10 guidance gradient "
+                  "steps per DDIM step, `Guide.inner_steps`) gives DDIM back DDPM's success in the rows that use it.",
+                  ""]
     src = next((r for r in (rec.get("runs") or [rec]) if r.get("table_a4") or r.get("table_a5")), rec)
     if src is not rec or (rec.get("runs") and (src.get("table_a4") or src.get("table_a5"))):
         smp = f"DDIM {src.get('ddim_steps')}" if src.get("method") == "ddim" else "DDPM"
@@ -239,7 +243,7 @@ def _with_runs(rec: dict, old: dict) -> dict:
     """Keep one entry per (machine, checkpoint, episodes, sampler) under ``runs``; the top level is the preferred
     run."""
     key = lambda r: (r.get("machine"), r.get("checkpoint"), r.get("episodes"), r.get("method"),  # noqa: E731
-                     r.get("ddim_steps") if r.get("method") == "ddim" else None)
+                     r.get("ddim_steps") if r.get("method") == "ddim" else None, r.get("guide_steps", 1))
     entry = {k: v for k, v in rec.items() if k not in ("runs", "dataset")}
     runs = [r for r in old.get("runs", []) if key(r) != key(entry)] + [entry]
     runs.sort(key=_rank, reverse=True)

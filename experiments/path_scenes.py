@@ -100,6 +100,8 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--collision-mode", default="field", help="field (A9 on a grid) or points (exact A9)")
     parser.add_argument("--method", default="ddpm", help="ddpm or ddim")
     parser.add_argument("--ddim-steps", type=int, default=None)
+    parser.add_argument("--guide-steps", type=int, default=1,
+                        help="guidance gradient steps per denoising step (1 = the original; try 10 with DDIM 10)")
     parser.add_argument("--no-env-adaption", action="store_true", help="disable the rotated alternatives")
     parser.add_argument("--robot-top", type=float, default=0.6, help="top of the robot band (plan.sh uses 3.0)")
     parser.add_argument("--batch-size", type=int, default=0, help="episodes per batch (0 = all at once)")
@@ -117,7 +119,8 @@ def plan_config(args, n_episodes: int):
                       goal_scale=getattr(args, "planner_scale", 0.2), objective=getattr(args, "objective", "all_frame_exp"),
                       collision_mode=getattr(args, "collision_mode", "field"), method=getattr(args, "method", "ddpm"),
                       ddim_steps=getattr(args, "ddim_steps", None), env_adaption=not getattr(args, "no_env_adaption", False),
-                      robot_top=getattr(args, "robot_top", 0.6), batch_size=min(bs, n_episodes))
+                      robot_top=getattr(args, "robot_top", 0.6), batch_size=min(bs, n_episodes),
+                      guide_steps=getattr(args, "guide_steps", 1))
 
 
 def test_episodes(cfg: ExperimentConfig, max_episodes: int | None = None, seed: int = 0):
@@ -146,7 +149,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, ep=None) -> dict:
                             ep.shortest, pc.max_steps)
     out.update({"fixed_frames": pc.fixed_frames, "planner_scale": pc.goal_scale, "optimizer_scale": pc.collision_scale,
                 "objective": pc.objective, "method": pc.method, "ddim_steps": pc.ddim_steps,
-                "env_adaption": pc.env_adaption, "batch_size": pc.batch_size,
+                "env_adaption": pc.env_adaption, "batch_size": pc.batch_size, "guide_steps": pc.guide_steps,
                 # wall_s: all episodes including the one compile; a single batch has no separate steady-state time
                 "wall_s": total, "first_batch_s": first, "later_batches_s": wall_rest})
     if not getattr(args, "no_astar", False):

@@ -32,6 +32,8 @@ class PlanConfig:
       robot_top: top of the robot band (0.6 config, 3.0 in plan.sh).
       batch_size: episodes per compiled batch (the last batch is padded).
       max_steps: planning steps per episode.
+      guide_steps: guidance gradient steps per denoising step (``Guide.inner_steps``; 1 = the original). With
+        DDIM's few steps, more inner steps give the guidance back the pull it has over all T DDPM steps.
     """
 
     fixed_frames: int = 15
@@ -45,15 +47,17 @@ class PlanConfig:
     robot_top: float = 0.6
     batch_size: int = 64
     max_steps: int = 150
+    guide_steps: int = 1
 
 
 def make_guides(pc: PlanConfig) -> tuple:
     """Collision (optimizer) then goal (planner) guides, both div_var with the per-element clip 0.1 before scaling."""
     g = []
     if pc.collision_scale > 0:
-        g.append(diffusion.Guide(O.CollisionPhi(mode=pc.collision_mode, top=pc.robot_top), scale=pc.collision_scale))
+        g.append(diffusion.Guide(O.CollisionPhi(mode=pc.collision_mode, top=pc.robot_top), scale=pc.collision_scale,
+                                 inner_steps=pc.guide_steps))
     if pc.goal_scale > 0:
-        g.append(diffusion.Guide(O.GoalPhi(pc.objective), scale=pc.goal_scale))
+        g.append(diffusion.Guide(O.GoalPhi(pc.objective), scale=pc.goal_scale, inner_steps=pc.guide_steps))
     return tuple(g)
 
 
