@@ -121,3 +121,10 @@ def test_planner_end_to_end_with_stub(data_dir):
     assert m["episodes"] == 3 and 0.0 <= m["collision_rate"] <= 1.0
     a = episodes.astar_baseline(ep)
     assert a["astar_success"] == 1.0  # dataset paths exist, so the grid has a path of <= 120 steps
+
+
+def test_guide_steps_reach_both_guides():
+    """--guide-steps k makes both planner guides (collision A9, goal) take k gradient steps per denoising step."""
+    assert [g.inner_steps for g in planner.make_guides(planner.PlanConfig())] == [1, 1]
+    gs = planner.make_guides(planner.PlanConfig(guide_steps=3, objective="all_frame_l1"))
+    assert [g.inner_steps for g in gs] == [3, 3] and [g.scale for g in gs] == [1.0, 0.2]
