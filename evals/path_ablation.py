@@ -234,9 +234,9 @@ def _astar_full(old: dict) -> dict | None:
 
 
 def _rank(r: dict) -> tuple:
-    """Headline preference: a GPU machine, then more episodes, then the later date."""
-    return (str(r.get("machine", "")).lower().startswith(("h100", "h200", "gpu")), r.get("episodes", 0),
-            r.get("date", ""))
+    """Headline preference: more episodes (every test path first), then higher success, then a GPU machine."""
+    return (r.get("episodes", 0), r.get("success", 0.0),
+            str(r.get("machine", "")).lower().startswith(("h100", "h200", "gpu")), r.get("date", ""))
 
 
 def _with_runs(rec: dict, old: dict) -> dict:
