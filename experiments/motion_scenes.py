@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from experiments import _human as H
 from sdjax.config import DiffusionConfig, ExperimentConfig, ModelConfig, TrainConfig
 
 
@@ -140,10 +141,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     K = int(getattr(args, "samples", 20))
     n_cases = max(1, int(getattr(args, "cases_per_room", 1)))
     seed = int(getattr(args, "seed", 0))
-    meta = loaded.meta or {}
-    if "xmin" not in meta:
-        raise ValueError("checkpoint metadata has no normalisation bounds (xmin/xmax); retrain with this experiment")
-    xmin, xmax = np.asarray(meta["xmin"], np.float32), np.asarray(meta["xmax"], np.float32)
+    xmin, xmax = H.checkpoint_bounds(loaded)
     w = HumanGuidanceWeights(collision=float(getattr(args, "collision_weight", 1.0)),
                              contact=float(getattr(args, "contact_weight", 0.02)),
                              smoothness=float(getattr(args, "smoothness_weight", 0.001)))
@@ -194,13 +192,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "guide_points": int(getattr(args, "guide_points", 0)) or d.guide_points,
                  "train_step": int(getattr(loaded, "step", 0))}
-    for name in ("without_guidance", "with_guidance"):
-        agg = {k: float(np.mean([r[name][k] for r in per_case])) for k in per_case[0][name]}
-        agg["body"] = "builtin"
-        agg["sample_s"] = timing[name]
-        out[name] = agg
+    out.update(H.aggregate_settings(per_case, timing))
     if data_rows:
-        out["test_data"] = {k: float(np.mean([r[k] for r in data_rows])) for k in data_rows[0]}
+        out["test_data"] = H.mean_rows(data_rows)
         out["test_data"]["motions"] = int(sum(len(r.poses) for r in rooms))
     out["per_case"] = [{k: v for k, v in r.items() if not k.startswith("_")} for r in per_case]
     out["_motions"] = [r["_motions"] for r in per_case]
@@ -251,12 +245,7 @@ def render_section(rec: dict) -> str:
              f"{rec.get('model_points')} model points, {rec.get('guide_points')} room points in the contact "
              "guidance.", "",
              "| metric | without guidance | with guidance | test-room data motions (generator) |", "|---|---|---|---|"]
-    for k in TABLE_KEYS:
-        a, b = rec.get("without_guidance", {}).get(k), rec.get("with_guidance", {}).get(k)
-        c = rec.get("test_data", {}).get(k)
-        if a is None:
-            continue
-        lines.append(f"| {k} | {a:.4g} | {b:.4g} | {'' if c is None else f'{c:.4g}'} |")
+    lines += H.metric_rows(rec, TABLE_KEYS)
     lines += ["", "Definitions: as for poses, per frame: APD over the K samples at each frame, averaged over the "
               "frames, and std over the samples of the (K, frames, .) tensor, for translation (m), the other 24 parameters "
               "(rad) and the marker vertices at zero translation (m); non_collision (scene points outside the body), "
@@ -292,8 +281,4 @@ def render_section(rec: dict) -> str:
 
 def print_table(rec: dict) -> None:
     print(f"motion_scenes ({rec.get('body')}): {rec.get('cases')} case(s) x {rec.get('samples_per_case')} samples")
-    print(f"{'metric':<22}{'w/o guidance':>14}{'w/ guidance':>14}")
-    for k in TABLE_KEYS:
-        a, b = rec.get("without_guidance", {}).get(k), rec.get("with_guidance", {}).get(k)
-        if a is not None:
-            print(f"{k:<22}{a:>14.4g}{b:>14.4g}")
+    H.print_metrics(rec, TABLE_KEYS)

@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from experiments import _human as H
 from sdjax.config import DiffusionConfig, ExperimentConfig, ModelConfig, TrainConfig
 
 @dataclasses.dataclass(frozen=True)
@@ -128,10 +129,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     K = int(getattr(args, "samples", 1000))
     bs = max(1, min(int(getattr(args, "sample_batch", 250)), K))
     seed = int(getattr(args, "seed", 0))
-    meta = loaded.meta or {}
-    if "xmin" not in meta:
-        raise ValueError("checkpoint metadata has no normalisation bounds (xmin/xmax); retrain with this experiment")
-    xmin, xmax = np.asarray(meta["xmin"], np.float32), np.asarray(meta["xmax"], np.float32)
+    xmin, xmax = H.checkpoint_bounds(loaded)
     w = HumanGuidanceWeights(collision=float(getattr(args, "collision_weight", 1.0)),
                              contact=float(getattr(args, "contact_weight", 0.02)))
     body = load_builtin_body()
@@ -168,15 +166,10 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                  "alpha_collision": w.collision, "alpha_contact": w.contact, "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "train_step": int(getattr(loaded, "step", 0))}
-    for name in ("without_guidance", "with_guidance"):
-        keys = [k for k in per_room[0][name]]
-        agg = {k: float(np.mean([r[name][k] for r in per_room])) for k in keys}
-        agg["body"] = "builtin"
-        agg["sample_s"] = timing[name]
-        out[name] = agg
+    out.update(H.aggregate_settings(per_room, timing))
     data_rows = [r["test_data"] for r in per_room if "test_data" in r]
     if data_rows:
-        out["test_data"] = {k: float(np.mean([r[k] for r in data_rows])) for k in data_rows[0]}
+        out["test_data"] = H.mean_rows(data_rows)
         out["test_data"]["poses"] = int(sum(r["data_poses"] for r in per_room))
     out["per_room"] = [{k: v for k, v in r.items() if not k.startswith("_")} for r in per_room]
     out["_poses"] = [r["_poses"] for r in per_room]
@@ -250,12 +243,7 @@ def render_markdown(rec: dict) -> str:
              f"{rec.get('alpha_contact')}), contact threshold {rec.get('contact_threshold_m')} m by true distance, "
              f"{rec.get('markers')} marker vertices, {rec.get('model_points')} model points.", "",
              "| metric | without guidance | with guidance | test-room data poses (generator) |", "|---|---|---|---|"]
-    for k in _TABLE_KEYS:
-        a, b = rec.get("without_guidance", {}).get(k), rec.get("with_guidance", {}).get(k)
-        c = rec.get("test_data", {}).get(k)
-        if a is None:
-            continue
-        lines.append(f"| {k} | {a:.4g} | {b:.4g} | {'' if c is None else f'{c:.4g}'} |")
+    lines += H.metric_rows(rec, _TABLE_KEYS)
     lines += ["", "Definitions: APD / std over the K samples of one room for translation (m), the other 24 "
               "parameters (rad) and the marker vertices at zero translation (m); non_collision = fraction of scene "
               "points outside the body (the paper's score); non_collision_sdf = fraction of body vertices with scene "
@@ -291,11 +279,7 @@ def render_markdown(rec: dict) -> str:
 
 def print_table(rec: dict) -> None:
     print(f"pose_scenes ({rec.get('body')}): {rec.get('rooms')} room(s) x {rec.get('samples_per_room')} samples")
-    print(f"{'metric':<22}{'w/o guidance':>14}{'w/ guidance':>14}")
-    for k in _TABLE_KEYS:
-        a, b = rec.get("without_guidance", {}).get(k), rec.get("with_guidance", {}).get(k)
-        if a is not None:
-            print(f"{k:<22}{a:>14.4g}{b:>14.4g}")
+    H.print_metrics(rec, _TABLE_KEYS)
 
 
 def pose_vertices(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
