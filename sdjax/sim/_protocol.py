@@ -22,7 +22,13 @@ Solver iterations are not a free speed knob: on the 32-grasp set of ``evals/benc
 with 8 / 4 / 2 Newton iterations equal those with 20 for 90.6 / 46.9 / 28.1 % of grasps (scenediffuser; success
 0.72 -> 0.62 / 0.19 / 0.00) and 100 / 81 / 81 % (strict), measured by ``python evals/grasp_iteration_sweep.py``. Both
 backends therefore keep 20 iterations (MJX reads them from the same compiled model; its Newton loop stops early once
-every grasp of the batch has converged).
+every grasp of the batch has converged). The line search is cheaper to cut: ``python evals/grasp_solver_sweep.py --n 64
+--settings 10:20:10,10:20:4,10:8:4,10:4:4,5:20:10,5:8:4`` (``docs/results/grasp_solver_sweep.json``) gives verdicts
+identical to 10 line-search iterations for all 64 grasps with 4 (both protocols), so the presets use 4; 8 Newton
+iterations keep 98.4 % (scenediffuser) / 100 % (strict), 5 substeps 92.2 % / 90.6 %, 4 iterations 54.7 % / 81.2 %.
+The set is borderline by construction: C MuJoCo at 10 vs 20 substeps agrees on only 82.8 % of its scenediffuser
+verdicts (``docs/results/grasp_solver_sweep_substeps.json``), the same level as the MJX (float32) vs C MuJoCo
+(float64) agreement.
 """
 
 from __future__ import annotations
@@ -83,7 +89,7 @@ class GraspProtocol:
     solref: tuple[float, float] = (0.0034, 1.0)
     solimp: tuple[float, float, float, float, float] = (0.99, 0.9999, 0.0005, 0.5, 2.0)
     iterations: int = 20
-    ls_iterations: int = 10
+    ls_iterations: int = 4
 
     def __post_init__(self):
         if self.load not in ("push", "gravity"):
