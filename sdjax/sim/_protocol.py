@@ -20,7 +20,8 @@ of ``tests/test_sim_grasp.py`` went unstable (NaN) or was squeezed out; 20 itera
 
 Solver iterations are not a free speed knob: on the 32-grasp set of ``evals/bench_grasp_eval.py``, C MuJoCo verdicts
 with 8 / 4 / 2 Newton iterations equal those with 20 for 90.6 / 46.9 / 28.1 % of grasps (scenediffuser; success
-0.72 -> 0.62 / 0.19 / 0.00) and 100 / 81 / 81 % (strict), measured by ``python evals/grasp_iteration_sweep.py``. Both
+0.72 -> 0.62 / 0.19 / 0.00) and 100 / 81 / 81 % (strict), measured by ``python evals/grasp_solver_sweep.py --n 32
+--settings 10:20:10,10:8:10,10:4:10,10:2:10``. Both
 backends therefore keep 20 iterations (MJX reads them from the same compiled model; its Newton loop stops early once
 every grasp of the batch has converged). The line search is cheaper to cut: ``python evals/grasp_solver_sweep.py --n 64
 --settings 10:20:10,10:20:4,10:8:4,10:4:4,5:20:10,5:8:4`` (``docs/results/grasp_solver_sweep.json``) gives verdicts
