@@ -43,7 +43,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from sdjax import diffusion
-from sdjax.bodies.builtin import POSE_DIM, BuiltinBody, builtin_vertices
+from sdjax.bodies.builtin import POSE_DIM, BuiltinBody
+from sdjax.tasks.human.body import body_pose_dim, body_surface
 from sdjax.data.scene_sdf import SceneSDF
 from sdjax.tasks.human import pose as P
 from sdjax.tasks.human.metrics import apd, std_over_samples
@@ -210,10 +211,12 @@ class MotionTrainData(P.PoseTrainData):
 # ------------------------------------------------------------------------------------- guidance + sampling
 
 def make_motion_loss(body: BuiltinBody, xmin, xmax, weights: HumanGuidanceWeights = HumanGuidanceWeights()):
-    """``loss(x_norm (T, 27), sdf, points (M, 3)) -> scalar`` = alpha-weighted A6 + A7 (frames 1..) + A8."""
+    """``loss(x_norm (T, D), sdf, points (M, 3)) -> scalar`` = alpha-weighted A6 + A7 (frames 1..) + A8.
+
+    ``body``: the built-in body (D = 27) or an :class:`~sdjax.bodies.smplx_body.SMPLXBody` (D = 79)."""
     ci = jnp.asarray(np.nonzero(np.asarray(body.contact_mask))[0])
     lo, hi = jnp.asarray(xmin, jnp.float32), jnp.asarray(xmax, jnp.float32)
-    verts = jax.vmap(lambda x: builtin_vertices(body, x))
+    verts = jax.vmap(lambda x: body_surface(body, x))
 
     def loss(x, sdf, pts):
         v, n = verts(P.denormalize(x, lo, hi))
@@ -227,13 +230,14 @@ def make_motion_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, fram
                         weights: HumanGuidanceWeights = HumanGuidanceWeights()):
     """A jitted ``sample(points (1, N, C), sdf, guide_points (M, 3), key, batch, guided, start=None) -> x``.
 
-    x is (batch, frames, 27) normalised. ``start`` (27,) normalised, if given, is the observed first frame
+    x is (batch, frames, D) normalised (D = 27 built-in, 79 SMPL-X). ``start`` (D,) normalised, if given, is the observed first frame
     (inpainted at init and after every step). The room is encoded once and its tokens broadcast to the batch.
     """
     from flax import nnx
 
     graphdef, state = nnx.split(module)
     loss = make_motion_loss(body, xmin, xmax, weights)
+    dim = body_pose_dim(body)
 
     def eps_fn(st, x_t, t, cond):
         return nnx.merge(graphdef, st)(x_t, t, cond["context"])
@@ -247,8 +251,8 @@ def make_motion_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, fram
                                       clip_order="before_scale"),)
         obs = None
         if observed:
-            obs = diffusion.Observation.from_prefix(jnp.broadcast_to(start, (batch, 1, POSE_DIM)), frames)
-        return diffusion.sample_ddpm(eps_fn, st, schedule, {"context": ctx}, key, (batch, frames, POSE_DIM),
+            obs = diffusion.Observation.from_prefix(jnp.broadcast_to(start, (batch, 1, dim)), frames)
+        return diffusion.sample_ddpm(eps_fn, st, schedule, {"context": ctx}, key, (batch, frames, dim),
                                      guides=guides, obs=obs)
 
     jitted = jax.jit(run, static_argnames=("batch", "guided", "observed"))
@@ -257,7 +261,7 @@ def make_motion_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, fram
         points = jnp.asarray(points, jnp.float32)
         if points.ndim != 3 or points.shape[0] != 1:
             raise ValueError(f"points: expected (1, N, C) for one room, got {points.shape}")
-        st = jnp.zeros(POSE_DIM, jnp.float32) if start is None else jnp.asarray(start, jnp.float32).reshape(POSE_DIM)
+        st = jnp.zeros(dim, jnp.float32) if start is None else jnp.asarray(start, jnp.float32).reshape(dim)
         return jitted(state, points, sdf, jnp.asarray(guide_points, jnp.float32), key, st, int(batch), bool(guided),
                       start is not None)
 
@@ -289,8 +293,8 @@ def _motion_fns(body: BuiltinBody, markers: np.ndarray):
     mk = jnp.asarray(markers)
 
     def one(x, sdf):  # x (T, 27)
-        v, n = jax.vmap(lambda q: builtin_vertices(body, q))(x)
-        v0 = jax.vmap(lambda q: builtin_vertices(body, q.at[:3].set(0.0))[0][mk])(x)
+        v, n = jax.vmap(lambda q: body_surface(body, q))(x)
+        v0 = jax.vmap(lambda q: body_surface(body, q.at[:3].set(0.0))[0][mk])(x)
         d = jax.vmap(lambda vv: collision_loss(vv, sdf))(v[1:])
         from sdjax.data.scene_sdf import scene_sdf_query
 
@@ -315,8 +319,9 @@ def motion_metrics(body: BuiltinBody, motions: np.ndarray, sdf: SceneSDF, eval_p
     from scipy.spatial import cKDTree
 
     motions = np.asarray(motions, np.float32)
-    if motions.ndim != 3 or motions.shape[2] != POSE_DIM:
-        raise ValueError(f"motions: expected (K, T, {POSE_DIM}), got {motions.shape}")
+    dim = body_pose_dim(body)
+    if motions.ndim != 3 or motions.shape[2] != dim:
+        raise ValueError(f"motions: expected (K, T, {dim}), got {motions.shape}")
     markers = P.marker_indices(body) if markers is None else np.asarray(markers)
     key = (id(body), markers.tobytes())
     if key not in _cache:

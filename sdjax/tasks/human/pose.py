@@ -39,8 +39,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from sdjax import diffusion
-from sdjax.bodies.builtin import POSE_DIM, BuiltinBody, builtin_vertices
+from sdjax.bodies.builtin import POSE_DIM, BuiltinBody
 from sdjax.data.scene_sdf import SceneSDF, boxes_sdf_grid
+from sdjax.tasks.human.body import body_pose_dim, body_surface
 from sdjax.tasks.human.metrics import contact_score, diversity, non_collision_score, non_collision_sdf_score
 from sdjax.tasks.human.objectives import HumanGuidanceWeights, collision_loss, contact_loss
 
@@ -368,7 +369,9 @@ def marker_indices(body: BuiltinBody, n: int = N_MARKERS, seed: int = 0) -> np.n
 
 
 def make_pose_loss(body: BuiltinBody, xmin, xmax, weights: HumanGuidanceWeights = HumanGuidanceWeights()):
-    """``loss(x_norm (27,), sdf, points (M, 3)) -> (total, collision A6, contact A7)`` for one pose (lower is better).
+    """``loss(x_norm (D,), sdf, points (M, 3)) -> (total, collision A6, contact A7)`` for one pose (lower is better).
+
+    ``body`` is the built-in body (D = 27) or an :class:`~sdjax.bodies.smplx_body.SMPLXBody` (D = 79).
 
     total = alpha_1 A6 + alpha_2 A7 of the un-normalised pose (contact with true distances unless
     ``weights.squared_distance``; downward-normal mask ``weights.degree_threshold``).
@@ -377,7 +380,7 @@ def make_pose_loss(body: BuiltinBody, xmin, xmax, weights: HumanGuidanceWeights 
     lo, hi = jnp.asarray(xmin, jnp.float32), jnp.asarray(xmax, jnp.float32)
 
     def loss(x, sdf, pts):
-        v, n = builtin_vertices(body, denormalize(x, lo, hi))
+        v, n = body_surface(body, denormalize(x, lo, hi))
         coll = collision_loss(v, sdf)
         cont = contact_loss(v[ci], n[ci], pts, degree_threshold=weights.degree_threshold,
                             squared_distance=weights.squared_distance)
@@ -388,7 +391,8 @@ def make_pose_loss(body: BuiltinBody, xmin, xmax, weights: HumanGuidanceWeights 
 
 def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale: float = 2.5, clip: float = 0.1,
                       weights: HumanGuidanceWeights = HumanGuidanceWeights()):
-    """A jitted ``sample(points (1, N, C), sdf, guide_points (M, 3), key, batch, guided) -> x (batch, 1, 27)``.
+    """A jitted ``sample(points (1, N, C), sdf, guide_points (M, 3), key, batch, guided) -> x (batch, 1, D)``
+    (D = 27 for the built-in body, 79 for SMPL-X).
 
     The room is encoded once and its tokens broadcast to the batch. With ``guided`` (static) the posterior mean
     takes the pose-optimizer step of SceneDiffuser (clip 0.1 before scaling by lambda = ``scale``, ``div_var``)
@@ -398,6 +402,7 @@ def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale:
 
     graphdef, state = nnx.split(module)
     loss = make_pose_loss(body, xmin, xmax, weights)
+    dim = body_pose_dim(body)
 
     def eps_fn(st, x_t, t, cond):
         return nnx.merge(graphdef, st)(x_t, t, cond["context"])
@@ -410,7 +415,7 @@ def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale:
             # the room arrays are closed over (unbatched under the guide's vmap), so one program serves every room
             guides = (diffusion.Guide(lambda x, _c: -loss(x[0], sdf, gpts)[0], scale=scale, mode="div_var",
                                       clip=clip, clip_order="before_scale"),)
-        return diffusion.sample_ddpm(eps_fn, st, schedule, {"context": ctx}, key, (batch, 1, POSE_DIM),
+        return diffusion.sample_ddpm(eps_fn, st, schedule, {"context": ctx}, key, (batch, 1, dim),
                                      guides=guides)
 
     jitted = jax.jit(run, static_argnames=("batch", "guided"))
@@ -424,17 +429,20 @@ def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale:
     return sample
 
 
-def _metrics_fn(body: BuiltinBody, markers: np.ndarray, weights: HumanGuidanceWeights):
+def _metrics_fn(body: BuiltinBody, markers: np.ndarray, weights: HumanGuidanceWeights, dense_non_collision: bool):
     ci = jnp.asarray(np.nonzero(np.asarray(body.contact_mask))[0])
     mk = jnp.asarray(markers)
 
     def one(x, sdf, eval_pts):
-        v, n = builtin_vertices(body, x)
-        v0, _ = builtin_vertices(body, x.at[:3].set(0.0))
+        v, n = body_surface(body, x)
+        v0, _ = body_surface(body, x.at[:3].set(0.0))
         a7 = contact_loss(v[ci], n[ci], eval_pts, degree_threshold=weights.degree_threshold,
                           squared_distance=weights.squared_distance)
-        return (non_collision_score(eval_pts, v, n), non_collision_sdf_score(v, sdf), contact_score(v[ci], eval_pts),
-                collision_loss(v, sdf), a7, v0[mk])
+        # the dense (N, V) scene-point test fits the built-in body; SMPL-X's is scored on the host (a KD-tree)
+        nc = non_collision_score(eval_pts, v, n) if dense_non_collision else jnp.zeros((), jnp.float32)
+        out = (nc, non_collision_sdf_score(v, sdf), contact_score(v[ci], eval_pts), collision_loss(v, sdf), a7,
+               v0[mk])
+        return out + ((v, n) if not dense_non_collision else ())
 
     @jax.jit
     def run(xs, sdf, eval_pts):
@@ -446,10 +454,10 @@ def _metrics_fn(body: BuiltinBody, markers: np.ndarray, weights: HumanGuidanceWe
 def pose_metrics(body: BuiltinBody, poses: np.ndarray, sdf: SceneSDF, eval_points: np.ndarray,
                  markers: np.ndarray | None = None, weights: HumanGuidanceWeights = HumanGuidanceWeights(),
                  _cache: dict = {}) -> dict:  # noqa: B006 (compiled-fn cache)
-    """Metrics of one room's K samples (un-normalised poses (K, 27)).
+    """Metrics of one room's K samples (un-normalised poses (K, D); D = 27 built-in, 79 SMPL-X).
 
     Args:
-      poses: (K, 27). sdf: the room's SDF. eval_points: (N, 3) room surface samples for non-collision and contact.
+      poses: (K, D). sdf: the room's SDF. eval_points: (N, 3) room surface samples for non-collision and contact.
       markers: (M,) vertex indices (default :func:`marker_indices`). weights: contact-objective settings.
     Returns:
       dict with apd_/std_ transl, params, markers; non_collision (paper, scene-point side); non_collision_sdf
@@ -458,17 +466,24 @@ def pose_metrics(body: BuiltinBody, poses: np.ndarray, sdf: SceneSDF, eval_point
       finite samples). Non-finite samples count as colliding with no contact and are left out of the means.
     """
     poses = np.asarray(poses, np.float32)
-    if poses.ndim != 2 or poses.shape[1] != POSE_DIM:
-        raise ValueError(f"poses: expected (K, {POSE_DIM}), got {poses.shape}")
+    dim = body_pose_dim(body)
+    if poses.ndim != 2 or poses.shape[1] != dim:
+        raise ValueError(f"poses: expected (K, {dim}), got {poses.shape}")
     markers = marker_indices(body) if markers is None else np.asarray(markers)
+    dense = isinstance(body, BuiltinBody)
     key = (id(body), markers.tobytes(), weights)
     if key not in _cache:
         _cache.clear()
-        _cache[key] = _metrics_fn(body, markers, weights)
+        _cache[key] = _metrics_fn(body, markers, weights, dense)
     ok = np.all(np.isfinite(poses), axis=1)
     safe = np.where(ok[:, None], poses, 0.0).astype(np.float32)
-    nc, ncs, ct, coll, a7, mk = (np.asarray(a) for a in _cache[key](jnp.asarray(safe), sdf,
-                                                                      jnp.asarray(eval_points, jnp.float32)))
+    res = [np.asarray(a) for a in _cache[key](jnp.asarray(safe), sdf, jnp.asarray(eval_points, jnp.float32))]
+    nc, ncs, ct, coll, a7, mk = res[:6]
+    if not dense:  # the paper's score by nearest body vertex (KD-tree), per sample
+        from sdjax.tasks.human.motion import paper_non_collision
+
+        pts = np.asarray(eval_points, np.float64)
+        nc = np.array([paper_non_collision(pts, res[6][k], res[7][k]) for k in range(len(poses))])
     nc, ncs, ct = np.where(ok, nc, 0.0), np.where(ok, ncs, 0.0), np.where(ok, ct, 0.0)
     p = poses[ok]
     out = diversity(p[:, :3], p[:, 3:], mk[ok]) if ok.sum() >= 2 else dict(
