@@ -5,7 +5,9 @@
 * ``train_data(cfg) -> TrainData``: an object with ``batch(rng, batch_size) -> dict`` of numpy arrays
   (``x`` (B, L, D) normalised, ``points`` (B, N, C), optional ``obs_values``/``obs_mask`` (B, L, D));
 * ``evaluate(cfg, model, args) -> dict`` and optionally ``sample(cfg, model, args)``,
-  ``add_eval_arguments(parser)`` / ``add_sample_arguments(parser)``.
+  ``add_eval_arguments(parser)`` / ``add_sample_arguments(parser)``;
+* ``finalize_config(cfg) -> cfg`` (optional): checks and derived fields applied after every override;
+* ``CLI_ALIASES`` (optional): ``{"--short-flag": "group.field"}``, extra spellings of config-field flags.
 """
 
 from __future__ import annotations
@@ -39,4 +41,5 @@ def load_config(name: str, preset: str | None = None, overrides: dict[str, Any] 
         if preset not in presets:
             raise ValueError(f"experiment {name!r} has no preset {preset!r}; presets: {', '.join(presets) or 'none'}")
         cfg = _config.replace(cfg, presets[preset])
-    return _config.replace(cfg, overrides or {})
+    cfg = _config.replace(cfg, overrides or {})
+    return mod.finalize_config(cfg) if hasattr(mod, "finalize_config") else cfg

@@ -1,4 +1,9 @@
-"""motion_scenes: scene-conditioned human motion generation with the built-in body (SceneDiffuser section 7, motion).
+"""motion_scenes: scene-conditioned human motion generation (SceneDiffuser section 7, motion).
+
+Body: the built-in MuJoCo body in procedural rooms by default; SMPL-X in the PROX scenes with the LEMO fits when
+``--smplx-dir DIR --prox-dir DIR`` are given (the route of ``experiments/_human.py``): items are ``model.horizon``
+(60) consecutive LEMO frames of one sequence (79-D each) whose start and end are ``data.min_travel`` (0.2 m) apart,
+every ``data.window_stride`` frames.
 
 Data: procedural furnished rooms with 60-frame built-in-body motions (walk, sit down, stand up, stand and turn)
 made by the optimisation generator of ``sdjax.data.human_motion`` and cached by
@@ -24,6 +29,10 @@ import numpy as np
 
 from experiments import _human as H
 from sdjax.config import DiffusionConfig, ExperimentConfig, ModelConfig, TrainConfig
+from sdjax.data.prox import PROX_TEST_SCENES, PROX_TRAIN_SCENES
+
+CLI_ALIASES = H.CLI_ALIASES
+finalize_config = H.finalize_config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +47,12 @@ class MotionData:
       observation: condition on the first frame (inpainting) in training and sampling.
       sdf_dim: nodes per axis of each room's SDF grid (guidance and the vertex-side non-collision score).
       guide_points: room points used by the contact guidance (a fixed random subset).
+      smplx_dir, prox_dir, lemo_dir, gender, train_scenes, test_scenes, frame_interval: the SMPL-X / PROX route,
+        as in ``experiments/pose_scenes.py`` (both folders or neither).
+      min_travel: a PROX window's first and last translations are at least this far apart, m.
+      window_stride: frames between the starts of consecutive PROX training windows.
+      test_refs: LEMO windows per test scene: the start frames of the cases (with observation) and the
+        reference row.
     """
 
     cache_dir: str = ""
@@ -56,6 +71,16 @@ class MotionData:
     observation: bool = False
     sdf_dim: int = 128
     guide_points: int = 4096
+    smplx_dir: str = ""
+    prox_dir: str = ""
+    lemo_dir: str = ""
+    gender: str = "neutral"
+    train_scenes: tuple = PROX_TRAIN_SCENES
+    test_scenes: tuple = PROX_TEST_SCENES
+    frame_interval: int = 1
+    min_travel: float = 0.2
+    window_stride: int = 1
+    test_refs: int = 8
 
 
 CONFIG = ExperimentConfig(
@@ -96,6 +121,9 @@ def data_dir(cfg: ExperimentConfig):
 
 
 def train_data(cfg: ExperimentConfig):
+    if H.uses_smplx(cfg):
+        return H.prox_train_data(cfg, horizon=cfg.model.horizon, stride=cfg.data.window_stride,
+                                 min_travel=cfg.data.min_travel, observation=cfg.data.observation)
     from sdjax.tasks.human.motion import MotionTrainData, load_motion_split
 
     rooms = load_motion_split(data_dir(cfg), "train")
@@ -128,14 +156,16 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     import jax
     from scipy.spatial import cKDTree
 
-    from sdjax.bodies.builtin import load_builtin_body
     from sdjax.tasks.human import HumanGuidanceWeights
     from sdjax.tasks.human import motion as M
     from sdjax.tasks.human import pose as P
+    from sdjax.tasks.human.body import body_name
 
     d = cfg.data
+    H.check_smplx_route(cfg)
     if rooms is None:
-        rooms = M.load_motion_split(data_dir(cfg), "test")
+        rooms = (H.prox_scenes(cfg, "test", horizon=cfg.model.horizon, min_travel=d.min_travel, n_refs=d.test_refs)
+                 if H.uses_smplx(cfg) else M.load_motion_split(data_dir(cfg), "test"))
     n_max = getattr(args, "max_rooms", 0)
     rooms = rooms[:n_max] if n_max else rooms
     K = int(getattr(args, "samples", 20))
@@ -146,7 +176,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                              contact=float(getattr(args, "contact_weight", 0.02)),
                              smoothness=float(getattr(args, "smoothness_weight", 0.001)))
     scale = float(getattr(args, "scale", 2.5))
-    body = load_builtin_body()
+    body = H.route_body(cfg)
     T = cfg.model.horizon
     sampler = M.make_motion_sampler(loaded.module(), loaded.schedule, body, xmin, xmax, frames=T, scale=scale,
                                     weights=w)
@@ -160,11 +190,12 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
         pts = feats[rng.choice(len(feats), cfg.model.n_points, replace=False)][None]
         n_guide = int(getattr(args, "guide_points", 0)) or d.guide_points
         gpts = room.points[rng.choice(len(room.points), min(n_guide, len(room.points)), replace=False)]
-        sdf = P.room_sdf(room, d.sdf_dim)
+        sdf = H.eval_sdf(cfg, room)
         tree = cKDTree(np.asarray(room.points, np.float64))
-        if len(room.poses) >= 2:  # the generator's own motions of this unseen room, as a reference row
+        if room.poses is not None and len(room.poses) >= 2:  # the test data of this unseen room, a reference row
             data_rows.append(M.motion_metrics(body, room.poses, sdf, room.points, markers, w, tree=tree))
-        picks = rng.choice(len(room.poses), min(n_cases, len(room.poses)), replace=False) if len(room.poses) else [None]
+        n_have = 0 if room.poses is None else len(room.poses)
+        picks = rng.choice(n_have, min(n_cases, n_have), replace=False) if n_have else [None]
         for ci, pick in enumerate(picks):
             start = None
             rec = {"room": room.name, "case": ci}
@@ -186,16 +217,16 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                   f"{rec['without_guidance']['non_collision']:.4f} -> {rec['with_guidance']['non_collision']:.4f}, "
                   f"contact {rec['without_guidance']['contact']:.3f} -> {rec['with_guidance']['contact']:.3f}",
                   flush=True)
-    out: dict = {"body": "builtin", "rooms": len(rooms), "cases": len(per_case), "samples_per_case": K,
+    out: dict = {"body": body_name(body), "rooms": len(rooms), "cases": len(per_case), "samples_per_case": K,
                  "frames": T, "observation": bool(d.observation), "scale": scale, "alpha_collision": w.collision,
                  "alpha_contact": w.contact, "alpha_smoothness": w.smoothness, "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "guide_points": int(getattr(args, "guide_points", 0)) or d.guide_points,
                  "train_step": int(getattr(loaded, "step", 0))}
-    out.update(H.aggregate_settings(per_case, timing))
+    out.update(H.aggregate_settings(per_case, timing, body_name(body)))
     if data_rows:
         out["test_data"] = H.mean_rows(data_rows)
-        out["test_data"]["motions"] = int(sum(len(r.poses) for r in rooms))
+        out["test_data"]["motions"] = int(sum(len(r.poses) for r in rooms if r.poses is not None))
     out["per_case"] = [{k: v for k, v in r.items() if not k.startswith("_")} for r in per_case]
     out["_motions"] = [r["_motions"] for r in per_case]
     if getattr(args, "results", False):
@@ -221,6 +252,10 @@ def write_results(out: dict, cfg: ExperimentConfig, path=None, md_path=None) -> 
                      "data.n_rooms": cfg.data.n_rooms, "data.n_test": cfg.data.n_test,
                      "data.observation": cfg.data.observation, "train.steps": cfg.train.steps,
                      "train.time_limit_s": cfg.train.time_limit_s, "train.batch_size": cfg.train.batch_size}
+    if H.uses_smplx(cfg):
+        rec["config"].update({"data.gender": cfg.data.gender, "data.train_scenes": list(cfg.data.train_scenes),
+                              "data.test_scenes": list(cfg.data.test_scenes), "data.min_travel": cfg.data.min_travel})
+        del rec["config"]["data.n_rooms"], rec["config"]["data.n_test"]
     path = Path(path) if path else results.RESULTS_DIR / "motion_scenes.json"
     results.write_json(path, rec)
     import experiments.pose_scenes as pose_exp
@@ -236,9 +271,11 @@ def render_section(rec: dict) -> str:
              "do not edit by hand.", "",
              f"Command: `{rec.get('command')}`  ", f"Machine: {rec.get('machine')}, date {rec.get('date')}, "
              f"checkpoint step {rec.get('train_step')}.", "",
-             f"Body: **{rec.get('body')}**, {rec.get('frames')}-frame motions (27-D poses), "
+             f"Body: **{rec.get('body')}**, {rec.get('frames')}-frame motions "
+             f"({'79-D SMPL-X' if rec.get('body') == 'smplx' else '27-D'} poses), "
              f"{'with' if rec.get('observation') else 'without'} the start frame given. {rec.get('cases')} case(s) "
-             f"in {rec.get('rooms')} unseen procedural test room(s) x {rec.get('samples_per_case')} samples, "
+             f"in {rec.get('rooms')} unseen {'PROX test scene' if rec.get('body') == 'smplx' else 'procedural test room'}"
+             f"(s) x {rec.get('samples_per_case')} samples, "
              f"guidance lambda {rec.get('scale')} (alpha collision {rec.get('alpha_collision')}, contact "
              f"{rec.get('alpha_contact')}, smoothness {rec.get('alpha_smoothness')}), contact threshold "
              f"{rec.get('contact_threshold_m')} m by true distance, {rec.get('markers')} marker vertices, "

@@ -1,4 +1,9 @@
-"""pose_scenes: scene-conditioned human pose generation with the built-in body (SceneDiffuser section 7, pose).
+"""pose_scenes: scene-conditioned human pose generation (SceneDiffuser section 7, pose).
+
+Body: the built-in MuJoCo body in procedural rooms by default; SMPL-X in the PROX scenes with the LEMO fits when
+``--smplx-dir DIR --prox-dir DIR`` are given (``data.smplx_dir`` / ``data.prox_dir``; the route of
+``experiments/_human.py``): 79-D poses [transl 3, global_orient 3, betas 10, body_pose 63], one item per LEMO frame
+of ``data.train_scenes``, evaluated on ``data.test_scenes`` with the PROX SDF grids and PROX's contact parts.
 
 Data: procedural furnished rooms with built-in-body poses (sit / lie / stand) made by the optimisation generator of
 ``sdjax.data.human_scenes`` and cached by ``sdjax.tasks.human.pose.build_pose_dataset`` (train rooms + unseen
@@ -20,6 +25,11 @@ import numpy as np
 
 from experiments import _human as H
 from sdjax.config import DiffusionConfig, ExperimentConfig, ModelConfig, TrainConfig
+from sdjax.data.prox import PROX_TEST_SCENES, PROX_TRAIN_SCENES
+
+CLI_ALIASES = H.CLI_ALIASES
+finalize_config = H.finalize_config
+
 
 @dataclasses.dataclass(frozen=True)
 class PoseData:
@@ -33,6 +43,11 @@ class PoseData:
       rotate: random z-rotation of training items (pose and room together).
       sdf_dim: nodes per axis of each room's SDF grid (guidance and the vertex-side non-collision score).
       guide_points: room points used by the contact guidance (a fixed random subset).
+      smplx_dir, prox_dir: the SMPL-X / PROX route (both or neither; ``--smplx-dir`` / ``--prox-dir``).
+      lemo_dir: the LEMO fits' folder (empty = prox_dir). gender: SMPL-X model file (neutral / male / female).
+      train_scenes, test_scenes: PROX scenes of each split. frame_interval: keep every n-th LEMO frame.
+      test_refs: LEMO frames per test scene scored as the reference row.
+      (On the PROX route ``scene_points`` is the number of points sampled from each scene mesh.)
     """
 
     cache_dir: str = ""
@@ -48,6 +63,14 @@ class PoseData:
     rotate: bool = True
     sdf_dim: int = 128
     guide_points: int = 8192
+    smplx_dir: str = ""
+    prox_dir: str = ""
+    lemo_dir: str = ""
+    gender: str = "neutral"
+    train_scenes: tuple = PROX_TRAIN_SCENES
+    test_scenes: tuple = PROX_TEST_SCENES
+    frame_interval: int = 1
+    test_refs: int = 64
 
 
 CONFIG = ExperimentConfig(
@@ -91,6 +114,8 @@ def data_dir(cfg: ExperimentConfig):
 
 
 def train_data(cfg: ExperimentConfig):
+    if H.uses_smplx(cfg):
+        return H.prox_train_data(cfg, horizon=1, stride=1)
     from sdjax.tasks.human.pose import PoseTrainData, load_pose_split
 
     rooms = load_pose_split(data_dir(cfg), "train")
@@ -117,13 +142,15 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     """
     import jax
 
-    from sdjax.bodies.builtin import load_builtin_body
     from sdjax.tasks.human import HumanGuidanceWeights
     from sdjax.tasks.human import pose as P
+    from sdjax.tasks.human.body import body_name
 
     d = cfg.data
+    H.check_smplx_route(cfg)
     if rooms is None:
-        rooms = P.load_pose_split(data_dir(cfg), "test")
+        rooms = (H.prox_scenes(cfg, "test", n_refs=d.test_refs) if H.uses_smplx(cfg)
+                 else P.load_pose_split(data_dir(cfg), "test"))
     n_max = getattr(args, "max_rooms", 0)
     rooms = rooms[:n_max] if n_max else rooms
     K = int(getattr(args, "samples", 1000))
@@ -132,7 +159,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     xmin, xmax = H.checkpoint_bounds(loaded)
     w = HumanGuidanceWeights(collision=float(getattr(args, "collision_weight", 1.0)),
                              contact=float(getattr(args, "contact_weight", 0.02)))
-    body = load_builtin_body()
+    body = H.route_body(cfg)
     sampler = P.make_room_sampler(loaded.module(), loaded.schedule, body, xmin, xmax,
                                   scale=float(getattr(args, "scale", 2.5)), weights=w)
     markers = P.marker_indices(body)
@@ -143,7 +170,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
         feats = room.features(d.use_color)
         pts = feats[rng.choice(len(feats), cfg.model.n_points, replace=False)][None]
         gpts = room.points[rng.choice(len(room.points), min(d.guide_points, len(room.points)), replace=False)]
-        sdf = P.room_sdf(room, d.sdf_dim)
+        sdf = H.eval_sdf(cfg, room)
         rec = {"room": room.name, "data_poses": int(len(room.poses))}
         if len(room.poses):  # the generator's own poses of this unseen room, as a reference row
             rec["test_data"] = P.pose_metrics(body, room.poses, sdf, room.points, markers, w)
@@ -161,12 +188,12 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
             rec[name] = m
             rec.setdefault("_poses", {})[name] = poses
         per_room.append(rec)
-    out: dict = {"body": "builtin", "rooms": len(rooms), "samples_per_room": K,
+    out: dict = {"body": body_name(body), "rooms": len(rooms), "samples_per_room": K,
                  "scale": float(getattr(args, "scale", 2.5)),
                  "alpha_collision": w.collision, "alpha_contact": w.contact, "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "train_step": int(getattr(loaded, "step", 0))}
-    out.update(H.aggregate_settings(per_room, timing))
+    out.update(H.aggregate_settings(per_room, timing, body_name(body)))
     data_rows = [r["test_data"] for r in per_room if "test_data" in r]
     if data_rows:
         out["test_data"] = H.mean_rows(data_rows)
@@ -196,6 +223,10 @@ def write_results(out: dict, cfg: ExperimentConfig, path=None, md_path=None) -> 
                      "model.nblocks": cfg.model.nblocks, "model.encoder_width": cfg.model.encoder_width,
                      "data.n_rooms": cfg.data.n_rooms, "data.n_test": cfg.data.n_test,
                      "train.steps": cfg.train.steps, "train.batch_size": cfg.train.batch_size}
+    if H.uses_smplx(cfg):
+        rec["config"].update({"data.gender": cfg.data.gender, "data.train_scenes": list(cfg.data.train_scenes),
+                              "data.test_scenes": list(cfg.data.test_scenes)})
+        del rec["config"]["data.n_rooms"], rec["config"]["data.n_test"]
     path = Path(path) if path else results.RESULTS_DIR / "pose_scenes.json"
     results.write_json(path, rec)
     render_human_md(md_path, pose_rec=rec)
@@ -237,8 +268,9 @@ def render_markdown(rec: dict) -> str:
              "do not edit by hand.", "",
              f"Command: `{rec.get('command')}`  ", f"Machine: {rec.get('machine')}, date {rec.get('date')}, "
              f"checkpoint step {rec.get('train_step')}.", "",
-             f"Body: **{rec.get('body')}** (the MuJoCo humanoid of mujoco-mjx's test data, 27-D pose). "
-             f"{rec.get('rooms')} unseen procedural test room(s) x {rec.get('samples_per_room')} samples, "
+             f"Body: **{rec.get('body')}** ({_BODY_TEXT.get(rec.get('body'), '')}). "
+             f"{rec.get('rooms')} unseen {_SCENE_TEXT.get(rec.get('body'), '')} x {rec.get('samples_per_room')} "
+             "samples, "
              f"guidance lambda {rec.get('scale')} (alpha collision {rec.get('alpha_collision')}, contact "
              f"{rec.get('alpha_contact')}), contact threshold {rec.get('contact_threshold_m')} m by true distance, "
              f"{rec.get('markers')} marker vertices, {rec.get('model_points')} model points.", "",
@@ -274,7 +306,35 @@ def render_markdown(rec: dict) -> str:
               "the built-in body on procedural rooms above. The project's reference material (the appendix and the "
               "original code notes) does not contain the main-paper pose table, so no PROX value is reproduced "
               "here rather than typed from memory; see the pose-generation table of the CVPR 2023 paper.", ""]
+    lines += SMPLX_HOWTO
     return "\n".join(lines)
+
+
+_BODY_TEXT = {"builtin": "the MuJoCo humanoid of mujoco-mjx's test data, 27-D pose",
+              "smplx": "SMPL-X, 79-D pose [transl, global_orient, betas, body_pose], PROX contact parts"}
+_SCENE_TEXT = {"builtin": "procedural test room(s)", "smplx": "PROX test scene(s)"}
+
+SMPLX_HOWTO = [
+    "## SMPL-X with PROX", "",
+    "The tables above come from the default route (built-in body, procedural rooms). Both human experiments also "
+    "run on SMPL-X in the PROX scenes with the LEMO fits (licensed downloads the user brings; nothing is shipped or "
+    "fetched):", "",
+    "```bash",
+    "sdjax-train --exp pose_scenes --smplx-dir ~/data/smplx/models --prox-dir ~/data/prox   # + --preset cpu etc.",
+    "sdjax-eval  --exp pose_scenes --ckpt runs/pose_scenes --results",
+    "sdjax-train --exp motion_scenes --smplx-dir ~/data/smplx/models --prox-dir ~/data/prox",
+    "```", "",
+    "`--smplx-dir` holds `SMPLX_{NEUTRAL,MALE,FEMALE}.npz` (or `.pkl`; `--data.gender` picks one, neutral by "
+    "default); `--prox-dir` holds `scenes/{scene}.ply`, `cam2world/{scene}.json`, `sdf/{scene}.json` + "
+    "`sdf/{scene}_sdf.npy`, `body_segments/{part}.json` and the LEMO fits "
+    "`PROX_temporal/PROXD_temp/{scene}_{subject}_{seq}/results/{frame}/000.pkl` (elsewhere with `--lemo-dir`). "
+    "Scenes: `--data.train_scenes` / `--data.test_scenes` (the original's 8 / 4 by default). Items are single "
+    "frames (poses) or 60-frame windows travelling at least 0.2 m (motions), moved into the PROX world frame by "
+    "`cam2world` and centred on the scene; scene points are sampled from the mesh, the SDF is the PROX grid, contact "
+    "parts are PROX's body segments, and the guidance (A6-A8) and metrics run on SMPL-X vertices. Giving only one "
+    "of the two folders, or folders without these files, stops with a message that lists what is missing. The "
+    "checkpoint keeps the folders, so `sdjax-eval` needs no flags (pass them again to point elsewhere). Results "
+    "record `\"body\": \"smplx\"`.", ""]
 
 
 def print_table(rec: dict) -> None:
@@ -282,25 +342,28 @@ def print_table(rec: dict) -> None:
     H.print_metrics(rec, _TABLE_KEYS)
 
 
-def pose_vertices(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Built-in body meshes of poses (K, 27): (vertices (K, V, 3) m, faces (F, 3))."""
+def pose_vertices(poses: np.ndarray, body=None) -> tuple[np.ndarray, np.ndarray]:
+    """Body meshes of poses (K, D): (vertices (K, V, 3) m, faces (F, 3)); ``body`` defaults to the built-in body
+    (D = 27; an SMPL-X body takes D = 79)."""
     import jax
     import jax.numpy as jnp
 
-    from sdjax.bodies.builtin import builtin_vertices, load_builtin_body
+    from sdjax.bodies.builtin import load_builtin_body
+    from sdjax.tasks.human.body import body_surface
 
-    body = load_builtin_body()
-    v = jax.jit(jax.vmap(lambda x: builtin_vertices(body, x)[0]))(jnp.asarray(poses, jnp.float32))
+    body = load_builtin_body() if body is None else body
+    v = jax.jit(jax.vmap(lambda x: body_surface(body, x)[0]))(jnp.asarray(poses, jnp.float32))
     return np.asarray(v), np.asarray(body.faces)
 
 
 def pose_figure(room, poses: np.ndarray, out_path=None, *, titles=None, title=None, radius: float = 1.6,
-                scene_points: int = 4000):
-    """Bodies of ``poses`` (K, 27) in ``room`` (a :class:`~sdjax.tasks.human.pose.PoseRoom`), one panel each, the
-    room cloud cropped to ``radius`` m around each body and below 2 m (no ceiling). Returns the figure."""
+                scene_points: int = 4000, body=None):
+    """Bodies of ``poses`` (K, D) in ``room`` (a :class:`~sdjax.tasks.human.pose.PoseRoom` or a PROX scene), one
+    panel each, the room cloud cropped to ``radius`` m around each body and below 2 m (no ceiling). Returns the
+    figure."""
     from sdjax.viz import figures as F
 
-    v, f = pose_vertices(poses)
+    v, f = pose_vertices(poses, body)
     low = np.flatnonzero(room.points[:, 2] < room.floor_z + 2.0)
     clouds, colours = [], []
     for ve in v:
@@ -320,6 +383,7 @@ def figures(cfg: ExperimentConfig, res: dict, out_dir, *, n: int = 4, max_rooms:
     import matplotlib.pyplot as plt
 
     paths = []
+    body = H.route_body(cfg)
     for room, poses in list(zip(res["_rooms"], res["_poses"]))[:max_rooms]:
         for label, x in poses.items():
             x = np.asarray(x)[:n]
@@ -328,7 +392,7 @@ def figures(cfg: ExperimentConfig, res: dict, out_dir, *, n: int = 4, max_rooms:
                 continue
             path = Path(out_dir) / f"poses_{room.name}_{label}.png"
             fig = pose_figure(room, x, path, titles=[f"sample {i}" for i in range(len(x))],
-                              title=f"pose_scenes, {room.name}, {label.replace('_', ' ')}")
+                              title=f"pose_scenes, {room.name}, {label.replace('_', ' ')}", body=body)
             plt.close(fig)
             paths.append(path)
     return paths

@@ -35,6 +35,8 @@ def experiment_parser(prog: str, description: str, argv: Sequence[str], *, need_
     parser.add_argument("--exp", required=need_exp, help=f"experiment name, one of: {', '.join(experiments.names())}")
     parser.add_argument("--preset", default=None, help="a named override set of the experiment (e.g. demo, tiny)")
     config_lib.add_config_arguments(parser, template)
+    for flag, key in (getattr(mod, "CLI_ALIASES", {}) or {}).items():  # short spellings of config-field flags
+        parser.add_argument(flag, dest=f"cfg:{key}", default=None, metavar="VALUE", help=f"same as --{key}")
     return parser, mod
 
 

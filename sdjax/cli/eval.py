@@ -35,6 +35,29 @@ def write_figures(mod, cfg, res: dict, out_dir) -> list[Path]:
     return [Path(p) for p in mod.figures(cfg, res, Path(out_dir))]
 
 
+def with_data_overrides(mod, loaded, args):
+    """The checkpoint with the ``data.*`` fields given on the command line (e.g. ``--prox-dir`` on another machine)
+    applied to its config and the experiment's ``finalize_config`` checks run; the model fields stay the
+    checkpoint's (a data setting that needs another model exits with a message)."""
+    import dataclasses
+
+    from sdjax import config as config_lib
+
+    over = {k: v for k, v in config_lib.overrides_from_args(args).items() if k.startswith("data.")}
+    if not over and not hasattr(mod, "finalize_config"):
+        return loaded
+    try:
+        cfg = config_lib.replace(loaded.cfg, over)
+        if hasattr(mod, "finalize_config"):
+            cfg = mod.finalize_config(cfg)
+    except ValueError as e:
+        sys.exit(f"sdjax-eval: {e}")
+    if cfg.model != loaded.cfg.model:
+        sys.exit(f"sdjax-eval: checkpoint {args.ckpt} has a model with d_x={loaded.cfg.model.d_x}, but these data "
+                 f"settings need d_x={cfg.model.d_x}; evaluate a checkpoint trained with the same data flags")
+    return dataclasses.replace(loaded, cfg=cfg)
+
+
 def main(argv=None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "grasp":
@@ -61,6 +84,7 @@ def main(argv=None) -> None:
         sys.exit(f"sdjax-eval: {e}")
     if loaded.cfg.name != args.exp:
         sys.exit(f"sdjax-eval: checkpoint {args.ckpt} was trained for experiment {loaded.cfg.name!r}, not {args.exp!r}")
+    loaded = with_data_overrides(mod, loaded, args)
     res = mod.evaluate(loaded.cfg, loaded, args)
     out = Path(args.out) if args.out else Path(args.ckpt) / "eval.json"
     figs = write_figures(mod, loaded.cfg, res, out.parent) if args.figures else []
