@@ -268,3 +268,28 @@ def test_cli_flags_reach_the_config_and_errors_are_clear(fixture, tmp_path):
     with pytest.raises(SystemExit) as e:
         with_data_overrides(mod, smplx, parser.parse_args(ev[:5] + [str(tmp_path / "nowhere")] + ev[6:]))
     assert "nowhere is not a folder" in str(e.value.code)
+
+
+def test_motion_route_samples_with_start_frame_and_scores_smplx(fixture, tmp_path):
+    import experiments
+
+    mod = experiments.get("motion_scenes")
+    cfg = experiments.load_config("motion_scenes", "cpu", _overrides(fixture, **{
+        "model.horizon": 4, "data.min_travel": 0.1, "data.observation": "true", "train.steps": 1,
+        "diffusion.steps": 8}))
+    data = mod.train_data(cfg)
+    res = train_lib.train(cfg, data, out_dir=tmp_path, progress=False, save=False)
+    loaded = train_lib.LoadedModel(cfg=cfg, model=res.model, params=res.state.params, stats=res.state.stats,
+                                   step=1, meta=data.metadata())
+    args = argparse.Namespace(samples=3, cases_per_room=1, scale=2.5, seed=0, results=False)
+    out = mod.evaluate(cfg, loaded, args)
+    assert out["body"] == "smplx" and out["with_guidance"]["body"] == "smplx" and out["cases"] == 1
+    assert out["per_case"][0]["start_kind"].startswith("SceneB_")  # the start frame comes from a LEMO window
+    mot = out["_motions"][0]["with_guidance"]
+    assert mot.shape == (3, 4, 79) and np.isfinite(out["with_guidance"]["objective_smoothness"])
+    # the observed first frame is inpainted: every sample starts at the chosen LEMO frame
+    np.testing.assert_allclose(mot[:, 0], np.broadcast_to(mot[0, 0], (3, 79)), atol=1e-4)
+    from experiments import _human as H
+
+    (scene,) = H.prox_scenes(cfg, "test")
+    assert np.abs(scene.frames - mot[0, 0]).max(1).min() < 1e-4
