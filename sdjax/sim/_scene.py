@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 import trimesh
 
+from sdjax.sim._padding import HullPadding, pad_hulls
 from sdjax.sim._protocol import GraspProtocol, get_protocol
 
 HAND_PREFIX = "hand/"
@@ -60,6 +61,8 @@ class GraspScene:
       pt_local: (P, 3) point in its geom frame.  nrm_local: (P, 3) outward unit normal in the geom frame.
       joint_sign, joint_offset: (24,) MJCF joint = sign * MultiDex joint + offset (``HandModel.to_mjcf_q``).
       hand_name, object_name: labels.
+      padding: the ``HullPadding`` the object's collision pieces were built with (None: the object's own pieces).
+      obj_mesh_ids: (K,) mesh ids of the object's collision pieces.
     """
 
     model: mujoco.MjModel
@@ -84,6 +87,8 @@ class GraspScene:
     joint_offset: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(24))
     hand_name: str = "hand"
     object_name: str = "object"
+    padding: HullPadding | None = None
+    obj_mesh_ids: tuple = ()
 
     def to_sim(self, q30_multidex: np.ndarray) -> np.ndarray:
         """(B, 30) [root 6, 24 MultiDex joints] -> the same with joints in the MJCF convention."""
@@ -127,13 +132,15 @@ def _check_object(obj) -> None:
 
 
 def build_grasp_scene(hand, obj, protocol: GraspProtocol | str = "scenediffuser", *, hand_name: str | None = None,
-                      object_name: str | None = None) -> GraspScene:
+                      object_name: str | None = None, padding: HullPadding | None = None) -> GraspScene:
     """Compile the grasp-test scene for one (hand, object, protocol); reuse it for every grasp of that object.
 
     Args:
       hand: a HandModel-like object (see module docstring).
       obj: a SimObject-like object (see module docstring).
       protocol: ``GraspProtocol`` or preset name.
+      padding: give the object exactly ``padding.n_pieces`` pieces of ``padding.n_verts`` vertices
+        (``sdjax.sim._padding``), so scenes of different objects share one compiled MJX program.
     Returns:
       GraspScene.
     Raises:
@@ -207,7 +214,8 @@ def build_grasp_scene(hand, obj, protocol: GraspProtocol | str = "scenediffuser"
     obody.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
     obody.explicitinertial = True
     obj_geoms = []
-    for k, (verts, faces) in enumerate(obj.hulls):
+    hulls = pad_hulls(obj.hulls, padding) if padding is not None else obj.hulls
+    for k, (verts, faces) in enumerate(hulls):
         mname = f"object_hull{k}"
         spec.add_mesh(name=mname, uservert=np.asarray(verts, float).ravel().tolist(),
                       userface=np.asarray(faces, int).ravel().tolist())
@@ -270,6 +278,7 @@ def build_grasp_scene(hand, obj, protocol: GraspProtocol | str = "scenediffuser"
         obj_com=np.asarray(obj.com, float), obj_inertia=I, obj_volume=float(obj.volume), obj_points=pts,
         pt_body=pt_body, pt_geom=pt_geom, pt_local=pt_local, nrm_local=nrm_local, joint_sign=sign, joint_offset=offset,
         hand_name=hand_name or getattr(hand, "name", "hand"), object_name=object_name or getattr(obj, "name", "object"),
+        padding=padding, obj_mesh_ids=tuple(int(model.geom_dataid[model.geom(g).id]) for g in obj_geoms),
     )
 
 

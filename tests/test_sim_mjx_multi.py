@@ -1,0 +1,76 @@
+"""Several objects in one MJX program: padded scenes share one compilation and give C MuJoCo's verdicts per row.
+
+Two objects (the test cylinder and a thinner one), each padded to 2 pieces of 32 vertices (one real piece + one dummy
+piece), one batch mixing their grasps; the reference is C MuJoCo on each padded scene. Same cost as
+``test_sim_mjx.py`` (one compilation, full protocol).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from _grasp_cases import CYL_RADIUS, away, cylinder_object, get_hand, make_object
+
+from sdjax.sim import SCENEDIFFUSER, build_grasp_scene, evaluate_grasps, verdicts_from_trajectories
+from sdjax.sim._common import qpos33_to_sim
+from sdjax.sim._handmade import close_grasp
+from sdjax.sim._padding import HullPadding
+
+
+def thin_cylinder():
+    m = trimesh.creation.cylinder(radius=0.022, height=0.11, sections=20)
+    m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    return make_object(m, "thin_cylinder")
+
+
+@pytest.mark.mjx
+def test_padded_objects_share_one_program_and_match_c_mujoco():
+    from sdjax.sim import _mjx_backend as X
+
+    hand, pr, pad = get_hand(), SCENEDIFFUSER, HullPadding(n_pieces=2, n_verts=32)
+    objs = [cylinder_object(), thin_cylinder()]
+    scenes = [build_grasp_scene(hand, o, pr, padding=pad) for o in objs]
+    for s in scenes:  # 2 pieces of 32 vertices each, whatever the object
+        assert [int(s.model.mesh_vertnum[i]) for i in s.obj_mesh_ids] == [32, 32]
+    closed = [close_grasp(hand, objs[0], half_width=CYL_RADIUS), close_grasp(hand, objs[1], half_width=0.022)]
+    qs = np.stack([closed[0], away(closed[0]), closed[1], away(closed[1])])
+    idx = np.array([0, 0, 1, 1])
+    ref = [evaluate_grasps(hand, None, qs[idx == k], protocol=pr, scene=scenes[k], backend="mujoco", workers=1)
+           for k in range(2)]
+    prog = X.program_for_scenes(scenes)
+    assert len(prog.static.obj_leaves) > 0  # object leaves (mass, geom sizes, hull vertices) gathered per row
+    n_compiled = len(X._COMPILED)
+    q30 = np.stack([scenes[k].to_sim(qpos33_to_sim(q[None]))[0] for q, k in zip(qs, idx)])
+    t = {}
+    pos, pen, targets, finite = X.run_batch_mjx_multi(prog, idx, q30, timings=t)
+    assert len(X._COMPILED) == n_compiled + 1  # one program for both objects
+    print(f"multi-object MJX: compile {t['compile_s']:.1f} s, run {t['run_s']:.1f} s")
+    assert finite.all()
+    v = verdicts_from_trajectories(pos, pen, targets, finite, pr, "mjx")
+    for k in range(2):
+        rows = idx == k
+        r = ref[k]
+        assert r.success.tolist() == [True, False], f"reference verdicts changed for {objs[k].name}"
+        np.testing.assert_allclose(scenes[k].from_sim(targets[rows]), r.targets, atol=1e-5)
+        # shallow contact (the closed grasp) to 0.2 mm; the 3 cm deep 'away' start within 5 % (the two collision
+        # routines resolve deep hull penetration differently)
+        np.testing.assert_allclose(pen[rows][0], r.init_penetration[0], atol=2e-4)
+        np.testing.assert_allclose(pen[rows][1], r.init_penetration[1], rtol=0.05)
+        assert v.success[rows].tolist() == r.success.tolist()  # held vs released, as in C MuJoCo
+        # the released object drifts under the damped push: the same ODE in both backends, to 0.1 mm
+        np.testing.assert_allclose(v.displacement[rows][1], r.displacement[1], atol=1e-4)
+        assert v.displacement[rows][1].max() > 0.03
+
+
+def test_padding_rejects_mismatched_scenes():
+    from sdjax.sim import _mjx_backend as X
+
+    hand = get_hand()
+    a = build_grasp_scene(hand, cylinder_object(), SCENEDIFFUSER, padding=HullPadding(2, 32))
+    b = build_grasp_scene(hand, thin_cylinder(), SCENEDIFFUSER, padding=HullPadding(3, 32))
+    with pytest.raises(ValueError, match="HullPadding"):
+        X.program_for_scenes([a, b])
+    c = build_grasp_scene(hand, thin_cylinder(), SCENEDIFFUSER)
+    with pytest.raises(ValueError, match="HullPadding"):
+        X.program_for_scenes([a, c])
