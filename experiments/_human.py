@@ -36,6 +36,9 @@ def check_smplx_route(cfg) -> None:
 
     d = cfg.data
     if not uses_smplx(cfg):
+        if getattr(d, "lemo_dir", ""):
+            raise ValueError(f"{cfg.name}: --lemo-dir belongs to the SMPL-X route; give --smplx-dir and --prox-dir "
+                             "too, or leave it out for the built-in body")
         return
     if not (d.smplx_dir and d.prox_dir):
         given, other = ("--smplx-dir", "--prox-dir") if d.smplx_dir else ("--prox-dir", "--smplx-dir")
@@ -68,6 +71,7 @@ def finalize_config(cfg):
     """The config the experiment runs: with the SMPL-X route, ``model.d_x`` becomes 79 and the route is checked
     (:func:`check_smplx_route`); otherwise unchanged."""
     if not uses_smplx(cfg):
+        check_smplx_route(cfg)
         return cfg
     if cfg.model.d_x == 27:
         cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, d_x=SMPLX_DIM))
@@ -134,7 +138,8 @@ def eval_sdf(cfg, room):
 
 
 def checkpoint_bounds(loaded) -> tuple[np.ndarray, np.ndarray]:
-    """The (D,) normalisation bounds (27 built-in, 79 SMPL-X) ``xmin``, ``xmax`` (float32) saved in the checkpoint's data metadata."""
+    """The (D,) normalisation bounds ``xmin``, ``xmax`` (float32; D = 27 built-in, 79 SMPL-X) saved in the
+    checkpoint's data metadata."""
     meta = loaded.meta or {}
     if "xmin" not in meta:
         raise ValueError("checkpoint metadata has no normalisation bounds (xmin/xmax); retrain with this experiment")

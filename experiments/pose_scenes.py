@@ -317,8 +317,8 @@ _SCENE_TEXT = {"builtin": "procedural test room(s)", "smplx": "PROX test scene(s
 SMPLX_HOWTO = [
     "## SMPL-X with PROX", "",
     "Each table's Body line names its route; `builtin` is the default (built-in body, procedural rooms). Both "
-    "human experiments also run on SMPL-X in the PROX scenes with the LEMO fits (licensed downloads the user brings; nothing is shipped or "
-    "fetched):", "",
+    "human experiments also run on SMPL-X in the PROX scenes with the LEMO fits (licensed downloads the user "
+    "brings; nothing is shipped or fetched):", "",
     "```bash",
     "sdjax-train --exp pose_scenes --smplx-dir ~/data/smplx/models --prox-dir ~/data/prox   # + --preset cpu etc.",
     "sdjax-eval  --exp pose_scenes --ckpt runs/pose_scenes --results",

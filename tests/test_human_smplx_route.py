@@ -9,8 +9,6 @@ import json
 import pickle
 import shutil
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 import trimesh
@@ -52,8 +50,8 @@ def _world_params(rng, n, start):
     betas = rng.normal(0, 1, 10)
     out = []
     for i in range(n):
-        out.append(dict(transl=np.array([start[0] + 0.05 * i, start[1], 0.82]), global_orient=np.array([0, 0, 0.3 + 0.1 * i]),
-                        betas=betas, body_pose=rng.normal(0, 0.05, 63)))
+        out.append(dict(transl=np.array([start[0] + 0.05 * i, start[1], 0.82]),
+                        global_orient=np.array([0, 0, 0.3 + 0.1 * i]), betas=betas, body_pose=rng.normal(0, 0.05, 63)))
     return out
 
 
@@ -77,13 +75,15 @@ def fixture(tmp_path_factory):
     world = {}
     for k, (scene, seqs) in enumerate((("SceneA", (7, 6)), ("SceneB", (5,)))):
         floor = trimesh.Trimesh([[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], [[0, 1, 2], [0, 2, 3]])  # a scan
-        seat = trimesh.creation.box(extents=BOXES[1][1], transform=trimesh.transformations.translation_matrix(BOXES[1][0]))
+        seat = trimesh.creation.box(extents=BOXES[1][1],
+                                    transform=trimesh.transformations.translation_matrix(BOXES[1][0]))
         mesh = trimesh.util.concatenate([floor, seat])
         mesh.visual.vertex_colors = np.tile([200, 100 + 50 * k, 30, 255], (len(mesh.vertices), 1)).astype(np.uint8)
         mesh.export(prox / "scenes" / f"{scene}.ply")
         T = _cam2world(k)
         json.dump(T.tolist(), open(prox / "cam2world" / f"{scene}.json", "w"))
-        json.dump({"min": list(SDF_LO), "max": list(SDF_HI), "dim": SDF_DIM}, open(prox / "sdf" / f"{scene}.json", "w"))
+        json.dump({"min": list(SDF_LO), "max": list(SDF_HI), "dim": SDF_DIM},
+                  open(prox / "sdf" / f"{scene}.json", "w"))
         np.save(prox / "sdf" / f"{scene}_sdf.npy", sdf.reshape(-1))
         world[scene] = []
         for si, n in enumerate(seqs):
@@ -113,7 +113,8 @@ def _overrides(fx, **extra):
 
 
 def _verts(model, x):
-    return np.asarray(smplx_forward(model, transl=x[:3], global_orient=x[3:6], betas=x[6:16], body_pose=x[16:]).vertices)
+    out = smplx_forward(model, transl=x[:3], global_orient=x[3:6], betas=x[6:16], body_pose=x[16:])
+    return np.asarray(out.vertices)
 
 
 def test_pose_items_decode_to_the_fixture_bodies(fixture):
@@ -214,10 +215,12 @@ def test_motion_metrics_run_on_smplx_vertices(fixture):
     sunk = scene.poses.copy()
     sunk[..., 2] -= 0.5  # half a metre into the floor slab
     ms = M.motion_metrics(body, sunk, scene.sdf, scene.points, P.marker_indices(body))
-    assert ms["objective_collision"] > m["objective_collision"] + 0.1 and ms["non_collision_sdf"] < m["non_collision_sdf"]
+    assert ms["objective_collision"] > m["objective_collision"] + 0.1
+    assert ms["non_collision_sdf"] < m["non_collision_sdf"]
 
 
 def test_cli_flags_reach_the_config_and_errors_are_clear(fixture, tmp_path):
+    import experiments
     from sdjax.cli import _common
     from sdjax.cli.eval import with_data_overrides
 
@@ -233,6 +236,8 @@ def test_cli_flags_reach_the_config_and_errors_are_clear(fixture, tmp_path):
     with pytest.raises(SystemExit) as e:
         _common.resolve_config(parser.parse_args(one), "sdjax-train")
     assert "--prox-dir was given without --smplx-dir" in str(e.value.code)
+    with pytest.raises(ValueError, match="--lemo-dir belongs to the SMPL-X route"):
+        experiments.load_config("pose_scenes", None, {"data.lemo_dir": "/x"})
     # a PROX folder without a scene's SDF grid: the message names the file and the expected layout
     broken = tmp_path / "prox"
     shutil.copytree(fixture["prox"], broken)
@@ -250,8 +255,6 @@ def test_cli_flags_reach_the_config_and_errors_are_clear(fixture, tmp_path):
         _common.resolve_config(parser.parse_args(gender), "sdjax-train")
     assert "SMPLX_FEMALE" in str(e.value.code)
     # sdjax-eval: the flags reach a checkpoint's config; a built-in-body model cannot take the SMPL-X route
-    import experiments
-
     ev = argv + ["--ckpt", "unused"]
     parser, mod = _common.experiment_parser("sdjax-eval", "", ev)
     parser.add_argument("--ckpt")

@@ -230,8 +230,8 @@ def make_motion_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, fram
                         weights: HumanGuidanceWeights = HumanGuidanceWeights()):
     """A jitted ``sample(points (1, N, C), sdf, guide_points (M, 3), key, batch, guided, start=None) -> x``.
 
-    x is (batch, frames, D) normalised (D = 27 built-in, 79 SMPL-X). ``start`` (D,) normalised, if given, is the observed first frame
-    (inpainted at init and after every step). The room is encoded once and its tokens broadcast to the batch.
+    x is (batch, frames, D) normalised (D = 27 built-in, 79 SMPL-X). ``start`` (D,) normalised, if given, is the
+    observed first frame (inpainted at init and after every step). The room is encoded once and its tokens broadcast to the batch.
     """
     from flax import nnx
 
