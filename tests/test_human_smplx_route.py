@@ -210,6 +210,7 @@ def test_motion_metrics_run_on_smplx_vertices(fixture):
     (scene,) = H.prox_scenes(cfg, "test", horizon=4, min_travel=0.1, n_refs=2)
     body = H.route_body(cfg)
     assert scene.poses.shape == (2, 4, 79) and scene.sdf is not None
+    assert H.prox_scenes(cfg, "train")[0].poses.shape == (0, 79)  # training scenes keep no reference items
     m = M.motion_metrics(body, scene.poses, scene.sdf, scene.points, P.marker_indices(body))
     assert np.isfinite(m["objective_smoothness"]) and 0.0 <= m["non_collision"] <= 1.0
     sunk = scene.poses.copy()

@@ -35,8 +35,8 @@ class ProxScene:
       frames: (F, 79) float32 every loaded LEMO frame of the scene (scene frame), sequences concatenated.
       seq_id: (F,) int32 sequence index of each frame. seq_names: the sequences' names.
       sdf: the scene SDF in the scene frame (None when not loaded).
-      poses: reference items for evaluation rows -- (K, 79) frames or (K, T, 79) windows. kind: (K,) their
-        sequence names.
+      poses: reference items for evaluation rows -- (K, 79) frames or (K, T, 79) windows (K = 0 when none were
+        asked for). kind: (K,) their sequence names.
     """
 
     name: str
@@ -112,7 +112,8 @@ def load_prox_scene(prox_dir: str, scene: str, body: SMPLXBody, *, lemo_dir: str
         g = load_prox_sdf(prox_dir, scene)
         sdf = SceneSDF(lo=np.asarray(g.lo - off, np.float32), hi=np.asarray(g.hi - off, np.float32),
                        values=g.values, align_corners=g.align_corners)
-    poses = kind = None
+    poses = np.zeros((0, SMPLX_POSE_DIM) if horizon == 1 else (0, horizon, SMPLX_POSE_DIM), np.float32)
+    kind = np.zeros(0, str)
     if n_refs:
         starts = window_starts(seq_id, frames[:, :3], horizon, min_travel=min_travel)
         pick = starts[np.unique(np.linspace(0, len(starts) - 1, min(n_refs, len(starts))).round().astype(int))] \
