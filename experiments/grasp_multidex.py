@@ -299,19 +299,21 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--workers", type=int, default=None, help="processes for --sim mujoco (default: all cores)")
 
 
-def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None):
-    """Run the grasp test object by object; returns (success (G,), per-object seconds)."""
+def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None, timings: dict | None = None):
+    """Run the grasp test on every grasp at once (``sdjax.sim.evaluate_grasps_multi``: hulls padded to a shared
+    structure, so the MJX backend runs one batch per piece bucket and compiles once per bucket, the C backend the same
+    padded scenes); returns (success (G,), seconds). ``timings`` (MJX) receives ``compile_s`` and ``run_s``."""
     from sdjax.data import objects
-    from sdjax.sim import evaluate_grasps
+    from sdjax.sim import evaluate_grasps_multi
 
-    success = np.zeros(len(qpos), bool)
+    names = list(names)
+    pos = {n: i for i, n in enumerate(names)}
+    idx = np.array([pos[n] for n in object_name])
+    kw = {"timings": timings} if backend == "mjx" and timings is not None else {}
     t0 = time.perf_counter()
-    for n in names:
-        sel = np.nonzero(object_name == n)[0]
-        v = evaluate_grasps(hand, objects.get_object(n), qpos[sel], protocol=protocol, backend=backend,
-                            workers=workers)
-        success[sel] = v.success
-    return success, time.perf_counter() - t0
+    v = evaluate_grasps_multi(hand, [objects.get_object(n) for n in names], qpos, idx, protocol=protocol,
+                              backend=backend, workers=workers, **kw)
+    return v.success, time.perf_counter() - t0
 
 
 def grasp_penetration(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> np.ndarray:
@@ -374,12 +376,17 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
         for proto in args.protocol:
-            success, sim_s = physics_test(hand, names, g["qpos"], g["object_name"], proto, args.sim, args.workers)
+            st: dict = {}
+            success, sim_s = physics_test(hand, names, g["qpos"], g["object_name"], proto, args.sim, args.workers,
+                                          timings=st)
             g.setdefault("success", success)  # verdicts of the first protocol, for figures and the viewer
             out.setdefault(proto, {})[label] = summarize(kin, g["qpos"], g["object_name"], success, names, mu, sd,
                                                          pen=pen)
-            out["timing"][f"{label}_{proto}"] = {"sample_s": timing["sample_s"], "simulate_s": sim_s,
-                                                 "grasps": int(len(g["qpos"]))}
+            out["timing"][f"{label}_{proto}"] = {"sample_s": timing["sample_s"], "grasps": int(len(g["qpos"])),
+                                                 "padded_hulls": True,
+                                                 # MJX: run time of the compiled programs (compilation apart)
+                                                 "simulate_s": st.get("run_s", sim_s), "simulate_wall_s": sim_s,
+                                                 **({"compile_s": st["compile_s"]} if "compile_s" in st else {})}
         out.setdefault("_grasps", {})[label] = g
     return out
 

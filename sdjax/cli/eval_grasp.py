@@ -41,6 +41,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None, help="JSON output (default: GRASPS_FILE.<protocol>_<sim>.json)")
     parser.add_argument("--object-mesh", default=None, help="test every grasp against this mesh file instead")
     parser.add_argument("--objects", default=None, help="comma-separated object names to keep (default: all)")
+    parser.add_argument("--shared-programs", choices=("auto", "on", "off"), default="auto",
+                        help="pad every object's collision hulls to a shared structure (pieces rounded up to 1/2/4/8/16, "
+                             "64 vertices, grown <= 0.5 mm) so MJX compiles once per piece bucket and runs all objects "
+                             "of a bucket in one batch; auto = on for --sim mjx with several objects")
     parser.add_argument("--joint-stats", default=None,
                         help="npz with mu (24,) and sigma (24,) training joint statistics, for k-sigma success")
 
@@ -180,11 +184,23 @@ def evaluate_file(args) -> dict:
         groups = []
         for n in dict.fromkeys(names):
             groups.append((n, np.where(names == n)[0], get_object(resolve_object_name(n))))
+    shared = args.shared_programs == "on" or (args.shared_programs == "auto" and args.sim == "mjx" and len(groups) > 1)
+    if shared:
+        from sdjax.sim import evaluate_grasps_multi
+
+        oi = np.zeros(len(qpos), np.int64)
+        for k, (_, idx, _) in enumerate(groups):
+            oi[idx] = k
+        print(f"  {len(groups)} objects, {len(qpos)} grasps, shared programs ({args.sim}, {protocol.name})", flush=True)
+        v = evaluate_grasps_multi(hand, [g[2] for g in groups], qpos, oi, protocol=protocol, backend=args.sim,
+                                  workers=args.workers)
+        success, disp = v.success, v.displacement
     for label, idx, obj in groups:
-        print(f"  {label}: {len(idx)} grasps ({args.sim}, {protocol.name})", flush=True)
-        v = evaluate_grasps(hand, obj, qpos[idx], protocol=protocol, backend=args.sim, workers=args.workers)
-        success[idx] = v.success
-        disp[idx] = v.displacement
+        if not shared:
+            print(f"  {label}: {len(idx)} grasps ({args.sim}, {protocol.name})", flush=True)
+            v = evaluate_grasps(hand, obj, qpos[idx], protocol=protocol, backend=args.sim, workers=args.workers)
+            success[idx] = v.success
+            disp[idx] = v.displacement
         pen[idx] = _penetration(hand, qpos[idx], obj)
     seconds = time.perf_counter() - t0
     mu = sigma = None
@@ -193,7 +209,7 @@ def evaluate_file(args) -> dict:
             mu, sigma = z["mu"], z["sigma"]
     metrics = grasp_metrics(qpos[:, 9:], success, names, penetration=pen, mu=mu, sigma=sigma)
     return {"grasps_file": str(args.grasps_file), "sim": args.sim, "protocol": protocol.name, "hand": args.hand,
-            "object_mesh": args.object_mesh, "seconds": seconds, "metrics": metrics,
+            "object_mesh": args.object_mesh, "seconds": seconds, "shared_programs": bool(shared), "metrics": metrics,
             "grasps": {"object_name": names.tolist(), "success": success.tolist(),
                        "penetration_m": pen.tolist(), "displacement_m": np.round(disp, 6).tolist()}}
 

@@ -4,7 +4,15 @@
 >>> v.success.mean()
 """
 
-from sdjax.sim._evaluate import GraspVerdicts, agreement_rate, evaluate_grasps, verdicts_from_trajectories
+from sdjax.sim._evaluate import (
+    GraspVerdicts,
+    agreement_rate,
+    evaluate_grasps,
+    evaluate_grasps_multi,
+    shared_padding,
+    verdicts_from_trajectories,
+)
+from sdjax.sim._padding import HullPadding
 from sdjax.sim._protocol import DIRECTION_NAMES, DIRECTIONS, PRESETS, SCENEDIFFUSER, STRICT, GraspProtocol, get_protocol
 from sdjax.sim._scene import GraspScene, build_grasp_scene
 
@@ -20,6 +28,9 @@ __all__ = [
     "agreement_rate",
     "build_grasp_scene",
     "evaluate_grasps",
+    "evaluate_grasps_multi",
+    "HullPadding",
+    "shared_padding",
     "get_protocol",
     "verdicts_from_trajectories",
 ]

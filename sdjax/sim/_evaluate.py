@@ -1,4 +1,5 @@
-"""``evaluate_grasps``: the one entry point of the grasp test, with interchangeable backends."""
+"""``evaluate_grasps`` (one object) and ``evaluate_grasps_multi`` (many objects, shared MJX programs): the entry points
+of the grasp test, with interchangeable backends."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import dataclasses
 import numpy as np
 
 from sdjax.sim._common import qpos33_to_sim
+from sdjax.sim._padding import HullPadding, pieces_bucket
 from sdjax.sim._protocol import DIRECTIONS, GraspProtocol, get_protocol
 from sdjax.sim._scene import GraspScene, build_grasp_scene
 
@@ -109,3 +111,78 @@ def agreement_rate(a: GraspVerdicts, b: GraspVerdicts) -> float:
     if a.success.shape != b.success.shape:
         raise ValueError(f"verdict shapes differ: {a.success.shape} vs {b.success.shape}")
     return float(np.mean(a.success == b.success)) if a.success.size else float("nan")
+
+
+def shared_padding(obj, n_verts: int = 64) -> HullPadding:
+    """The ``HullPadding`` an object gets when it shares MJX programs with others: its piece count rounded up to
+    1, 2, 4, 8 or 16 (objects of one bucket share one program), ``n_verts`` vertices per piece."""
+    return HullPadding(n_pieces=pieces_bucket(len(obj.hulls)), n_verts=n_verts)
+
+
+def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProtocol | str = "scenediffuser",
+                          backend: str = "mjx", workers: int | None = None, n_verts: int = 64,
+                          **backend_kwargs) -> GraspVerdicts:
+    """Physics grasp test of grasps of several objects, the MJX backend running all rows of a piece bucket in one batch.
+
+    Every object is padded with ``shared_padding`` (its collision pieces grown by at most 0.5 mm, see
+    ``sdjax.sim._padding``), so objects whose piece counts fall in one bucket share a compiled program and a batch;
+    the C MuJoCo backend simulates the same padded scenes (one process pool per object), so both backends still see
+    the same geometry.
+
+    Args:
+      hand: HandModel-like.
+      objects: sequence of SimObject-like objects.
+      qpos33: (B, 33) MultiDex qpos in each row's object frame.
+      obj_idx: (B,) int, row -> index into ``objects``.
+      protocol, backend, workers: as in ``evaluate_grasps``.
+      n_verts: vertices per padded piece.
+      backend_kwargs: passed to ``run_batch_mjx_multi`` (``buckets``, ``timings``).
+    Returns:
+      GraspVerdicts of all B rows, in order.
+    Raises:
+      ValueError: bad shapes, obj_idx out of range, unknown backend.
+    """
+    protocol = get_protocol(protocol)
+    q = np.asarray(qpos33, np.float64)
+    oi = np.asarray(obj_idx, np.int64).reshape(-1)
+    if q.ndim != 2 or q.shape[1] != 33 or len(oi) != len(q):
+        raise ValueError(f"qpos33 / obj_idx: expected (B, 33) and (B,), got {q.shape} and {oi.shape}")
+    if len(oi) and (oi.min() < 0 or oi.max() >= len(objects)):
+        raise ValueError(f"obj_idx: expected values in 0..{len(objects) - 1}, got {oi.min()}..{oi.max()}")
+    F = protocol.num_frames
+    out_pos, out_pen = np.zeros((len(q), F + 1, 3)), np.zeros(len(q))
+    out_tg, out_fin = np.zeros((len(q), 30)), np.zeros(len(q), bool)
+    used = sorted(set(oi.tolist()))
+    scenes = {k: build_grasp_scene(hand, objects[k], protocol, padding=shared_padding(objects[k], n_verts))
+              for k in used}
+    if backend == "mujoco":
+        from sdjax.sim._mujoco_backend import run_batch
+
+        for k in used:
+            rows = np.where(oi == k)[0]
+            res = run_batch(scenes[k], scenes[k].to_sim(qpos33_to_sim(q[rows])), workers=workers)
+            out_pos[rows] = np.stack([r["frame_pos"] for r in res])
+            out_pen[rows] = [r["init_penetration"] for r in res]
+            out_tg[rows] = np.stack([r["targets"] for r in res])
+            out_fin[rows] = [r["finite"] for r in res]
+    elif backend == "mjx":
+        from sdjax.sim._mjx_backend import program_for_scenes, run_batch_mjx_multi
+
+        num_devices = backend_kwargs.pop("num_devices", None)
+        by_bucket: dict = {}
+        for k in used:
+            by_bucket.setdefault(scenes[k].padding, []).append(k)
+        for pad, ks in by_bucket.items():
+            prog = program_for_scenes([scenes[k] for k in ks], num_devices)
+            local = {k: j for j, k in enumerate(ks)}
+            rows = np.where(np.isin(oi, ks))[0]
+            q30 = np.concatenate([scenes[k].to_sim(qpos33_to_sim(q[r:r + 1])) for r, k in zip(rows, oi[rows])])
+            pos, pen, tg, fin = run_batch_mjx_multi(prog, np.array([local[k] for k in oi[rows]]), q30,
+                                                    **backend_kwargs)
+            out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = pos, pen, tg, fin
+    else:
+        raise ValueError(f"backend: expected 'mujoco' or 'mjx', got {backend!r}")
+    for k in used:  # simulator -> MultiDex joint convention, per object (the hand is the same, so is the map)
+        rows = oi == k
+        out_tg[rows] = scenes[k].from_sim(out_tg[rows])
+    return verdicts_from_trajectories(out_pos, out_pen, out_tg, out_fin, protocol, backend)

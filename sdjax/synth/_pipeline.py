@@ -232,11 +232,13 @@ def synthesize_object(name: str, obj, hand, cfg: PipelineConfig, *, synth_hand: 
       ObjectShard with every candidate tried and its verdicts.
     """
     from sdjax.robots import load_hand
-    from sdjax.sim import build_grasp_scene, evaluate_grasps
+    from sdjax.sim import build_grasp_scene, evaluate_grasps, shared_padding
 
     sh = synth_hand or build_synth_hand(load_hand(cfg.hand, points_per_link=cfg.contact_points_per_link))
     so = synth_object(obj, n_points=cfg.object_points)
-    scenes = {p: build_grasp_scene(hand, obj, p) for p in ("scenediffuser", "strict")}
+    # MJX: hulls padded to a shared structure, so every object of a piece bucket reuses one compiled program
+    pad = shared_padding(obj) if cfg.sim_backend == "mjx" else None
+    scenes = {p: build_grasp_scene(hand, obj, p, padding=pad) for p in ("scenediffuser", "strict")}
     key = object_key(cfg.seed, name)
     rows: dict[str, list] = {k: [] for k in ("qpos", "energy", "sd", "st", "pen", "tested")}
     n_val = n_cand = j = 0
