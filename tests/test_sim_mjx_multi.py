@@ -74,3 +74,26 @@ def test_padding_rejects_mismatched_scenes():
     c = build_grasp_scene(hand, thin_cylinder(), SCENEDIFFUSER)
     with pytest.raises(ValueError, match="HullPadding"):
         X.program_for_scenes([a, c])
+
+
+def test_evaluate_grasps_multi_keeps_row_order_and_padded_geometry():
+    """C backend: interleaved rows of two objects give the per-object verdicts on the same padded scenes."""
+    from sdjax.sim import evaluate_grasps_multi, shared_padding
+
+    hand, pr = get_hand(), SCENEDIFFUSER
+    objs = [cylinder_object(), thin_cylinder()]
+    closed = [close_grasp(hand, objs[0], half_width=CYL_RADIUS), close_grasp(hand, objs[1], half_width=0.022)]
+    qs = np.stack([closed[0], closed[1], away(closed[0]), away(closed[1])])
+    idx = np.array([0, 1, 0, 1])
+    v = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1)
+    assert v.success.tolist() == [True, True, False, False]
+    for k in range(2):
+        pad = shared_padding(objs[k])
+        assert pad.n_pieces == 1 and pad.n_verts == 64
+        scene = build_grasp_scene(hand, objs[k], pr, padding=pad)
+        r = evaluate_grasps(hand, None, qs[idx == k], protocol=pr, scene=scene, backend="mujoco", workers=1)
+        np.testing.assert_array_equal(v.success[idx == k], r.success)
+        np.testing.assert_allclose(v.displacement[idx == k], r.displacement, atol=1e-12)
+        np.testing.assert_allclose(v.targets[idx == k], r.targets, atol=1e-12)
+    with pytest.raises(ValueError, match="obj_idx"):
+        evaluate_grasps_multi(hand, objs, qs, np.array([0, 1, 2, 0]), protocol=pr, backend="mujoco")
