@@ -80,7 +80,7 @@ def merge_results(path: Path, runs: list[dict], agreement: dict | None) -> dict:
     old = results.read_json(path, default={}) or {}
     if isinstance(old, list):
         old = {"runs": old}
-    key = ("machine", "backend", "protocol", "batch")
+    key = ("machine", "backend", "protocol", "batch", "ls_iterations")
     new_keys = {tuple(r.get(k) for k in key) for r in runs}
     kept = [r for r in old.get("runs", []) if tuple(r.get(k) for k in key) not in new_keys]
     out = {k: v for k, v in old.items() if k != "runs"}
@@ -150,6 +150,7 @@ def main(argv=None) -> int:
     for pr in protocols:
         scene = build_grasp_scene(hand, obj, pr)
         steps = pr.num_frames * pr.substeps
+        solver = dict(substeps=pr.substeps, iterations=pr.iterations, ls_iterations=pr.ls_iterations)
         v_c = v_m = None
         if "mujoco" in backends:
             log(f"[{pr.name}] C MuJoCo: {n_agree} grasps on {a.workers} processes ...")
@@ -158,7 +159,7 @@ def main(argv=None) -> int:
             dt = time.perf_counter() - t
             runs.append(results.stamp(dict(machine=machine, backend="mujoco", protocol=pr.name, batch=n_agree,
                                            grasp_tests_per_s=n_agree / dt, workers=a.workers, seconds=dt,
-                                           env_steps_per_s=n_agree * steps / dt)))
+                                           env_steps_per_s=n_agree * steps / dt, **solver)))
             log(f"[{pr.name}] C MuJoCo: {n_agree / dt:.2f} grasp tests/s ({dt:.1f} s); "
                 f"success {v_c.success.mean():.2f}")
         if "mjx" in backends:
@@ -183,7 +184,7 @@ def main(argv=None) -> int:
                 runs.append(results.stamp(dict(machine=machine, backend="mjx", protocol=pr.name, batch=b,
                                                grasp_tests_per_s=rate, compile_s=tm["compile_s"],
                                                run_s=tm["run_s"], env_steps_per_s=b * steps / tm["run_s"],
-                                               devices=len(jax.local_devices()))))
+                                               devices=len(jax.local_devices()), **solver)))
                 last = (b, tm["run_s"], tm["compile_s"])
                 if not a.no_save:  # after every row, so a run cut off by a time limit keeps what it measured
                     merge_results(Path(a.out), runs, None)

@@ -23,6 +23,20 @@ def _load(name):
     return json.loads(p.read_text()) if p.exists() else None
 
 
+def _solver_sweep_section(sw) -> str:
+    """Which solver settings keep the grasp verdicts (``evals/grasp_solver_sweep.py``)."""
+    if not sw:
+        return ""
+    rows = [dict(r, setting=f"{r['substeps']} / {r['iterations']} / {r['ls_iterations']}") for r in sw["rows"]]
+    return ("### Solver settings vs verdicts (`evals/grasp_solver_sweep.py`)\n\n"
+            f"C MuJoCo on the {sw['n']}-grasp set of `bench_grasp_eval.py`; reference setting {sw['reference']} "
+            "(substeps / Newton iterations / line-search iterations). The presets use 10 / 20 / 4.\n\n"
+            + _table(rows, ["protocol", "setting", "success", "agree_with_reference", "seconds"],
+                     ["protocol", "substeps / Newton / line search", "success", "verdicts equal to the reference",
+                      "C MuJoCo s"])
+            + f"\n\nCommand: `{sw['command']}` ({sw['machine']}, {sw['date']})\n")
+
+
 def _table(rows, cols, headers):
     out = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for r in rows:
@@ -173,16 +187,24 @@ def main() -> None:
         parts.append("## Physics grasp tests (`evals/bench_grasp_eval.py`)\n")
         rows = sorted(runs, key=lambda r: (r.get("machine", ""), r.get("backend", ""), r.get("protocol", ""),
                                            r.get("batch", 0)))
-        parts.append(_table(rows, ["machine", "backend", "protocol", "batch", "grasp_tests_per_s", "compile_s",
-                                   "env_steps_per_s"],
-                            ["machine", "backend", "protocol", "batch", "grasp tests/s", "MJX compile (s)",
-                             "env steps/s"]))
-        parts.append("\nOne grasp test is a whole protocol rollout (`scenediffuser`: about 5000 physics steps of the "
-                     "hand + object model with 20 Newton iterations each), so grasp tests/s = env steps/s / 5000.\n")
+        parts.append(_table(rows, ["machine", "backend", "protocol", "batch", "ls_iterations", "grasp_tests_per_s",
+                                   "compile_s", "env_steps_per_s"],
+                            ["machine", "backend", "protocol", "batch", "line-search its", "grasp tests/s",
+                             "MJX compile (s)", "env steps/s"]))
+        parts.append("\nOne grasp test is a whole protocol rollout (`scenediffuser`: 500 frames x 10 substeps = 5000 "
+                     "physics steps of the hand + object model, up to 20 Newton iterations each), so grasp tests/s = "
+                     "env steps/s / 5000. The line search was cut from 10 to 4 iterations after the sweep below.\n\n"
+                     "Many objects: `sdjax.sim.evaluate_grasps_multi` (used by `sdjax-eval --exp grasp_multidex`, "
+                     "`sdjax-eval grasp --sim mjx` on several objects and the MJX synthesis filter) pads every "
+                     "object's collision hulls to a shared structure (pieces rounded up to 1 / 2 / 4 / 8 / 16, 64 "
+                     "strictly convex vertices each, grown by at most 0.5 mm; `sdjax/sim/_padding.py`), so MJX "
+                     "compiles once per piece bucket instead of once per object (about 50 s each on a GPU) and runs "
+                     "all grasps of a bucket in one batch, with per-row object data gathered inside the program.\n")
         if isinstance(g, dict) and "backend_agreement" in g:
             parts.append(f"\nBackend agreement (identical verdicts, MJX vs C MuJoCo): **{g['backend_agreement']:.3f}** "
                          f"over {g.get('agreement_set_size', '?')} grasps.\n")
         parts.append("\nCommands:\n" + _commands(rows) + "\n")
+    parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
     d = _load("grasp_data.json")
     if d and isinstance(d, dict) and d.get("synth_validated_per_s"):
         parts.append("## Grasp synthesis (`evals/bench_synth.py`)\n")

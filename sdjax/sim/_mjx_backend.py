@@ -46,7 +46,7 @@ from mujoco.mjx._src.types import ConvexMesh
 from sdjax.sim._common import object_xfrc, phase_of_frame, squeeze_step
 from sdjax.sim._scene import GraspScene
 
-DEFAULT_BUCKETS = (4, 16, 64, 256, 1024, 2048, 4096, 8192)
+DEFAULT_BUCKETS = (4, 16, 64, 256, 512, 1024, 2048, 4096, 8192)
 """Static batch sizes a request is padded to (the largest is also the chunk size of larger requests)."""
 
 INIT_MAP_BATCH = 64
