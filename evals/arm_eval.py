@@ -55,9 +55,11 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
     if ompl is not None:
         o = {k: v for k, v in ompl.items() if k not in ("command", "date", "machine", "success_per_case")}
         o["command"] = ompl.get("command")
-        if "success_per_case" in ompl and len(ompl["success_per_case"]) != run.get("episodes"):
-            raise ValueError(f"OMPL record has {len(ompl['success_per_case'])} cases but the rollout "
-                             f"{run.get('episodes')}: they must be the same problems")
+        n_o = len(ompl.get("success_per_case", [])) or ompl.get("cases")
+        if n_o and run.get("episodes") and n_o > run["episodes"]:
+            raise ValueError(f"OMPL record has {n_o} cases but the rollout {run.get('episodes')}: they must be the "
+                             "same problems (or the first cases of each scene)")
+        o["subset"] = bool(n_o and run.get("episodes") and n_o < run["episodes"])  # first cases of every scene
         run["ompl"] = o
     old = results.read_json(path, default={}) or {}
     key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("collision_scale") or 0.0)  # noqa: E731

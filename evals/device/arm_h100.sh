@@ -6,6 +6,8 @@
 # `pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp
 #  --platform manylinux2014_x86_64 -d .whl_arm ompl==2.0.1`) and runs/cache/panda (the extracted Panda assets,
 # `cp -r ~/.cache/sdjax/panda runs/cache/panda`, 0.7 MB). Budgets: GEN_S, TRAIN_S (s), SAMPLER=ddpm|ddim, DDIM_STEPS.
+# CKPT=runs/<dir> (carried) skips training and evaluates that checkpoint on the same 40 x 64 cases (its data.* settings
+# are pointed at the generated data); OMPL_CASES (default CASES) solves the first OMPL_CASES problems of each scene.
 # Local logic test (CPU, tiny): ARM_LOCAL=1 PATH=.venv/bin:$PATH OUT=/tmp/out GEN_S=.. TRAIN_S=.. CASES=2
 #   DATA_ARGS="--n-scenes 3 --n-train-scenes 1 ..." TRAIN_ARGS="--model.d_model 32 ..." bash evals/device/arm_h100.sh
 # Returns: arm_eval_h100.json (the sdjax-eval record), arm_ompl_h100.json, arm_franka.json + results_arm.md (the
@@ -15,7 +17,8 @@ T0=$SECONDS
 if [ -z "$ARM_LOCAL" ]; then source evals/device/setup.sh || exit 1; else export SDJAX_CACHE=$PWD/runs/cache; fi
 GEN_S=${GEN_S:-150}; TRAIN_S=${TRAIN_S:-170}; WORKERS=${WORKERS:-15}; OMPL_WORKERS=${OMPL_WORKERS:-12}
 SAMPLER=${SAMPLER:-ddpm}; DDIM_STEPS=${DDIM_STEPS:-5}; DATA=${DATA:-runs/fk2plan_dev}; CASES=${CASES:-64}
-DATA_ARGS=${DATA_ARGS:-}; TRAIN_ARGS=${TRAIN_ARGS:-}; RUN=${RUN:-runs/arm_dev}; MAX_STEPS=${MAX_STEPS:-300}
+DATA_ARGS=${DATA_ARGS:-}; TRAIN_ARGS=${TRAIN_ARGS:-}; RUN=${CKPT:-${RUN:-runs/arm_dev}}; MAX_STEPS=${MAX_STEPS:-300}
+OMPL_CASES=${OMPL_CASES:-$CASES}
 python3 -c "import ompl" || { echo "ompl missing: add its cp312 wheel to .whl (see the header)"; exit 1; }
 [ -f runs/cache/panda/robot.xml ] || { echo "carry runs/cache/panda (the extracted Panda assets)"; exit 1; }
 # CPU-only jobs must not touch the GPU (each JAX process would preallocate most of its memory).
@@ -26,21 +29,23 @@ $CPU_ENV python3 -m sdjax.data.fk2plan --out $DATA --preset device --workers $WO
 cp $DATA/desc.json $OUT/arm_data_desc.json
 echo "data done at $((SECONDS - T0)) s"
 # 2. OMPL baseline on the same problems (CPU, in the background) while the GPU trains.
-$CPU_ENV python3 evals/arm_eval.py ompl --data $DATA --n-train-scenes 160 --cases-per-scene $CASES --time 2.0 \
+$CPU_ENV python3 evals/arm_eval.py ompl --data $DATA --n-train-scenes 160 --cases-per-scene $OMPL_CASES --time 2.0 \
   --workers $OMPL_WORKERS --out $OUT/arm_ompl_h100.json > $OUT/arm_ompl_log.txt 2>&1 &
 OMPL_PID=$!
-python3 -m sdjax.cli.train --exp arm_franka --preset device --out $RUN --train.time_limit_s $TRAIN_S \
-  --data.data_dir $DATA --no-progress $TRAIN_ARGS 2>&1 | grep -v Warning | tail -3
+if [ -z "$CKPT" ]; then
+  python3 -m sdjax.cli.train --exp arm_franka --preset device --out $RUN --train.time_limit_s $TRAIN_S \
+    --data.data_dir $DATA --no-progress $TRAIN_ARGS 2>&1 | grep -v Warning | tail -3
+  echo "training done at $((SECONDS - T0)) s"
+fi
 cp $RUN/metrics.jsonl $OUT/arm_metrics.jsonl
-echo "training done at $((SECONDS - T0)) s"
 # 3. Closed-loop MJX evaluation of all 2560 cases in one batch (OMPL comes from step 2).
-python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES \
+python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES --data.data_dir $DATA \
   --sampler $SAMPLER --ddim-steps $DDIM_STEPS --max-steps $MAX_STEPS --ompl-cases-per-scene 0 \
   --out $OUT/arm_eval_h100.json 2>&1 | grep -v Warning | tail -6
 echo "eval done at $((SECONDS - T0)) s"
 # 3b. Optional: the same cases with the scene-collision guide added (COL_SCALE, e.g. 1.0).
 if [ -n "$COL_SCALE" ]; then
-  python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES \
+  python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES --data.data_dir $DATA \
     --sampler $SAMPLER --ddim-steps $DDIM_STEPS --max-steps $MAX_STEPS --ompl-cases-per-scene 0 \
     --collision-scale $COL_SCALE --out $OUT/arm_eval_h100_col.json 2>&1 | grep -v Warning | tail -6
   echo "collision-guided eval done at $((SECONDS - T0)) s"
@@ -49,6 +54,8 @@ wait $OMPL_PID
 tail -2 $OUT/arm_ompl_log.txt
 RES=${RES:-docs/results/arm_franka.json}; MD=${MD:-docs/results_arm.md}
 python3 evals/arm_eval.py merge $OUT/arm_eval_h100.json --ompl $OUT/arm_ompl_h100.json --results $RES --markdown $MD
+[ -f $OUT/arm_eval_h100_col.json ] && python3 evals/arm_eval.py merge $OUT/arm_eval_h100_col.json \
+  --ompl $OUT/arm_ompl_h100.json --results $RES --markdown $MD
 cp $RES $OUT/arm_franka.json
 cp $MD $OUT/results_arm.md
 echo "all done at $((SECONDS - T0)) s"
