@@ -130,8 +130,21 @@ def render(rec: dict) -> str:
         "`sdjax-train --exp arm_franka --preset small --out runs/arm_small_cos --train.time_limit_s 900`, then each "
         "run's `sdjax-eval` command below and `python evals/arm_eval.py merge <its --out json>`. GPU: one device call of "
         "`evals/device/arm_h100.sh` (data generation with the host's cores, training for a wall-clock budget, the "
-        "OMPL baseline in parallel, then all 40 x 64 episodes).",
+        "OMPL baseline in parallel, then all 40 x 64 episodes; `CKPT=DIR` evaluates a carried checkpoint instead of "
+        "training, `OMPL_CASES=k` gives OMPL the first k cases of each scene). The h100 rows: `CKPT=runs/arm_cpu GEN_S=60 "
+        "OMPL_CASES=16 COL_SCALE=1.0 bash evals/device/arm_h100.sh`, where `runs/arm_cpu` holds step 1775 of "
+        "`runs/arm_small_cos` (the CPU model above, trained on 8 scenes of the small preset), so on the device "
+        "preset's 40 test scenes it meets scenes of a new dataset.",
     ]
+    for r in runs:
+        if r.get("machine") == "cpu":
+            continue
+        o = r.get("ompl", {}) or {}
+        lines += ["", f"- {r.get('machine')} row{' (collision guide)' if r.get('collision_scale') else ''}: "
+                      f"checkpoint `{r.get('checkpoint')}` step {r.get('step')}, {r.get('episodes')} episodes in "
+                      f"{r.get('scenes')} unseen scenes, compile {_fmt(r.get('compile_s'), '.1f')} s apart from the "
+                      f"wall time" + (f"; OMPL on the first {o.get('cases')} of these cases (the first cases of "
+                                      "every scene)" if o.get("subset") else "") + f"; `{r.get('command')}`."]
     lines += [
         "",
         "Deviations from the original, each with a switch: the diffusion schedule (`schedule` below; the original's",
