@@ -42,3 +42,28 @@ def test_mjx_matches_c_mujoco_on_hand_made_cases():
     # released objects (opened, away) drift freely under the damped push: the same ODE in both, to 0.1 mm
     np.testing.assert_allclose(vm.displacement[1:3], vc.displacement[1:3], atol=1e-4)
     assert np.all(vm.displacement[1:3].max(axis=1) > 0.03)
+
+
+@pytest.mark.mjx
+def test_mjx_strict_protocol_runs_in_float64_and_holds_what_c_mujoco_holds():
+    """``strict`` has no object damping; float32 MJX went non-finite on these grasps, float64 MJX holds them."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
+    from bench_grasp_eval import grasp_set, make_object
+
+    from sdjax.sim import STRICT
+
+    assert STRICT.mjx_float64
+    hand = get_hand()
+    obj, half_width = make_object("cylinder_large", 0.625)
+    grasps, _ = grasp_set(hand, obj, half_width, 16, 0)
+    qs = grasps[[0, 1]]  # the two unperturbed base grasps of the benchmark set
+    scene = build_grasp_scene(hand, obj, STRICT)
+    vc = evaluate_grasps(hand, obj, qs, protocol=STRICT, scene=scene, backend="mujoco", workers=1)
+    vm = evaluate_grasps(hand, obj, qs, protocol=STRICT, scene=scene, backend="mjx")
+    assert vc.success.all(), "reference: C MuJoCo holds both grasps under strict"
+    assert vm.finite.all() and vm.success.tolist() == vc.success.tolist()
+    np.testing.assert_allclose(vm.init_penetration, vc.init_penetration, atol=2e-4)
+    assert np.all(vm.displacement < STRICT.max_displacement)

@@ -23,13 +23,16 @@ pass rule. Batches are padded to a static bucket size (the padding rows repeat t
 split into chunks of the largest bucket when larger. With several local devices, the batch axis is sharded over a
 ``jax.sharding.Mesh`` with one ``'data'`` axis (buckets are rounded up to a multiple of the device count).
 
-MJX computes in float32 (unless ``jax_enable_x64``); C MuJoCo in float64. The protocol's near-rigid contacts and
+MJX computes in float32, or in float64 when the protocol asks for it (``GraspProtocol.mjx_float64``, the ``strict``
+preset: without object damping float32 goes unstable; the program is then traced, compiled and run under
+``jax.enable_x64``); C MuJoCo in float64. The protocol's near-rigid contacts and
 Newton settings come from the scene's ``MjModel`` (``opt.iterations``, ``opt.ls_iterations``), so both backends use
 the same solver settings.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import time
@@ -118,6 +121,20 @@ def triangulated_convex(model: mujoco.MjModel, mesh_id: int) -> ConvexMesh:
 _CANON: dict = {}
 
 
+def precision(protocol):
+    """Context manager of the protocol's MJX precision (``jax.enable_x64`` for ``mjx_float64``)."""
+    if not getattr(protocol, "mjx_float64", False):
+        return contextlib.nullcontext()
+    enable = getattr(jax, "enable_x64", None)
+    if enable is None:  # older jax
+        from jax.experimental import enable_x64 as enable
+    return enable(True)
+
+
+def _float(protocol):
+    return jnp.float64 if getattr(protocol, "mjx_float64", False) else jnp.float32
+
+
 def _device_model(scene: GraspScene, device) -> mjx.Model:
     """``mjx.put_model`` of the scene; for padded scenes, triangulated object hulls and canonical mesh statics."""
     mx = mjx.put_model(scene.model, device=device)
@@ -136,16 +153,16 @@ def _device_model(scene: GraspScene, device) -> mjx.Model:
     return mx.replace(_impl=mx._impl.replace(geom_rbound_hfield=canon["geom_rbound_hfield"]))
 
 
-def _hand_arrays(scene: GraspScene) -> HandArrays:
-    return HandArrays(*(jnp.asarray(getattr(scene, f), jnp.float32 if f in ("pt_local", "nrm_local") else None)
+def _hand_arrays(scene: GraspScene, dtype) -> HandArrays:
+    return HandArrays(*(jnp.asarray(getattr(scene, f), dtype if f in ("pt_local", "nrm_local") else None)
                         for f in HandArrays._fields))
 
 
-def _object_arrays(scene: GraspScene, n_points: int) -> ObjectArrays:
-    pts = np.resize(np.asarray(scene.obj_points, np.float32), (n_points, 3))  # repeats rows: same nearest distances
-    return ObjectArrays(jnp.asarray(pts), jnp.asarray(scene.obj_com, jnp.float32),
-                        jnp.asarray(scene.obj_inertia, jnp.float32), jnp.float32(scene.obj_mass),
-                        jnp.float32(scene.obj_volume))
+def _object_arrays(scene: GraspScene, n_points: int, dtype) -> ObjectArrays:
+    pts = np.resize(np.asarray(scene.obj_points, np.float64), (n_points, 3))  # repeats rows: same nearest distances
+    return ObjectArrays(jnp.asarray(pts, dtype), jnp.asarray(scene.obj_com, dtype),
+                        jnp.asarray(scene.obj_inertia, dtype), jnp.asarray(scene.obj_mass, dtype),
+                        jnp.asarray(scene.obj_volume, dtype))
 
 
 @functools.partial(jax.jit, static_argnames=("static",))
@@ -277,6 +294,11 @@ def program_for_scenes(scenes, num_devices: int | None = None) -> MjxProgram:
         if any(s.padding is None for s in scenes) or len({s.padding for s in scenes}) > 1:
             raise ValueError("scenes: several objects share one program only when built with the same HullPadding "
                              "(build_grasp_scene(..., padding=HullPadding(...)))")
+    with precision(scenes[0].protocol):
+        return _program(scenes, devs, k)
+
+
+def _program(scenes, devs, k) -> MjxProgram:
     mxs = [_device_model(s, devs[0]) for s in scenes]
     leaves0, tree0 = jax.tree_util.tree_flatten(mxs[0])
     flat = [leaves0]
@@ -294,11 +316,12 @@ def program_for_scenes(scenes, num_devices: int | None = None) -> MjxProgram:
                 if any(not np.array_equal(np.asarray(leaves0[i]), np.asarray(f[i])) for f in flat[1:]))
     obj_leaves = tuple(jnp.stack([f[i] for f in flat]) for i in idx)
     n_pts = max(len(s.obj_points) for s in scenes)
-    objs = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[_object_arrays(s, n_pts) for s in scenes])
+    dt = _float(scenes[0].protocol)
+    objs = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[_object_arrays(s, n_pts, dt) for s in scenes])
     s0 = scenes[0]
     static = _Static(protocol=s0.protocol, obj_qpos_adr=int(s0.obj_qpos_adr), obj_dof_adr=int(s0.obj_dof_adr),
                      obj_body=int(s0.obj_body), obj_leaves=idx)
-    mx, hand, mesh = mxs[0], _hand_arrays(s0), None
+    mx, hand, mesh = mxs[0], _hand_arrays(s0, dt), None
     if k > 1:  # replicate the model and object tables over the mesh; the batch axis is sharded over 'data'
         mesh = jax.sharding.Mesh(np.array(devs[:k]), ("data",))
         rep = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
@@ -365,12 +388,22 @@ def run_batch_mjx_multi(program: MjxProgram, obj_idx: np.ndarray, q30: np.ndarra
     B = len(q)
     if B == 0:
         return np.zeros((0, F + 1, 3)), np.zeros(0), np.zeros((0, 30)), np.zeros(0, bool)
+    with precision(program.static.protocol):
+        outs, compile_s, run_s = _run_chunks(program, oi, q, buckets)
+    if timings is not None:
+        timings["compile_s"] = timings.get("compile_s", 0.0) + compile_s
+        timings["run_s"] = timings.get("run_s", 0.0) + run_s
+    pos, pen, targets, finite = (np.concatenate([o[i] for o in outs]) for i in range(4))
+    return pos.astype(np.float64), pen.astype(np.float64), targets.astype(np.float64), finite.astype(bool)
+
+
+def _run_chunks(program: MjxProgram, oi: np.ndarray, q: np.ndarray, buckets):
     sh = program.sharding()
     compile_s = run_s = 0.0
     outs = []
-    for start, n, b in _chunks(B, buckets, program.num_devices):
+    for start, n, b in _chunks(len(q), buckets, program.num_devices):
         pad = lambda a: np.concatenate([a[start:start + n], np.repeat(a[start:start + 1], b - n, axis=0)])  # noqa: E731
-        x, ix = pad(q).astype(np.float32), pad(oi).astype(np.int32)
+        x, ix = pad(q).astype(_float(program.static.protocol)), pad(oi).astype(np.int32)
         x, ix = (jax.device_put(x, sh), jax.device_put(ix, sh)) if sh is not None else (jnp.asarray(x), jnp.asarray(ix))
         t0 = time.perf_counter()
         compiled = _compiled(program, b, sh)
@@ -379,11 +412,7 @@ def run_batch_mjx_multi(program: MjxProgram, obj_idx: np.ndarray, q30: np.ndarra
         res = jax.block_until_ready(compiled(program.mx, program.obj_leaves, program.hand, program.objs, ix, x))
         run_s += time.perf_counter() - t0
         outs.append([np.asarray(r)[:n] for r in res])
-    if timings is not None:
-        timings["compile_s"] = timings.get("compile_s", 0.0) + compile_s
-        timings["run_s"] = timings.get("run_s", 0.0) + run_s
-    pos, pen, targets, finite = (np.concatenate([o[i] for o in outs]) for i in range(4))
-    return pos.astype(np.float64), pen.astype(np.float64), targets.astype(np.float64), finite.astype(bool)
+    return outs, compile_s, run_s
 
 
 def run_batch_mjx(scene: GraspScene, q30: np.ndarray, *, buckets=DEFAULT_BUCKETS, num_devices: int | None = None,
@@ -414,5 +443,6 @@ def _compiled(prog: MjxProgram, b: int, sharding):
         rep = None if sharding is None else jax.sharding.NamedSharding(prog.mesh, jax.sharding.PartitionSpec())
         specs = jax.tree_util.tree_map(lambda a: _spec(a, rep), args)
         _COMPILED[key] = _run.lower(*specs, _spec(np.zeros(b, np.int32), sharding),
-                                    _spec(np.zeros((b, 30), np.float32), sharding), static=prog.static).compile()
+                                    _spec(np.zeros((b, 30), _float(prog.static.protocol)), sharding),
+                                    static=prog.static).compile()
     return _COMPILED[key]

@@ -67,6 +67,9 @@ class GraspProtocol:
       solimp: contact solimp.
       iterations: constraint-solver (Newton) iterations; kept small so MJX runs fast.
       ls_iterations: line-search iterations.
+      mjx_float64: run the MJX backend in float64 (``jax.enable_x64``) instead of float32. ``strict`` needs it: with
+        no object damping, float32 MJX goes non-finite on every unperturbed grasp of the ``bench_grasp_eval.py`` set
+        that C MuJoCo (float64) holds, and float64 MJX holds them too (``tests/test_sim_mjx.py``).
     """
 
     name: str = "scenediffuser"
@@ -91,6 +94,7 @@ class GraspProtocol:
     solimp: tuple[float, float, float, float, float] = (0.99, 0.9999, 0.0005, 0.5, 2.0)
     iterations: int = 20
     ls_iterations: int = 4
+    mjx_float64: bool = False
 
     def __post_init__(self):
         if self.load not in ("push", "gravity"):
@@ -123,6 +127,7 @@ STRICT = GraspProtocol(
     load="gravity",
     gravity=9.81,
     max_init_penetration=0.005,
+    mjx_float64=True,
 )
 """Gravity 9.81 m/s^2 along each of the 6 directions in turn, friction 1, no artificial damping, <= 5 mm penetration."""
 
