@@ -249,6 +249,14 @@ def _with_runs(rec: dict, old: dict) -> dict:
     runs.sort(key=_rank, reverse=True)
     top = dict(runs[0])
     top["runs"] = runs
+    if not top.get("table_a4") and not top.get("table_a5"):
+        # the ablation tables of the most recent run that has them, with a pointer to that run
+        src = max((r for r in runs if r.get("table_a4") or r.get("table_a5")), key=lambda r: r.get("date", ""),
+                  default=None)
+        if src is not None:
+            top["table_a4"], top["table_a5"] = src.get("table_a4", []), src.get("table_a5", [])
+            top["tables_from"] = {k: src.get(k) for k in ("machine", "checkpoint", "episodes", "method", "command",
+                                                          "date")}
     if "dataset" in rec:
         top["dataset"] = rec["dataset"]
     if _astar_full(old):
