@@ -23,6 +23,23 @@ def _load(name):
     return json.loads(p.read_text()) if p.exists() else None
 
 
+def _step_profile_section(pf) -> str:
+    """Cost split of one MJX grasp-test step (``evals/grasp_step_profile.py``)."""
+    if not pf or not pf.get("runs"):
+        return ""
+    rows = sorted(pf["runs"], key=lambda r: (r.get("machine", ""), r.get("batch", 0)))
+    return ("### Where an MJX step's time goes (`evals/grasp_step_profile.py`)\n\n"
+            "One vmapped `mjx.step` of settled grasps of the benchmark set (compilation excluded), with parts "
+            "switched off. Contacts (collision + contact constraints in the Newton solve) take most of a step; "
+            "the iterations after the first take a large share too, so the `scenediffuser` protocol's 5000 steps "
+            "of 46 contacts with up to 20 Newton iterations bound MJX's grasp tests/s far below the 500/s target "
+            "(per-step cost would have to drop about 5x).\n\n"
+            + _table(rows, ["machine", "batch", "variant", "iterations", "ls_iterations", "ms_per_step",
+                            "env_steps_per_s"],
+                     ["machine", "batch", "variant", "Newton its", "line-search its", "ms / step", "env steps/s"])
+            + "\n\nCommands:\n" + _commands(rows) + "\n")
+
+
 def _solver_sweep_section(sw) -> str:
     """Which solver settings keep the grasp verdicts (``evals/grasp_solver_sweep.py``)."""
     if not sw:
@@ -205,6 +222,7 @@ def main() -> None:
                          f"over {g.get('agreement_set_size', '?')} grasps.\n")
         parts.append("\nCommands:\n" + _commands(rows) + "\n")
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
+    parts.append(_step_profile_section(_load("grasp_step_profile.json")))
     d = _load("grasp_data.json")
     if d and isinstance(d, dict) and d.get("synth_validated_per_s"):
         parts.append("## Grasp synthesis (`evals/bench_synth.py`)\n")
