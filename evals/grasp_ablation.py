@@ -222,14 +222,15 @@ def evaluate_many(items: list[tuple], names: list[str], per_object: int, *, sim:
     """The ``sdjax-eval --exp grasp_multidex`` protocol for several (checkpoint, guidance) settings at once.
 
     ``items``: [(key, loaded, scale)], ``scale`` a float lambda or a callable lambda(t). Every setting samples
-    ``per_object`` grasps per object with the same seed (same SO(3) rotations and noise); then, per object and
-    protocol, the grasps of all settings are physics-tested in one batch (one scene build / MJX compile per object
-    instead of one per setting). Returns {key: {protocol: metrics, "per_object": {protocol: ...}, "timing": ...}}.
+    ``per_object`` grasps per object with the same seed (same SO(3) rotations and noise); then, per protocol, the
+    grasps of all settings and objects are physics-tested in one ``evaluate_grasps_multi`` call (hulls padded to a
+    shared structure: one MJX compile per piece bucket, not one per object and setting).
+    Returns {key: {protocol: metrics, "per_object": {protocol: ...}, "timing": ...}}.
     """
     import experiments
     from sdjax.data import objects
     from sdjax.robots import build_kinematics, load_hand
-    from sdjax.sim import build_grasp_scene, evaluate_grasps, get_protocol
+    from sdjax.sim import evaluate_grasps_multi, get_protocol
 
     gm = experiments.get("grasp_multidex")
     hand_name = items[0][1].cfg.data.hand
@@ -244,20 +245,20 @@ def evaluate_many(items: list[tuple], names: list[str], per_object: int, *, sim:
     log(f"  sampled {len(items)} settings x {len(names) * per_object} grasps; physics test ({sim})")
     success = {(key, proto): np.zeros(len(g["qpos"]), bool) for key, g in grasps.items() for proto in protocols}
     sim_s = {proto: 0.0 for proto in protocols}
+    objs = [objects.get_object(n) for n in names]
+    pos = {n: i for i, n in enumerate(names)}
+    q = np.concatenate([g["qpos"] for g in grasps.values()])
+    oi = np.concatenate([[pos[n] for n in g["object_name"]] for g in grasps.values()]).astype(np.int64)
     for proto in protocols:
-        protocol = get_protocol(proto)
-        for n in names:
-            t0 = time.perf_counter()
-            scene = build_grasp_scene(hand, objects.get_object(n), protocol)
-            sel = {key: np.nonzero(g["object_name"] == n)[0] for key, g in grasps.items()}
-            q = np.concatenate([grasps[key]["qpos"][sel[key]] for key in grasps])
-            v = evaluate_grasps(hand, None, q, protocol=protocol, backend=sim, workers=workers, scene=scene)
-            i = 0
-            for key in grasps:
-                k = len(sel[key])
-                success[(key, proto)][sel[key]] = v.success[i:i + k]
-                i += k
-            sim_s[proto] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        # every setting's grasps of every object in one call (shared MJX programs: one compile per piece bucket)
+        v = evaluate_grasps_multi(hand, objs, q, oi, protocol=get_protocol(proto), backend=sim, workers=workers)
+        i = 0
+        for key, g in grasps.items():
+            k = len(g["qpos"])
+            success[(key, proto)][:] = v.success[i:i + k]
+            i += k
+        sim_s[proto] += time.perf_counter() - t0
     out = {}
     for key, loaded, _ in items:
         g = grasps[key]

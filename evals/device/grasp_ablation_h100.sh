@@ -10,8 +10,8 @@
 #     self attention, T 30 / 100 / 500 / 1000) trained for TRAIN_S seconds each at the h100 preset size on
 #     assets/grasps_small, then every sampling setting (lambda 0 / 0.1 / 0.5 / 1.0 on the base checkpoint, w/o and
 #     w/ opt. elsewhere: 14) on N_OBJECTS unseen objects x PER_OBJECT rotations, physics-tested in MJX (one scene and
-#     compile per object for all settings). Estimate (not yet measured): ~6 x (compile + TRAIN_S) + 14 sampler
-#     compiles + N_OBJECTS MJX compiles. If it does not fit one call, run it in two calls that merge into one JSON:
+#     compile per piece bucket for all settings and objects). Estimate (not yet measured): ~6 x (compile + TRAIN_S) + 14 sampler
+#     compiles + one MJX compile per piece bucket. If it does not fit one call, run it in two calls that merge into one JSON:
 #     GRID=encoder,attention, then GRID=T,lambda MERGE=1 (put the first call's grasp_ablation.json into docs/results/
 #     before the second).
 #   MODE=lambda: train the base configuration for TRAIN_S seconds, fit lambda(t) for FIT_ITERS steps, evaluate the
