@@ -284,6 +284,15 @@ def render_markdown(rec: dict) -> str:
               "vertices; objective_contact = A7 (true distance, m, downward-normal mask) against the room's "
               "surface samples. Values are means over samples, then rooms. The last column scores the "
               "generator's own (optimised, checked) poses of the same unseen rooms with the same metrics.", ""]
+    w, wo = rec.get("with_guidance", {}), rec.get("without_guidance", {})
+    if w.get("non_collision", 1.0) < wo.get("non_collision", 0.0):
+        lines += [f"The paper's non_collision score is saturated and slightly lower with guidance "
+                  f"({wo['non_collision']:.5f} -> {w['non_collision']:.5f}): the contact term pulls bodies onto "
+                  "furniture, so a few room points end up just inside the body, and A6 penalises body vertices "
+                  "inside the room SDF, not room points inside the body. The vertex-side score "
+                  f"(non_collision_sdf {wo.get('non_collision_sdf', float('nan')):.4f} -> "
+                  f"{w.get('non_collision_sdf', float('nan')):.4f}) shows the bodies buried in furniture that "
+                  "guidance removes.", ""]
     if rec.get("machine") == "cpu":
         lines += ["Status: a smoke-scale CPU run (the settings below: a few rooms, a narrow net, a few hundred "
                   "steps), so the unguided samples are far from the data distribution (compare the APDs with the "
