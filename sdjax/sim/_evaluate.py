@@ -90,13 +90,7 @@ def evaluate_grasps(hand, obj, qpos33, *, protocol: GraspProtocol | str = "scene
         raise ValueError(f"scene was built for protocol {scene.protocol.name!r}, asked for {protocol.name!r}")
     q30 = scene.to_sim(qpos33_to_sim(qpos33))
     if backend == "mujoco":
-        from sdjax.sim._mujoco_backend import run_batch
-
-        res = run_batch(scene, q30, workers=workers)
-        frame_pos = np.stack([r["frame_pos"] for r in res]) if res else np.zeros((0, protocol.num_frames + 1, 3))
-        pen = np.array([r["init_penetration"] for r in res])
-        targets = np.stack([r["targets"] for r in res]) if res else np.zeros((0, 30))
-        finite = np.array([r["finite"] for r in res], bool)
+        frame_pos, pen, targets, finite = _run_mujoco(scene, q30, workers)
     elif backend == "mjx":
         from sdjax.sim._mjx_backend import run_batch_mjx
 
@@ -104,6 +98,18 @@ def evaluate_grasps(hand, obj, qpos33, *, protocol: GraspProtocol | str = "scene
     else:
         raise ValueError(f"backend: expected 'mujoco' or 'mjx', got {backend!r}")
     return verdicts_from_trajectories(frame_pos, pen, scene.from_sim(targets), finite, protocol, backend)
+
+
+def _run_mujoco(scene: GraspScene, q30: np.ndarray, workers: int | None):
+    """C MuJoCo rollouts of ``q30`` (B, 30) as the arrays ``verdicts_from_trajectories`` takes: frame_pos
+    (B, F + 1, 3), init_pen (B,), targets (B, 30) in the simulator convention, finite (B,)."""
+    from sdjax.sim._mujoco_backend import run_batch
+
+    res = run_batch(scene, q30, workers=workers)
+    if not res:
+        return np.zeros((0, scene.protocol.num_frames + 1, 3)), np.zeros(0), np.zeros((0, 30)), np.zeros(0, bool)
+    return (np.stack([r["frame_pos"] for r in res]), np.array([r["init_penetration"] for r in res]),
+            np.stack([r["targets"] for r in res]), np.array([r["finite"] for r in res], bool))
 
 
 def agreement_rate(a: GraspVerdicts, b: GraspVerdicts) -> float:
@@ -155,16 +161,13 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
     used = sorted(set(oi.tolist()))
     scenes = {k: build_grasp_scene(hand, objects[k], protocol, padding=shared_padding(objects[k], n_verts))
               for k in used}
+    rows_of = {k: np.where(oi == k)[0] for k in used}
+    q30 = np.zeros((len(q), 30))
+    for k, rows in rows_of.items():
+        q30[rows] = scenes[k].to_sim(qpos33_to_sim(q[rows]))
     if backend == "mujoco":
-        from sdjax.sim._mujoco_backend import run_batch
-
-        for k in used:
-            rows = np.where(oi == k)[0]
-            res = run_batch(scenes[k], scenes[k].to_sim(qpos33_to_sim(q[rows])), workers=workers)
-            out_pos[rows] = np.stack([r["frame_pos"] for r in res])
-            out_pen[rows] = [r["init_penetration"] for r in res]
-            out_tg[rows] = np.stack([r["targets"] for r in res])
-            out_fin[rows] = [r["finite"] for r in res]
+        for k, rows in rows_of.items():
+            out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = _run_mujoco(scenes[k], q30[rows], workers)
     elif backend == "mjx":
         from sdjax.sim._mjx_backend import program_for_scenes, run_batch_mjx_multi
 
@@ -172,17 +175,15 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
         by_bucket: dict = {}
         for k in used:
             by_bucket.setdefault(scenes[k].padding, []).append(k)
-        for pad, ks in by_bucket.items():
+        for ks in by_bucket.values():
             prog = program_for_scenes([scenes[k] for k in ks], num_devices)
-            local = {k: j for j, k in enumerate(ks)}
+            local = np.full(len(objects), -1)
+            local[ks] = np.arange(len(ks))
             rows = np.where(np.isin(oi, ks))[0]
-            q30 = np.concatenate([scenes[k].to_sim(qpos33_to_sim(q[r:r + 1])) for r, k in zip(rows, oi[rows])])
-            pos, pen, tg, fin = run_batch_mjx_multi(prog, np.array([local[k] for k in oi[rows]]), q30,
-                                                    **backend_kwargs)
-            out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = pos, pen, tg, fin
+            out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = run_batch_mjx_multi(
+                prog, local[oi[rows]], q30[rows], **backend_kwargs)
     else:
         raise ValueError(f"backend: expected 'mujoco' or 'mjx', got {backend!r}")
-    for k in used:  # simulator -> MultiDex joint convention, per object (the hand is the same, so is the map)
-        rows = oi == k
+    for k, rows in rows_of.items():  # simulator -> MultiDex joint convention, per object
         out_tg[rows] = scenes[k].from_sim(out_tg[rows])
     return verdicts_from_trajectories(out_pos, out_pen, out_tg, out_fin, protocol, backend)

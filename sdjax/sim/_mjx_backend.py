@@ -2,7 +2,8 @@
 
 One program runs a batch whose rows may belong to different objects (``run_batch_mjx_multi``; ``run_batch_mjx`` is
 the one-object case). Per bucket batch size and model *structure*, one program is compiled that
-  1. sets every grasp's hand pose, runs kinematics + collision (the position stage of ``mjx.forward``), reads the initial penetration from the contact distances,
+  1. sets every grasp's hand pose, runs kinematics + collision (the position stage of ``mjx.forward``), reads the
+     initial penetration from the contact distances,
   2. computes the squeeze exactly as the C backend does: ``s = sum_i n_i^T J_i`` over the hand surface points that
      lie within ``squeeze_contact_dist`` of an object point (``mjx.jac`` is the same Jacobian as ``mj_jac``), then
      ``squeeze_step`` gives the PD targets,
