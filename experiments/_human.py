@@ -12,7 +12,28 @@ import dataclasses
 
 import numpy as np
 
+from sdjax.data.prox import PROX_TEST_SCENES, PROX_TRAIN_SCENES
+
 SETTINGS = ("without_guidance", "with_guidance")
+
+
+@dataclasses.dataclass(frozen=True)
+class ProxRoute:
+    """Data settings of the SMPL-X / PROX route, shared by ``PoseData`` and ``MotionData``.
+
+    Attributes:
+      smplx_dir, prox_dir: the SMPL-X / PROX route (both or neither; ``--smplx-dir`` / ``--prox-dir``).
+      lemo_dir: the LEMO fits' folder (empty = prox_dir). gender: SMPL-X model file (neutral / male / female).
+      train_scenes, test_scenes: PROX scenes of each split. frame_interval: keep every n-th LEMO frame.
+    """
+
+    smplx_dir: str = ""
+    prox_dir: str = ""
+    lemo_dir: str = ""
+    gender: str = "neutral"
+    train_scenes: tuple = PROX_TRAIN_SCENES
+    test_scenes: tuple = PROX_TEST_SCENES
+    frame_interval: int = 1
 
 # CLI short forms of config fields (sdjax.cli._common adds them next to the --data.* flags)
 CLI_ALIASES = {"--smplx-dir": "data.smplx_dir", "--prox-dir": "data.prox_dir", "--lemo-dir": "data.lemo_dir"}

@@ -29,14 +29,13 @@ import numpy as np
 
 from experiments import _human as H
 from sdjax.config import DiffusionConfig, ExperimentConfig, ModelConfig, TrainConfig
-from sdjax.data.prox import PROX_TEST_SCENES, PROX_TRAIN_SCENES
 
 CLI_ALIASES = H.CLI_ALIASES
 finalize_config = H.finalize_config
 
 
 @dataclasses.dataclass(frozen=True)
-class MotionData:
+class MotionData(H.ProxRoute):
     """Data settings.
 
     Attributes:
@@ -47,8 +46,8 @@ class MotionData:
       observation: condition on the first frame (inpainting) in training and sampling.
       sdf_dim: nodes per axis of each room's SDF grid (guidance and the vertex-side non-collision score).
       guide_points: room points used by the contact guidance (a fixed random subset).
-      smplx_dir, prox_dir, lemo_dir, gender, train_scenes, test_scenes, frame_interval: the SMPL-X / PROX route,
-        as in ``experiments/pose_scenes.py`` (both folders or neither).
+      smplx_dir, prox_dir, lemo_dir, gender, train_scenes, test_scenes, frame_interval: the SMPL-X / PROX route
+        (:class:`experiments._human.ProxRoute`; both folders or neither).
       min_travel: a PROX window's first and last translations are at least this far apart, m.
       window_stride: frames between the starts of consecutive PROX training windows.
       test_refs: LEMO windows per test scene: the start frames of the cases (with observation) and the
@@ -71,13 +70,6 @@ class MotionData:
     observation: bool = False
     sdf_dim: int = 128
     guide_points: int = 4096
-    smplx_dir: str = ""
-    prox_dir: str = ""
-    lemo_dir: str = ""
-    gender: str = "neutral"
-    train_scenes: tuple = PROX_TRAIN_SCENES
-    test_scenes: tuple = PROX_TEST_SCENES
-    frame_interval: int = 1
     min_travel: float = 0.2
     window_stride: int = 1
     test_refs: int = 8

@@ -25,14 +25,13 @@ import numpy as np
 
 from experiments import _human as H
 from sdjax.config import DiffusionConfig, ExperimentConfig, ModelConfig, TrainConfig
-from sdjax.data.prox import PROX_TEST_SCENES, PROX_TRAIN_SCENES
 
 CLI_ALIASES = H.CLI_ALIASES
 finalize_config = H.finalize_config
 
 
 @dataclasses.dataclass(frozen=True)
-class PoseData:
+class PoseData(H.ProxRoute):
     """Data settings.
 
     Attributes:
@@ -43,9 +42,8 @@ class PoseData:
       rotate: random z-rotation of training items (pose and room together).
       sdf_dim: nodes per axis of each room's SDF grid (guidance and the vertex-side non-collision score).
       guide_points: room points used by the contact guidance (a fixed random subset).
-      smplx_dir, prox_dir: the SMPL-X / PROX route (both or neither; ``--smplx-dir`` / ``--prox-dir``).
-      lemo_dir: the LEMO fits' folder (empty = prox_dir). gender: SMPL-X model file (neutral / male / female).
-      train_scenes, test_scenes: PROX scenes of each split. frame_interval: keep every n-th LEMO frame.
+      smplx_dir, prox_dir, lemo_dir, gender, train_scenes, test_scenes, frame_interval: the SMPL-X / PROX route
+        (:class:`experiments._human.ProxRoute`).
       test_refs: LEMO frames per test scene scored as the reference row.
       (On the PROX route ``scene_points`` is the number of points sampled from each scene mesh.)
     """
@@ -63,13 +61,6 @@ class PoseData:
     rotate: bool = True
     sdf_dim: int = 128
     guide_points: int = 8192
-    smplx_dir: str = ""
-    prox_dir: str = ""
-    lemo_dir: str = ""
-    gender: str = "neutral"
-    train_scenes: tuple = PROX_TRAIN_SCENES
-    test_scenes: tuple = PROX_TEST_SCENES
-    frame_interval: int = 1
     test_refs: int = 64
 
 
