@@ -108,3 +108,22 @@ def test_short_synthesis_lowers_energy_and_is_deterministic(setup):
     a, b = np.asarray(r.qpos[:, 3:6]), np.asarray(r.qpos[:, 6:9])
     np.testing.assert_allclose(np.linalg.norm(a, axis=-1), 1, atol=1e-5)
     np.testing.assert_allclose(np.sum(a * b, -1), 0, atol=1e-5)
+
+
+def test_synthesize_rows_matches_per_object_synthesis(setup):
+    """Rows of several objects under one jit give the grasps ``synthesize`` gives each object from the same keys."""
+    from sdjax.synth import stack_objects, synthesize_rows
+
+    sh, so = setup
+    other = synth_object(build_sim_object(make_primitive("cylinder_small"), "cylinder_small"), n_points=128)
+    cfg = SynthConfig(num_steps=10)
+    k0, k1 = jax.random.key(3), jax.random.key(5)
+    ref = [synthesize(sh, so, k0, 2, cfg), synthesize(sh, other, k1, 2, cfg)]
+    keys = jnp.stack([jax.random.fold_in(k0, 0), jax.random.fold_in(k1, 0), jax.random.fold_in(k0, 1),
+                      jax.random.fold_in(k1, 1)])
+    r = synthesize_rows(sh, stack_objects([so, other]), jnp.array([0, 1, 0, 1]), keys, cfg)
+    for row, (o, b) in enumerate([(0, 0), (1, 0), (0, 1), (1, 1)]):
+        np.testing.assert_allclose(np.asarray(r.qpos[row]), np.asarray(ref[o].qpos[b]), atol=2e-5)
+        np.testing.assert_allclose(float(r.energy[row]), float(ref[o].energy[b]), rtol=1e-4, atol=1e-6)
+    with pytest.raises(ValueError, match="equal point counts"):
+        stack_objects([so, synth_object(build_sim_object(make_primitive("cylinder_small"), "c"), n_points=64)])

@@ -65,26 +65,69 @@ def test_cli_dataset_round_trips(out_dir):
     assert json.loads((out / "stats.json").read_text())["grasps_total"] == stats["grasps_total"]
 
 
-def test_resume_skips_finished_objects_and_redoes_stale_ones(out_dir, monkeypatch):
-    import sdjax.synth as synth
+def test_resume_keeps_finished_objects_continues_extended_ones_and_redoes_stale_ones(out_dir, monkeypatch):
+    import sdjax.synth._rounds as rounds
     from sdjax.cli.synth import run
 
     out, stats = out_dir
+    first = load_shard(shard_path(out, OBJ))
+    real = rounds._synth_in_calls
     calls = []
 
-    def fake(name, obj, hand, cfg, **kw):
-        calls.append(name)
-        return dataclasses.replace(load_shard(shard_path(out, OBJ)), settings=settings_hash(cfg))
+    def counting(*a, **kw):
+        calls.append(1)
+        return real(*a, **kw)
 
-    monkeypatch.setattr(synth, "synthesize_object", fake)
+    monkeypatch.setattr(rounds, "_synth_in_calls", counting)
     again = run(CFG, out, resume=True, progress=False, command="test", preset="test")
-    assert calls == []
-    assert again["grasps_total"] == stats["grasps_total"]
-    # Other optimiser settings: the shard is stale and is redone.
+    assert calls == [] and again["grasps_total"] == stats["grasps_total"]
+    # A larger target under the same settings hash continues the shard: its first 8 candidates are kept as they
+    # were and 8 more (the next key block) are appended.
+    more = CFG.replace(per_object=100, max_candidates=16)
+    assert settings_hash(more) == settings_hash(CFG)
+    run(more, out, resume=True, progress=False, command="test", preset="test")
+    ext = load_shard(shard_path(out, OBJ))
+    assert len(calls) == 1 and len(ext.qpos) == 16 and ext.batches == 2
+    np.testing.assert_array_equal(ext.qpos[:8], first.qpos)
+    np.testing.assert_array_equal(ext.success_scenediffuser[:8], first.success_scenediffuser)
+    assert not np.array_equal(ext.qpos[8:], first.qpos)
+    # Other optimiser settings: the shard is stale and is redone from candidate 0.
     other = CFG.replace(seed=CFG.seed + 1)
     run(other, out, resume=True, progress=False, command="test", preset="test")
-    assert calls == [OBJ]
-    assert load_shard(shard_path(out, OBJ)).settings == settings_hash(other)
+    s = load_shard(shard_path(out, OBJ))
+    assert len(calls) == 2 and s.settings == settings_hash(other) and len(s.qpos) == 8
+
+
+def test_candidate_keys_match_the_batched_scheme():
+    import jax
+
+    from sdjax.synth import candidate_keys, object_key
+
+    base = object_key(0, OBJ)
+    k = candidate_keys(base, 5, 6, 4)  # candidates 5..10 = batch 1 rows 1..3, batch 2 rows 0..2
+    ref = [jax.random.fold_in(jax.random.fold_in(base, c // 4), c % 4) for c in range(5, 11)]
+    for a, b in zip(k, ref):
+        np.testing.assert_array_equal(jax.random.key_data(a), jax.random.key_data(b))
+
+
+def test_adaptive_allocation_fills_one_bucket_chunk_by_need():
+    from sdjax.synth._rounds import _allocate, _Obj
+
+    cfg = CFG.replace(allocation="adaptive", chunk=64, per_object=10, max_candidates=100)
+    states = [_Obj.start(f"o{i}", None) for i in range(4)]
+    # o0: 40 tried, 8 passed (2 missing); o1: fresh; o2, o3 in another bucket, o3 nearly out of budget
+    states[0].add(qpos=np.zeros((40, 33)), energy=np.zeros(40), sd=np.arange(40) < 8, st=np.zeros(40, bool),
+                  pen=np.zeros(40), tested=np.zeros(40, bool))
+    states[3].add(qpos=np.zeros((95, 33)), energy=np.zeros(95), sd=np.zeros(95, bool), st=np.zeros(95, bool),
+                  pen=np.zeros(95), tested=np.zeros(95, bool))
+    buckets = {"a": [0, 1], "b": [2, 3]}
+    alloc = _allocate(states, [0, 1, 2, 3], buckets, cfg)
+    # bucket b misses 20 grasps, bucket a 12: b runs, its 64 rows capped by o3's 5 remaining candidates
+    assert set(alloc) == {2, 3} and alloc[3] == 5 and sum(alloc.values()) == 64
+    alloc = _allocate(states, [0, 1], buckets, cfg)
+    assert sum(alloc.values()) == 64 and alloc[1] > alloc[0] >= 1
+    fixed = _allocate(states, [0, 3], buckets, CFG.replace(max_candidates=100))
+    assert fixed == {0: CFG.batch, 3: 5}
 
 
 def test_pipeline_config_validation():

@@ -40,7 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="processes for --sim mujoco (default: all cores)")
     p.add_argument("--strict-on", choices=("all", "validated"), default=None,
                    help="test the strict protocol on every candidate or only on validated ones")
-    p.add_argument("--resume", action="store_true", help="skip objects whose shard in OUT/parts is complete")
+    p.add_argument("--allocation", choices=("fixed", "adaptive"), default=None,
+                   help="round sizes: BATCH new candidates per unfinished object, or one piece bucket per round with "
+                        "CHUNK rows shared by need (the MJX default)")
+    p.add_argument("--chunk", type=int, default=None, help="rows per MJX physics batch (adaptive allocation)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the shards in OUT/parts made with the same settings (finished objects are kept)")
+    p.add_argument("--time-budget", type=float, default=None, metavar="S",
+                   help="start no synthesis round that would end after S seconds; --resume continues later")
     p.add_argument("--results", default=None, help="merge the statistics into this results JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--markdown", metavar="RESULTS_JSON", default=None,
@@ -55,7 +62,8 @@ def config_from_args(args: argparse.Namespace):
     kw = {}
     for flag, field in (("objects", "objects"), ("per_object", "per_object"), ("batch", "batch"),
                         ("max_candidates", "max_candidates"), ("seed", "seed"), ("sim", "sim_backend"),
-                        ("workers", "workers"), ("strict_on", "strict_on")):
+                        ("workers", "workers"), ("strict_on", "strict_on"), ("allocation", "allocation"),
+                        ("chunk", "chunk")):
         v = getattr(args, flag)
         if v is not None:
             kw[field] = tuple(v) if field == "objects" else v
@@ -65,8 +73,11 @@ def config_from_args(args: argparse.Namespace):
 
 
 def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True, command: str = "",
-        preset: str = "") -> dict:
-    """Run the pipeline for ``cfg`` into ``out_dir``; returns the statistics dict (also in ``stats.json``)."""
+        preset: str = "", time_budget: float | None = None) -> dict:
+    """Run the pipeline for ``cfg`` into ``out_dir``; returns the statistics dict (also in ``stats.json``).
+
+    ``time_budget`` (s): start no synthesis round that would end later; objects left unfinished are listed in the
+    statistics (``unfinished``) and a later ``resume=True`` run continues them."""
     import numpy as np
     from tqdm import tqdm
 
@@ -74,8 +85,8 @@ def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True
     from sdjax.data import multidex, objects
     from sdjax.results import write_json
     from sdjax.robots import load_hand
-    from sdjax.synth import (build_synth_hand, dataset_statistics, grasp_penetration, load_shard, save_shard,
-                             settings_hash, shard_path, synthesize_object)
+    from sdjax.synth import (dataset_statistics, grasp_penetration, load_shard, save_shard, settings_hash,
+                             shard_complete, shard_path, synthesize_objects)
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -86,9 +97,7 @@ def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True
         objects.object_spec(n)  # fails early on unknown names
     h = settings_hash(cfg)
     hand = load_hand(cfg.hand)
-    sh = None
     shards = {}
-    todo = []
     for n in names:
         p = shard_path(out, n)
         if resume and p.exists():
@@ -97,33 +106,32 @@ def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True
                 shards[n] = s
                 continue
             print(f"sdjax-synth: {p} was made with other settings ({s.settings} != {h}); redoing {n}")
-        todo.append(n)
     if resume and shards:
-        print(f"sdjax-synth: resuming, {len(shards)} of {len(names)} objects already done")
+        done = sum(shard_complete(s, cfg) for s in shards.values())
+        print(f"sdjax-synth: resuming, {len(shards)} of {len(names)} objects have shards ({done} finished)")
     target = cfg.per_object * len(names)
-    done_val = sum(min(s.num_validated, cfg.per_object) for s in shards.values())
-    tot = {"cand": sum(len(s.qpos) for s in shards.values()), "val": sum(s.num_validated for s in shards.values())}
-    bar = tqdm(total=target, initial=done_val, disable=not progress, unit="grasp", dynamic_ncols=True)
-    for n in todo:
-        obj = objects.get_object(n)
-        if sh is None:
-            sh = build_synth_hand(load_hand(cfg.hand, points_per_link=cfg.contact_points_per_link))
-        state = {"val": 0, "cand": 0}
+    capped = lambda ss: sum(min(s.num_validated, cfg.per_object) for s in ss)  # noqa: E731
+    bar = tqdm(total=target, initial=capped(shards.values()), disable=not progress, unit="grasp",
+               dynamic_ncols=True)
+    latest = dict(shards)
+    rounds: list[dict] = []
 
-        def on_batch(info, n=n, state=state):
-            tot["cand"] += info["candidates"] - state["cand"]
-            state["cand"] = info["candidates"]
-            tot["val"] += info["batch_validated"]
-            new = min(info["validated"], cfg.per_object) - state["val"]
-            state["val"] += new
-            bar.update(new)
-            bar.set_postfix_str(f"{n} {info['validated']}/{info['candidates']} pass {tot['val'] / tot['cand']:.2f}")
+    def save(s):
+        save_shard(shard_path(out, s.name), s)
+        latest[s.name] = s
 
-        bar.set_description(n)
-        s = synthesize_object(n, obj, hand, cfg, synth_hand=sh, on_batch=on_batch)
-        save_shard(shard_path(out, n), s)
-        shards[n] = s
+    def on_round(info):
+        rounds.append(info)
+        bar.update(capped(latest.values()) - bar.n)
+        rate = info["validated"] / max(info["candidates"], 1)
+        bar.set_postfix_str(f"round {info['round']} {info['finished']}/{len(names)} objects done, pass {rate:.2f}, "
+                            f"strict queue {info['pending_strict']}")
+
+    shards = synthesize_objects(names, hand, cfg, shards=shards, save=save, time_budget=time_budget,
+                                on_round=on_round)
+    bar.update(capped(shards.values()) - bar.n)
     bar.close()
+    unfinished = [n for n in names if not shard_complete(shards[n], cfg)]
     # Dataset of every candidate, in the order of cfg.objects.
     sl = [shards[n] for n in names]
     qpos = np.concatenate([s.qpos for s in sl])
@@ -146,6 +154,10 @@ def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True
     stats["synth_s"] = float(sum(s.synth_s for s in sl))
     stats["sim_s"] = float(sum(s.sim_s for s in sl))
     stats["strict_on"] = cfg.strict_on
+    stats["strict_tested"] = int(sum(s.strict_tested.sum() for s in sl))
+    stats["unfinished"] = unfinished
+    stats["complete"] = not unfinished
+    stats["run"] = _run_summary(rounds)
     ds = ds.replace(metadata={**meta, "stats": stats})
     gd.save_grasp_dataset(out / "grasps.npz", ds)
     multidex.write_object_pcds(out / "object_pcds.pkl", multidex.library_object_pcds(names, n_points=4096))
@@ -154,6 +166,21 @@ def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True
                                with_normals=True)
     write_json(out / "stats.json", {"preset": preset, "command": command, **stats})
     return stats
+
+
+def _run_summary(rounds: list[dict]) -> dict:
+    """Timings of this run's rounds; the steady-state rate leaves out round 1 (it compiles the synthesizer)."""
+    if not rounds:
+        return {"rounds": 0}
+    last, steady = rounds[-1], rounds[1:]
+    val = sum(r["round_validated"] for r in steady)
+    sec = sum(r["round_synth_s"] + r["round_sim_s"] for r in steady)
+    return {"rounds": len(rounds), "elapsed_s": last["elapsed_s"], "compile_s": last["compile_s"],
+            "synth_s": last["synth_s"], "sim_s": last["sim_s"],
+            "validated": sum(r["round_validated"] for r in rounds), "candidates": sum(r["rows"] for r in rounds),
+            "steady_validated_per_s": val / sec if sec > 0 else None,
+            "steady_tests_per_s": sum(r["rows"] for r in steady) / sum(r["round_sim_s"] for r in steady)
+            if steady and sum(r["round_sim_s"] for r in steady) > 0 else None}
 
 
 def print_statistics(stats: dict) -> None:
@@ -233,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         stats = run(cfg, args.out, resume=args.resume, progress=not args.no_progress, command=command,
-                    preset=args.preset)
+                    preset=args.preset, time_budget=args.time_budget)
     except ValueError as e:
         sys.exit(f"sdjax-synth: {e}")
     stats["wall_s"] = time.perf_counter() - t0

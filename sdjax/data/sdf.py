@@ -44,12 +44,17 @@ class SDFGrid:
     Attributes:
       origin: (3,) position of ``values[0, 0, 0]`` in the object frame, metres.
       spacing: () grid spacing, metres.
-      values: (n, n, n) float32 signed distance, metres, negative inside.
+      values: (n, n, n) float32 signed distance, metres, negative inside; or (N, n, n, n), a stack of grids of which
+        ``layer`` is used.
+      layer: None, or () int: the grid of a stacked ``values`` that this grid reads. A vmap over objects that
+        batches ``layer`` and leaves the stack unbatched gathers only the 8 corner values of each query instead of
+        copying a whole grid per row.
     """
 
     origin: np.ndarray | jax.Array
     spacing: np.ndarray | jax.Array
     values: np.ndarray | jax.Array
+    layer: jax.Array | None = None
 
 
 def stack_sdf_grids(grids: list[SDFGrid]) -> SDFGrid:
@@ -230,10 +235,27 @@ def build_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, n: int = 64, pad:
 # ----------------------------------------------------------------------------------------------------------------
 
 
+class _Layer:
+    """``values[layer]`` of a stacked grid, indexed without materialising the layer (one gather per lookup)."""
+
+    def __init__(self, values, layer):
+        self.values, self.layer, self.shape = values, layer, values.shape[1:]
+
+    def astype(self, dtype):
+        return _Layer(self.values.astype(dtype), self.layer)
+
+    def __getitem__(self, ijk):
+        return self.values[(self.layer, *ijk)]
+
+
 def sdf_value(grid: SDFGrid, p: jax.Array) -> jax.Array:
     """Signed distance at one point p (3,) in the object frame, metres (differentiable, see ``sdf_query``)."""
     values = jnp.asarray(grid.values)
-    n = values.shape[0]
+    if grid.layer is not None:
+        if values.ndim != 4:
+            raise ValueError(f"SDFGrid.layer needs stacked (N, n, n, n) values, got shape {values.shape}")
+        values = _Layer(values, grid.layer)
+    n = values.shape[-1]
     spacing = jnp.asarray(grid.spacing, dtype=p.dtype)
     x = (p - jnp.asarray(grid.origin, dtype=p.dtype)) / spacing
     xc = jnp.clip(x, 0.0, n - 1.0)

@@ -13,6 +13,7 @@ from sdjax.sim._evaluate import (
     verdicts_from_trajectories,
 )
 from sdjax.sim._padding import HullPadding
+from sdjax.sim._pool import MujocoTestPool, PendingVerdicts
 from sdjax.sim._protocol import DIRECTION_NAMES, DIRECTIONS, PRESETS, SCENEDIFFUSER, STRICT, GraspProtocol, get_protocol
 from sdjax.sim._scene import GraspScene, build_grasp_scene
 
@@ -30,6 +31,8 @@ __all__ = [
     "evaluate_grasps",
     "evaluate_grasps_multi",
     "HullPadding",
+    "MujocoTestPool",
+    "PendingVerdicts",
     "shared_padding",
     "get_protocol",
     "verdicts_from_trajectories",

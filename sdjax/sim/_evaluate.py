@@ -101,15 +101,10 @@ def evaluate_grasps(hand, obj, qpos33, *, protocol: GraspProtocol | str = "scene
 
 
 def _run_mujoco(scene: GraspScene, q30: np.ndarray, workers: int | None):
-    """C MuJoCo rollouts of ``q30`` (B, 30) as the arrays ``verdicts_from_trajectories`` takes: frame_pos
-    (B, F + 1, 3), init_pen (B,), targets (B, 30) in the simulator convention, finite (B,)."""
-    from sdjax.sim._mujoco_backend import run_batch
+    """C MuJoCo rollouts of ``q30`` (B, 30) as the arrays ``verdicts_from_trajectories`` takes."""
+    from sdjax.sim._mujoco_backend import run_batch, stack_results
 
-    res = run_batch(scene, q30, workers=workers)
-    if not res:
-        return np.zeros((0, scene.protocol.num_frames + 1, 3)), np.zeros(0), np.zeros((0, 30)), np.zeros(0, bool)
-    return (np.stack([r["frame_pos"] for r in res]), np.array([r["init_penetration"] for r in res]),
-            np.stack([r["targets"] for r in res]), np.array([r["finite"] for r in res], bool))
+    return stack_results(run_batch(scene, q30, workers=workers), scene.protocol.num_frames)
 
 
 def agreement_rate(a: GraspVerdicts, b: GraspVerdicts) -> float:

@@ -92,6 +92,15 @@ def _run_chunk(scene: GraspScene, q30: np.ndarray) -> list[dict]:
     return [run_one(scene, q, tree) for q in q30]
 
 
+def stack_results(res: list[dict], num_frames: int):
+    """``run_one`` results as the arrays ``verdicts_from_trajectories`` takes: frame_pos (B, F + 1, 3), init_pen (B,),
+    targets (B, 30) in the simulator convention, finite (B,)."""
+    if not res:
+        return np.zeros((0, num_frames + 1, 3)), np.zeros(0), np.zeros((0, 30)), np.zeros(0, bool)
+    return (np.stack([r["frame_pos"] for r in res]), np.array([r["init_penetration"] for r in res]),
+            np.stack([r["targets"] for r in res]), np.array([r["finite"] for r in res], bool))
+
+
 def run_batch(scene: GraspScene, q30: np.ndarray, workers: int | None = None) -> list[dict]:
     """Run ``run_one`` for every row of ``q30`` (B, 30); ``workers`` processes (default: CPU count, 1 = in-process)."""
     q30 = np.asarray(q30, np.float64)

@@ -11,7 +11,15 @@ from sdjax.synth._energy import (
     grasp_energy,
     synth_object,
 )
-from sdjax.synth._optimize import SynthConfig, SynthResult, init_grasp, optimize_grasp, synthesize
+from sdjax.synth._optimize import (
+    SynthConfig,
+    SynthResult,
+    init_grasp,
+    optimize_grasp,
+    stack_objects,
+    synthesize,
+    synthesize_rows,
+)
 from sdjax.synth._pipeline import (
     PRESETS,
     SHORT_SCHEDULE,
@@ -22,8 +30,8 @@ from sdjax.synth._pipeline import (
     save_shard,
     settings_hash,
     shard_path,
-    synthesize_object,
 )
+from sdjax.synth._rounds import candidate_keys, shard_complete, synthesize_objects
 from sdjax.synth._stats import dataset_statistics, grasp_penetration
 
 __all__ = [
@@ -39,7 +47,9 @@ __all__ = [
     "save_shard",
     "settings_hash",
     "shard_path",
-    "synthesize_object",
+    "candidate_keys",
+    "shard_complete",
+    "synthesize_objects",
     "SynthConfig",
     "SynthHand",
     "SynthObject",
@@ -51,5 +61,7 @@ __all__ = [
     "init_grasp",
     "optimize_grasp",
     "synth_object",
+    "stack_objects",
     "synthesize",
+    "synthesize_rows",
 ]

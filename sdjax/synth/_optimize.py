@@ -9,6 +9,8 @@ results are deterministic per seed and independent of the batch composition.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -191,3 +193,46 @@ def _synthesize_jit(sh, obj, keys, cfg, weights):
         return optimize_grasp(sh, obj, init_grasp(sh, obj, ki, cfg), ko, cfg, weights)
 
     return jax.vmap(one)(keys)
+
+
+def stack_objects(objs) -> SynthObject:
+    """Stack ``SynthObject`` s of equal shapes (same point count and SDF grid size) along a new leading axis."""
+    objs = list(objs)
+    shapes = {tuple(a.shape for a in jax.tree_util.tree_leaves(o)) for o in objs}
+    if len(shapes) != 1:
+        raise ValueError(f"objects: expected equal point counts and SDF grid shapes, got {len(shapes)} layouts")
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *objs)
+
+
+def synthesize_rows(
+    sh: SynthHand,
+    objs: SynthObject,
+    obj_idx: jax.Array,
+    keys: jax.Array,
+    cfg: SynthConfig = SynthConfig(),
+    weights: EnergyWeights = EnergyWeights(),
+) -> SynthResult:
+    """Optimise one grasp per row for rows of several objects under one jit (one compile per row count).
+
+    Args:
+      sh: the hand.
+      objs: ``stack_objects`` result, leading axis N objects.
+      obj_idx: (B,) int, row -> object.
+      keys: (B,) per-row keys; row b gives the same grasp as ``synthesize`` would from the same key.
+    Returns:
+      SynthResult with leading axis B.
+    """
+    return _synthesize_rows_jit(sh, objs, jnp.asarray(obj_idx, jnp.int32), keys, cfg, weights)
+
+
+@jax.jit
+def _synthesize_rows_jit(sh, objs, obj_idx, keys, cfg, weights):
+    def one(i, k):
+        # every leaf of row i's object, except the SDF stack, which the lookup reads through ``layer`` (no copy)
+        obj = jax.tree_util.tree_map(lambda a: a[i], objs.replace(sdf=None))
+        sdf = dataclasses.replace(objs.sdf, origin=objs.sdf.origin[i], spacing=objs.sdf.spacing[i], layer=i)
+        obj = obj.replace(sdf=sdf)
+        ki, ko = jax.random.split(k)
+        return optimize_grasp(sh, obj, init_grasp(sh, obj, ki, cfg), ko, cfg, weights)
+
+    return jax.vmap(one)(obj_idx, keys)

@@ -1,17 +1,16 @@
-"""Dataset pipeline: per object, synthesize candidates in batches, physics-filter them, stop at a target count.
+"""Dataset-pipeline settings, presets, object keys and per-object shards (the run itself: ``sdjax.synth._rounds``).
 
 ``sdjax.synth`` sits above ``sdjax.sim`` (it calls the grasp test to filter candidates); nothing below imports it.
 
-For each object the pipeline runs batches of ``batch`` candidates (``synthesize``: jit + vmap over per-grasp keys)
-and tests every candidate with ``sdjax.sim.evaluate_grasps`` under protocol ``scenediffuser`` (the filter) and
-``strict`` (stored too), until ``per_object`` candidates passed the filter or ``max_candidates`` were tried
-(restarts = new batches from fresh palm-facing initialisations). Randomness: object ``name`` gets the key
-``fold_in(key(seed), crc32(name))`` and its batch ``j`` ``fold_in(that, j)``, so an object's candidates do not
-depend on which other objects run, on their order, or on resuming. C MuJoCo is deterministic, so the whole dataset
-is a function of (seed, preset, flags).
+Every candidate is tested with protocol ``scenediffuser`` (the filter) and, per ``strict_on``, ``strict`` (stored
+too), until ``per_object`` candidates of the object passed the filter or ``max_candidates`` were tried (restarts =
+new candidates from fresh palm-facing initialisations). Randomness: object ``name`` gets the key
+``fold_in(key(seed), crc32(name))`` and its candidate ``c`` ``fold_in(fold_in(that, c // batch), c % batch)``, so
+an object's candidates do not depend on which other objects run, on their order, or on resuming. C MuJoCo is
+deterministic, so with it the whole dataset is a function of (seed, preset, flags).
 
-A finished object is written to ``DIR/parts/<object>.npz`` (atomically); ``resume`` skips objects whose shard
-exists with the same settings hash.
+Each object's candidates so far live in ``DIR/parts/<object>.npz`` (rewritten atomically after every round); a
+resumed run continues the shards made with the same settings hash.
 """
 
 from __future__ import annotations
@@ -23,15 +22,13 @@ import os
 import time
 import zlib
 from pathlib import Path
-from typing import Callable
-
 import jax
 import numpy as np
 
-from sdjax.synth._energy import EnergyWeights, SynthHand, build_synth_hand, synth_object
-from sdjax.synth._optimize import SynthConfig, synthesize
+from sdjax.synth._energy import EnergyWeights
+from sdjax.synth._optimize import SynthConfig
 
-__all__ = ["PipelineConfig", "ObjectShard", "PRESETS", "SHORT_SCHEDULE", "object_key", "synthesize_object", "save_shard", "load_shard",
+__all__ = ["PipelineConfig", "ObjectShard", "PRESETS", "SHORT_SCHEDULE", "object_key", "save_shard", "load_shard",
            "shard_path", "settings_hash"]
 
 
@@ -54,6 +51,9 @@ class PipelineConfig:
       object_points: object surface points used by the object-into-hand term.
       synth: optimiser settings.
       weights: energy weights.
+      allocation: "fixed" (``batch`` new candidates per unfinished object and round) or "adaptive" (one piece
+        bucket per round gets ``chunk`` rows, shared by need; see ``sdjax.synth._rounds``).
+      chunk: rows per MJX physics batch and per synthesis call under the adaptive allocation.
     """
 
     objects: tuple[str, ...] = ()
@@ -69,11 +69,15 @@ class PipelineConfig:
     object_points: int = 256
     synth: SynthConfig = SynthConfig()
     weights: EnergyWeights = EnergyWeights()
+    allocation: str = "fixed"
+    chunk: int = 1024
 
     def __post_init__(self):
-        if self.per_object < 1 or self.batch < 1 or self.max_candidates < 1:
-            raise ValueError(f"per_object, batch, max_candidates must be >= 1, got {self.per_object}, {self.batch}, "
-                             f"{self.max_candidates}")
+        if self.per_object < 1 or self.batch < 1 or self.max_candidates < 1 or self.chunk < 1:
+            raise ValueError(f"per_object, batch, max_candidates, chunk must be >= 1, got {self.per_object}, "
+                             f"{self.batch}, {self.max_candidates}, {self.chunk}")
+        if self.allocation not in ("fixed", "adaptive"):
+            raise ValueError(f"allocation: expected 'fixed' or 'adaptive', got {self.allocation!r}")
         if self.sim_backend not in ("mujoco", "mjx"):
             raise ValueError(f"sim_backend: expected 'mujoco' or 'mjx', got {self.sim_backend!r}")
         if self.strict_on not in ("all", "validated"):
@@ -111,7 +115,8 @@ def _presets() -> dict[str, PipelineConfig]:
                                 strict_on="validated", contact_points_per_link=8, object_points=128,
                                 synth=SHORT_SCHEDULE),
         "multidex_like": PipelineConfig(objects=tuple(list_objects("all")), per_object=200, batch=1024,
-                                        max_candidates=16384, sim_backend="mjx",
+                                        max_candidates=16384, sim_backend="mjx", allocation="adaptive",
+                                        chunk=2048, strict_on="validated",
                                         synth=dataclasses.replace(SHORT_SCHEDULE, num_steps=300)),
     }
 
@@ -153,7 +158,7 @@ class ObjectShard:
       qpos: (N, 33) candidates. energy: (N,) final energy. success_scenediffuser, success_strict: (N,) bool.
       init_penetration: (N,) m, simulator initial penetration (scenediffuser scene).
       strict_tested: (N,) bool, whether the strict verdict was computed.
-      batches: number of synthesis batches. synth_s, sim_s: wall seconds spent in synthesis and physics.
+      batches: number of synthesis rounds the object took part in. synth_s, sim_s: wall seconds spent in synthesis and physics.
       settings: settings hash the shard was made with.
     """
 
@@ -180,9 +185,12 @@ def object_key(seed: int, name: str) -> jax.Array:
 
 
 def settings_hash(cfg: PipelineConfig) -> str:
-    """Hash of everything that changes an object's candidates (not the object list, backend or worker count)."""
+    """Hash of everything that changes an object's candidate sequence or its verdicts: not the object list, the
+    worker count, the round sizes or the stopping rule (per_object, max_candidates), which only decide how long a
+    prefix of the sequence each object gets, so a finished dataset can be extended with ``--resume``; nor the
+    physics backend (MJX and C MuJoCo verdicts agree to about 0.9, see ``sdjax.sim``)."""
     d = cfg.to_dict()
-    for k in ("objects", "workers", "sim_backend"):
+    for k in ("objects", "workers", "sim_backend", "allocation", "chunk", "per_object", "max_candidates"):
         d.pop(k)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -200,7 +208,7 @@ def save_shard(path: str | os.PathLike, s: ObjectShard) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez(tmp, name=np.asarray(s.name), qpos=s.qpos, energy=s.energy,
+    np.savez_compressed(tmp, name=np.asarray(s.name), qpos=s.qpos, energy=s.energy,
              success_scenediffuser=s.success_scenediffuser, success_strict=s.success_strict,
              init_penetration=s.init_penetration, strict_tested=s.strict_tested, batches=np.asarray(s.batches),
              synth_s=np.asarray(s.synth_s), sim_s=np.asarray(s.sim_s), settings=np.asarray(s.settings))
@@ -215,67 +223,3 @@ def load_shard(path: str | os.PathLike) -> ObjectShard:
                            success_strict=z["success_strict"].astype(bool), init_penetration=z["init_penetration"],
                            strict_tested=z["strict_tested"].astype(bool), batches=int(z["batches"]),
                            synth_s=float(z["synth_s"]), sim_s=float(z["sim_s"]), settings=str(z["settings"]))
-
-
-def synthesize_object(name: str, obj, hand, cfg: PipelineConfig, *, synth_hand: SynthHand | None = None,
-                      on_batch: Callable[[dict], None] | None = None) -> ObjectShard:
-    """Synthesize and physics-filter candidates of one object until ``cfg.per_object`` pass or the budget ends.
-
-    Args:
-      name: library name (seeds the object's key).
-      obj: its ``SimObject``.
-      hand: the ``HandModel`` used by the physics test.
-      cfg: pipeline settings.
-      synth_hand: a prebuilt ``build_synth_hand`` result (built from ``cfg`` when None).
-      on_batch: called after every batch with {"candidates", "validated", "batch_validated", "synth_s", "sim_s"}.
-    Returns:
-      ObjectShard with every candidate tried and its verdicts.
-    """
-    from sdjax.robots import load_hand
-    from sdjax.sim import build_grasp_scene, evaluate_grasps, shared_padding
-
-    sh = synth_hand or build_synth_hand(load_hand(cfg.hand, points_per_link=cfg.contact_points_per_link))
-    so = synth_object(obj, n_points=cfg.object_points)
-    # MJX: hulls padded to a shared structure, so every object of a piece bucket reuses one compiled program
-    pad = shared_padding(obj) if cfg.sim_backend == "mjx" else None
-    scenes = {p: build_grasp_scene(hand, obj, p, padding=pad) for p in ("scenediffuser", "strict")}
-    key = object_key(cfg.seed, name)
-    rows: dict[str, list] = {k: [] for k in ("qpos", "energy", "sd", "st", "pen", "tested")}
-    n_val = n_cand = j = 0
-    synth_s = sim_s = 0.0
-    while n_val < cfg.per_object and n_cand < cfg.max_candidates:
-        t0 = time.perf_counter()
-        r = synthesize(sh, so, jax.random.fold_in(key, j), cfg.batch, cfg.synth, cfg.weights)
-        q = np.asarray(r.qpos, np.float64)
-        e = np.asarray(r.energy, np.float64)
-        t1 = time.perf_counter()
-        ok = np.all(np.isfinite(q), axis=1)
-        sd = np.zeros(len(q), bool)
-        st = np.zeros(len(q), bool)
-        pen = np.full(len(q), np.nan)
-        tested = np.zeros(len(q), bool)
-        idx = np.where(ok)[0]
-        if len(idx):
-            v = evaluate_grasps(None, None, q[idx], protocol="scenediffuser", backend=cfg.sim_backend,
-                                workers=cfg.workers, scene=scenes["scenediffuser"])
-            sd[idx], pen[idx] = v.success, v.init_penetration
-            sidx = idx if cfg.strict_on == "all" else idx[v.success]
-            if len(sidx):
-                vs = evaluate_grasps(None, None, q[sidx], protocol="strict", backend=cfg.sim_backend,
-                                     workers=cfg.workers, scene=scenes["strict"])
-                st[sidx], tested[sidx] = vs.success, True
-        t2 = time.perf_counter()
-        synth_s += t1 - t0
-        sim_s += t2 - t1
-        for k, a in zip(rows, (q, e, sd, st, pen, tested)):
-            rows[k].append(a)
-        n_val += int(sd.sum())
-        n_cand += len(q)
-        j += 1
-        if on_batch is not None:
-            on_batch(dict(candidates=n_cand, validated=n_val, batch_validated=int(sd.sum()), synth_s=t1 - t0,
-                          sim_s=t2 - t1))
-    cat = {k: np.concatenate(v) for k, v in rows.items()}
-    return ObjectShard(name=name, qpos=cat["qpos"], energy=cat["energy"], success_scenediffuser=cat["sd"],
-                       success_strict=cat["st"], init_penetration=cat["pen"], strict_tested=cat["tested"],
-                       batches=j, synth_s=synth_s, sim_s=sim_s, settings=settings_hash(cfg))

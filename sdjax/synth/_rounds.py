@@ -1,0 +1,329 @@
+"""Round-based dataset synthesis over many objects at once: synthesize, physics-filter, save, repeat.
+
+Each round gives every unfinished object a number of new candidates, optimises all of them under one jit
+(``synthesize_rows`` over a stack of every object), tests them with protocol ``scenediffuser`` (the filter) and
+writes each object's shard. An object is finished once ``per_object`` candidates passed or ``max_candidates`` were
+tried.
+
+* **Keys.** Candidate ``c`` of object ``name`` uses ``fold_in(fold_in(object_key(seed, name), c // batch),
+  c % batch)``: the same key as row ``c % batch`` of batch ``c // batch`` of the one-object batched scheme, so an
+  object's candidate sequence does not depend on the other objects, on the round sizes or on resuming; a run only
+  decides how long a prefix of that sequence each object gets.
+* **Round sizes.** ``allocation="fixed"`` gives each unfinished object ``batch`` candidates a round (the C MuJoCo
+  path; the same candidates and verdicts as testing each object in turn). ``"adaptive"`` (the MJX path) gives one
+  piece bucket ``chunk`` rows a round (the MJX batch), shared by what its objects still need at their observed pass
+  rates: one compiled physics program per piece bucket, one synthesis program, and no padded rows.
+* **Physics.** ``sim_backend="mjx"``: every object is padded to its piece bucket (``sdjax.sim.shared_padding``) and
+  each bucket's objects share one program. ``"mujoco"``: the objects' own pieces, C MuJoCo in a process pool.
+* **Strict verdict.** Always C MuJoCo (``strict`` needs float64), in a background ``MujocoTestPool`` while the next
+  round runs. With the MJX filter the pool may fall behind the accelerator: rows still untested when the run stops
+  keep ``strict_tested = False`` and are submitted again by a resumed run.
+* **Resume and time budget.** Shards are rewritten after every round (atomically) and a resumed run continues each
+  object from its shard; ``time_budget`` stops starting rounds that would not end in time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sdjax.synth._energy import SynthHand, build_synth_hand, synth_object
+from sdjax.synth._optimize import stack_objects, synthesize_rows
+from sdjax.synth._pipeline import ObjectShard, PipelineConfig, object_key, settings_hash
+
+__all__ = ["candidate_keys", "synthesize_objects", "shard_complete"]
+
+_PRIOR_PASS = 0.25  # pass-rate guess for an object with no verdicts yet
+_MIN_PASS = 0.02  # floor of the pass-rate estimate when sizing a round
+
+
+def candidate_keys(base: jax.Array, start: int, n: int, block: int) -> jax.Array:
+    """Keys of candidates ``start .. start + n - 1`` of one object (see the module docstring), shape (n,)."""
+    c = jnp.arange(start, start + n)
+    return jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(base, i // block), i % block))(c)
+
+
+def shard_complete(s: ObjectShard, cfg: PipelineConfig) -> bool:
+    """Whether the object needs no more candidates under ``cfg``."""
+    return s.num_validated >= cfg.per_object or len(s.qpos) >= cfg.max_candidates
+
+
+@dataclasses.dataclass
+class _Obj:
+    """Host state of one object during a run: its rows so far and its timings."""
+
+    name: str
+    cols: dict
+    rounds: int = 0
+    synth_s: float = 0.0
+    sim_s: float = 0.0
+
+    @classmethod
+    def start(cls, name: str, shard: ObjectShard | None) -> "_Obj":
+        if shard is None:
+            z = np.zeros
+            return cls(name, dict(qpos=z((0, 33)), energy=z(0), sd=z(0, bool), st=z(0, bool), pen=z(0),
+                                  tested=z(0, bool)))
+        return cls(name, dict(qpos=shard.qpos, energy=shard.energy, sd=shard.success_scenediffuser,
+                              st=shard.success_strict, pen=shard.init_penetration, tested=shard.strict_tested),
+                   rounds=shard.batches, synth_s=shard.synth_s, sim_s=shard.sim_s)
+
+    @property
+    def n_cand(self) -> int:
+        return len(self.cols["qpos"])
+
+    @property
+    def n_val(self) -> int:
+        return int(self.cols["sd"].sum())
+
+    def add(self, **rows) -> None:
+        for k, v in rows.items():
+            self.cols[k] = np.concatenate([self.cols[k], v])
+
+    def shard(self, settings: str) -> ObjectShard:
+        c = self.cols
+        return ObjectShard(name=self.name, qpos=c["qpos"], energy=c["energy"], success_scenediffuser=c["sd"],
+                           success_strict=c["st"], init_penetration=c["pen"], strict_tested=c["tested"],
+                           batches=self.rounds, synth_s=self.synth_s, sim_s=self.sim_s, settings=settings)
+
+
+def _allocate(states: list[_Obj], todo: list[int], buckets: dict, cfg: PipelineConfig) -> dict[int, int]:
+    """Candidates per object index for the next round.
+
+    ``fixed``: ``batch`` for every unfinished object. ``adaptive``: one piece bucket per round, the one with the most
+    validated grasps still missing, gets exactly ``chunk`` rows, shared among its unfinished objects by what each
+    still needs at its observed pass rate (prior 0.25); rows left over go to the objects that need most, as extra
+    candidates.
+    """
+    left = {i: cfg.max_candidates - states[i].n_cand for i in todo}
+    if cfg.allocation == "fixed":
+        return {i: min(cfg.batch, left[i]) for i in todo}
+    missing = lambda i: max(0, cfg.per_object - states[i].n_val)  # noqa: E731
+    members = max((m for m in buckets.values() if any(i in left for i in m)),
+                  key=lambda m: sum(missing(i) for i in m if i in left))
+    ks = [i for i in members if i in left]
+    want = {}
+    for i in ks:
+        s = states[i]
+        p = max((s.n_val + 4 * _PRIOR_PASS) / (s.n_cand + 4), _MIN_PASS)
+        want[i] = min(left[i], max(1, math.ceil(1.1 * missing(i) / p)))
+    total = sum(want.values())
+    if total > cfg.chunk:
+        want = {i: w * cfg.chunk // total for i, w in want.items()}
+    extra = cfg.chunk - sum(want.values())
+    for i in sorted(ks, key=lambda i: (-missing(i), i)):
+        add = min(extra, left[i] - want[i])
+        want[i] += add
+        extra -= add
+    return {i: w for i, w in want.items() if w > 0}
+
+
+def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, ObjectShard] | None = None,
+                       save: Callable[[ObjectShard], None] | None = None, time_budget: float | None = None,
+                       on_round: Callable[[dict], None] | None = None, get_object=None,
+                       synth_hand: SynthHand | None = None) -> dict[str, ObjectShard]:
+    """Synthesize and physics-filter candidates of every object in ``names`` until each is finished.
+
+    Args:
+      names: library object names.
+      hand: the ``HandModel`` of the physics test.
+      cfg: pipeline settings (``sim_backend``, ``allocation``, ``chunk``, ``strict_on``, ...).
+      shards: shards to continue from (a resumed run), by name; they must carry ``settings_hash(cfg)``.
+      save: called with an object's updated shard after each round it took part in (and at the end).
+      time_budget: seconds; no round is started that is expected to end later (None: no limit).
+      on_round: called after each round with {"round", "rows", "validated", "candidates", "finished",
+        "round_validated", "round_synth_s", "round_sim_s" (physics without compiles), "pending_strict", "elapsed_s",
+        and the run totals "synth_s", "sim_s", "compile_s"}.
+      get_object: name -> SimObject (default ``sdjax.data.objects.get_object``).
+      synth_hand: a prebuilt ``build_synth_hand`` result.
+    Returns:
+      {name: ObjectShard} for every name (unfinished ones when the budget ran out).
+    """
+    from sdjax.robots import load_hand
+    from sdjax.sim import MujocoTestPool, build_grasp_scene, shared_padding
+
+    if get_object is None:
+        from sdjax.data.objects import get_object
+    t_start = time.perf_counter()
+    names = list(names)
+    settings = settings_hash(cfg)
+    shards = shards or {}
+    for n, s in shards.items():
+        if s.settings != settings:
+            raise ValueError(f"shard of {n!r} was made with settings {s.settings}, this run has {settings}")
+    states = [_Obj.start(n, shards.get(n)) for n in names]
+    todo = [i for i, s in enumerate(states) if not shard_complete(s.shard(settings), cfg)]
+    untested = {i: _strict_candidates(states[i], cfg) for i in range(len(names))}
+    if not todo and not any(len(u) for u in untested.values()):
+        return {s.name: s.shard(settings) for s in states}
+
+    objs = [get_object(n) for n in names]
+    sh = synth_hand or build_synth_hand(load_hand(cfg.hand, points_per_link=cfg.contact_points_per_link))
+    stack = stack_objects([synth_object(o, n_points=cfg.object_points) for o in objs])
+    mjx = cfg.sim_backend == "mjx"
+    pads = [shared_padding(o) if mjx else None for o in objs]
+    scenes = {p: [build_grasp_scene(hand, o, p, padding=pad) for o, pad in zip(objs, pads)]
+              for p in ("scenediffuser", "strict")}
+    buckets: dict = {}
+    for i, pad in enumerate(pads):
+        buckets.setdefault(pad if mjx else i, []).append(i)
+    programs = {}
+    workers = cfg.workers or max(1, (os.cpu_count() or 2) - (1 if mjx else 0))
+    pool = MujocoTestPool(workers)
+    pending: list = []  # (object index, row indices, PendingVerdicts) of strict tests in flight
+    in_flight = {i: set() for i in range(len(names))}
+    keys = [object_key(cfg.seed, n) for n in names]
+    tot = dict(compile_s=0.0, synth_s=0.0, sim_s=0.0)
+    round_s = None
+    rnd = 0
+    try:
+        while todo:
+            elapsed = time.perf_counter() - t_start
+            if time_budget is not None and round_s is not None and elapsed + round_s > time_budget:
+                break
+            t_round = time.perf_counter()
+            alloc = _allocate(states, todo, buckets, cfg)
+            # --- synthesis: all rows of the round, in calls of a fixed row count (one compile) ---
+            oi = np.concatenate([np.full(k, i) for i, k in alloc.items()]).astype(np.int32)
+            start = {i: states[i].n_cand for i in alloc}
+            ks = jnp.concatenate([candidate_keys(keys[i], start[i], k, cfg.batch) for i, k in alloc.items()])
+            t0 = time.perf_counter()
+            q, e = _synth_in_calls(sh, stack, oi, ks, cfg)
+            t_syn = time.perf_counter() - t0
+            # --- physics filter ---
+            t0 = time.perf_counter()
+            sd, pen, c_s = _filter(q, oi, alloc, buckets, scenes["scenediffuser"], programs, pool, cfg)
+            t_sim = time.perf_counter() - t0 - c_s
+            tot["compile_s"] += c_s
+            tot["synth_s"] += t_syn
+            tot["sim_s"] += t_sim
+            # --- bookkeeping: per object rows, shards ---
+            off = 0
+            for i, k in alloc.items():
+                r = slice(off, off + k)
+                off += k
+                s = states[i]
+                s.add(qpos=q[r], energy=e[r], sd=sd[r], st=np.zeros(k, bool), pen=pen[r], tested=np.zeros(k, bool))
+                s.rounds += 1
+                s.synth_s += t_syn * k / len(oi)
+                s.sim_s += t_sim * k / len(oi)
+            # --- strict verdicts in the background ---
+            for i in alloc:
+                untested[i] = _strict_candidates(states[i], cfg)
+            _submit_strict(pool, pending, in_flight, untested, scenes["strict"], states, cfg)
+            _collect_strict(pending, in_flight, states, wait=not mjx)
+            for i in alloc:
+                if save is not None:
+                    save(states[i].shard(settings))
+            todo = [i for i in todo if not shard_complete(states[i].shard(settings), cfg)]
+            rnd += 1
+            # the first round carries the compiles; later rounds are timed without them
+            round_s = time.perf_counter() - t_round - c_s
+            if on_round is not None:
+                on_round(dict(round=rnd, rows=len(oi), validated=sum(s.n_val for s in states),
+                              candidates=sum(s.n_cand for s in states), finished=len(names) - len(todo),
+                              round_validated=int(sd.sum()), round_synth_s=t_syn, round_sim_s=t_sim,
+                              pending_strict=sum(len(p[1]) for p in pending),
+                              elapsed_s=time.perf_counter() - t_start, **tot))
+        # rows no round has submitted yet (a resumed run's backlog), then wait for what the budget allows
+        _submit_strict(pool, pending, in_flight, untested, scenes["strict"], states, cfg)
+        deadline = None if time_budget is None else t_start + time_budget
+        _collect_strict(pending, in_flight, states, wait=True, deadline=deadline)
+    finally:
+        pool.close(kill=True)  # what is still running past the budget is dropped (and resumed later)
+    out = {s.name: s.shard(settings) for s in states}
+    if save is not None:
+        for s in out.values():
+            save(s)
+    return out
+
+
+def _strict_candidates(s: _Obj, cfg: PipelineConfig) -> np.ndarray:
+    """Rows of an object still waiting for a strict verdict."""
+    c = s.cols
+    want = np.all(np.isfinite(c["qpos"]), axis=1) if cfg.strict_on == "all" else c["sd"]
+    return np.where(want & ~c["tested"])[0]
+
+
+def _submit_strict(pool, pending, in_flight, untested, scenes, states, cfg) -> None:
+    for i, rows in untested.items():
+        rows = np.array([r for r in rows if r not in in_flight[i]], np.int64)
+        if len(rows):
+            pending.append((i, rows, pool.submit(scenes[i], states[i].cols["qpos"][rows])))
+            in_flight[i].update(rows.tolist())
+        untested[i] = np.zeros(0, np.int64)
+
+
+def _collect_strict(pending, in_flight, states, *, wait: bool, deadline: float | None = None) -> None:
+    keep = []
+    for i, rows, p in pending:
+        if wait and (deadline is None or time.perf_counter() < deadline):
+            p.wait(None if deadline is None else max(0.0, deadline - time.perf_counter()))
+        if p.done():
+            v = p.result()
+            states[i].cols["st"][rows] = v.success
+            states[i].cols["tested"][rows] = True
+            in_flight[i].difference_update(rows.tolist())
+        else:
+            keep.append((i, rows, p))
+    pending[:] = keep
+
+
+def _synth_in_calls(sh, stack, oi, keys, cfg):
+    """``synthesize_rows`` over all rows in calls of a fixed row count (``batch`` for the fixed allocation, else
+    ``chunk``; the last call padded): host qpos (B, 33), energy (B,)."""
+    n = len(oi)
+    c = cfg.batch if cfg.allocation == "fixed" else cfg.chunk
+    qs, es = [], []
+    for a in range(0, n, c):
+        m = min(c, n - a)
+        pad = np.concatenate([np.arange(a, a + m), np.full(c - m, a)])
+        r = synthesize_rows(sh, stack, jnp.asarray(oi[pad]), keys[pad], cfg.synth, cfg.weights)
+        qs.append(np.asarray(r.qpos, np.float64)[:m])
+        es.append(np.asarray(r.energy, np.float64)[:m])
+    return np.concatenate(qs), np.concatenate(es)
+
+
+def _filter(q, oi, alloc, buckets, scenes, programs, pool, cfg):
+    """Protocol-``scenediffuser`` verdicts of the round's rows: success (B,), initial penetration (B,), compile s."""
+    from sdjax.sim import verdicts_from_trajectories
+    from sdjax.sim._common import qpos33_to_sim
+
+    B = len(q)
+    sd, pen = np.zeros(B, bool), np.full(B, np.nan)
+    ok = np.all(np.isfinite(q), axis=1)
+    compile_s = 0.0
+    if cfg.sim_backend == "mujoco":
+        jobs = [(i, np.where(ok & (oi == i))[0]) for i in alloc]
+        jobs = [(i, r, pool.submit(scenes[i], q[r])) for i, r in jobs if len(r)]
+        for i, r, p in jobs:
+            v = p.result()
+            sd[r], pen[r] = v.success, v.init_penetration
+        return sd, pen, compile_s
+    from sdjax.sim._mjx_backend import program_for_scenes, run_batch_mjx_multi
+
+    for key, members in buckets.items():
+        rows = np.where(ok & np.isin(oi, members))[0]
+        if not len(rows):
+            continue
+        if key not in programs:
+            programs[key] = program_for_scenes([scenes[i] for i in members])
+        local = np.full(len(scenes), -1)
+        local[members] = np.arange(len(members))
+        q30 = np.zeros((len(rows), 30))
+        for i in set(oi[rows].tolist()):
+            m = oi[rows] == i
+            q30[m] = scenes[i].to_sim(qpos33_to_sim(q[rows[m]]))
+        t = {}
+        pos, p0, tg, fin = run_batch_mjx_multi(programs[key], local[oi[rows]], q30, buckets=(cfg.chunk,), timings=t)
+        compile_s += t.get("compile_s", 0.0)
+        v = verdicts_from_trajectories(pos, p0, tg, fin, scenes[members[0]].protocol, "mjx")
+        sd[rows], pen[rows] = v.success, v.init_penetration
+    return sd, pen, compile_s
