@@ -11,6 +11,11 @@ Writes ``synth_validated_per_s[machine]`` and ``synth_bench[machine]`` (the sett
 
     python evals/bench_synth.py                                    # cpu, C MuJoCo filter
     python evals/bench_synth.py --batch 1024 --sim mjx --batches 3  # h100
+    python evals/bench_synth.py --from-stats runs/data/multidex_like/stats.json
+
+``--from-stats`` records the steady-state rate of a real ``sdjax-synth`` run instead (its ``run`` summary: validated
+grasps / (synthesis + physics seconds) over every round after the first, compiles excluded), under the machine
+that run was on.
 """
 
 from __future__ import annotations
@@ -45,7 +50,11 @@ def main(argv=None) -> int:
     p.add_argument("--device-tag", default=None, help="machine key (default: sdjax.results.machine_name())")
     p.add_argument("--cache-dir", default=None, help="object cache (default: a temporary folder)")
     p.add_argument("--out", default=str(RESULTS_DIR / "grasp_data.json"))
+    p.add_argument("--from-stats", default=None, metavar="STATS_JSON",
+                   help="record the steady-state rate of this sdjax-synth run's stats.json instead of benchmarking")
     args = p.parse_args(argv)
+    if args.from_stats:
+        return record_run(args.from_stats, args.out)
 
     cfg = PRESETS[args.preset]
     scfg = cfg.synth if args.steps is None else dataclasses.replace(cfg.synth, num_steps=args.steps)
@@ -98,6 +107,26 @@ def main(argv=None) -> int:
         device=str(jax.devices()[0]), jax=jax.__version__, command=command_line(), date=today())
     write_json(args.out, rec)
     print(f"wrote {args.out}")
+    return 0
+
+
+def record_run(stats_path: str, out: str) -> int:
+    """Write a synthesis run's steady-state rate into ``out`` (``synth_validated_per_s[machine]``)."""
+    st = read_json(stats_path)
+    run = (st or {}).get("run") or {}
+    rate = run.get("steady_validated_per_s")
+    if rate is None:
+        raise SystemExit(f"{stats_path}: no steady-state rate (the run needs at least 2 synthesis rounds)")
+    machine = run["machine"]
+    rec = read_json(out, default={}) or {}
+    rec.setdefault("synth_validated_per_s", {})[machine] = rate
+    rec.setdefault("synth_bench", {})[machine] = dict(
+        validated_per_s=rate, source="sdjax-synth run", stats=str(stats_path), preset=st.get("preset"),
+        run_command=st.get("command"), tests_per_s=run.get("steady_tests_per_s"), rounds=run.get("rounds"),
+        synth_s=run.get("synth_s"), sim_s=run.get("sim_s"), compile_s=run.get("compile_s"),
+        validated=run.get("validated"), candidates=run.get("candidates"), command=command_line(), date=today())
+    write_json(out, rec)
+    print(f"{machine}: {rate:.3f} validated grasps/s (steady state of {stats_path}); wrote {out}")
     return 0
 
 

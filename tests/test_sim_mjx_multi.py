@@ -97,3 +97,21 @@ def test_evaluate_grasps_multi_keeps_row_order_and_padded_geometry():
         np.testing.assert_allclose(v.targets[idx == k], r.targets, atol=1e-12)
     with pytest.raises(ValueError, match="obj_idx"):
         evaluate_grasps_multi(hand, objs, qs, np.array([0, 1, 2, 0]), protocol=pr, backend="mujoco")
+
+
+def test_library_objects_of_one_bucket_have_one_program_structure():
+    """Objects whose piece frames differ (MuJoCo's static ``geom_sameframe``) still get equal device-model trees."""
+    import jax
+
+    from sdjax.data.objects import get_object
+    from sdjax.sim import shared_padding
+    from sdjax.sim._mjx_backend import _device_model
+
+    trees, frames = [], []
+    for name in ("contactdb+cube_medium", "contactdb+cylinder_small"):
+        o = get_object(name)
+        sc = build_grasp_scene(get_hand(), o, SCENEDIFFUSER, padding=shared_padding(o))
+        frames.append(sc.model.geom_sameframe.copy())
+        trees.append(jax.tree_util.tree_structure(_device_model(sc, jax.devices()[0])))
+    assert not np.array_equal(frames[0], frames[1])  # what the fix is for
+    assert trees[0] == trees[1]

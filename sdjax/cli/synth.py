@@ -124,8 +124,13 @@ def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True
         rounds.append(info)
         bar.update(capped(latest.values()) - bar.n)
         rate = info["validated"] / max(info["candidates"], 1)
-        bar.set_postfix_str(f"round {info['round']} {info['finished']}/{len(names)} objects done, pass {rate:.2f}, "
-                            f"strict queue {info['pending_strict']}")
+        msg = (f"round {info['round']} {info['finished']}/{len(names)} objects done, pass {rate:.2f}, "
+               f"strict queue {info['pending_strict']}")
+        bar.set_postfix_str(msg)
+        if not progress:  # one log line per round instead of the bar
+            print(f"sdjax-synth: {msg}; {info['rows']} rows, {info['round_validated']} validated, synth "
+                  f"{info['round_synth_s']:.1f} s, physics {info['round_sim_s']:.1f} s (compiles so far "
+                  f"{info['compile_s']:.0f} s), {info['elapsed_s']:.0f} s elapsed", flush=True)
 
     shards = synthesize_objects(names, hand, cfg, shards=shards, save=save, time_budget=time_budget,
                                 on_round=on_round)
@@ -175,7 +180,9 @@ def _run_summary(rounds: list[dict]) -> dict:
     last, steady = rounds[-1], rounds[1:]
     val = sum(r["round_validated"] for r in steady)
     sec = sum(r["round_synth_s"] + r["round_sim_s"] for r in steady)
-    return {"rounds": len(rounds), "elapsed_s": last["elapsed_s"], "compile_s": last["compile_s"],
+    from sdjax.results import machine_name
+
+    return {"rounds": len(rounds), "machine": machine_name(), "elapsed_s": last["elapsed_s"], "compile_s": last["compile_s"],
             "synth_s": last["synth_s"], "sim_s": last["sim_s"],
             "validated": sum(r["round_validated"] for r in rounds), "candidates": sum(r["rows"] for r in rounds),
             "steady_validated_per_s": val / sec if sec > 0 else None,
@@ -225,18 +232,28 @@ def markdown_table(rec: dict) -> str:
 
 
 def merge_results(path: str | Path, stats: dict, *, preset: str, command: str) -> dict:
-    """Merge the dataset statistics into a results JSON (keeps other keys, e.g. ``synth_validated_per_s``)."""
-    from sdjax.results import read_json, stamp, today, write_json
+    """Merge the dataset statistics into a results JSON under ``presets[preset]``; the top-level keys the issue
+    names (objects, grasps_total, ...) describe the default dataset (``multidex_like``), or whichever preset the
+    file describes until that one exists. Other keys (``synth_validated_per_s``, ...) are kept."""
+    from sdjax.results import machine_name, read_json, today, write_json
 
     rec = read_json(path, default={}) or {}
-    rec.update({k: stats[k] for k in ("objects", "grasps_total", "grasps_per_object_min", "candidate_pass_rate",
-                                      "diversity_rad", "penetration_mm")})
-    rec.update(preset=preset, candidates=stats["candidates"], grasps_per_object=stats["grasps_per_object"],
-               strict_pass_rate=stats["strict_pass_rate"], penetration_mm_max=stats["penetration_mm_max"],
-               joint_std_rad=stats["joint_std_rad"], synth_s=stats["synth_s"], sim_s=stats["sim_s"],
-               command=command, date=today())
+    entry = {k: stats[k] for k in ("objects", "grasps_total", "grasps_per_object_min", "candidate_pass_rate",
+                                   "diversity_rad", "penetration_mm")}
+    entry.update(preset=preset, candidates=stats["candidates"], grasps_per_object=stats["grasps_per_object"],
+                 strict_pass_rate=stats["strict_pass_rate"], penetration_mm_max=stats["penetration_mm_max"],
+                 joint_std_rad=stats["joint_std_rad"], synth_s=stats["synth_s"], sim_s=stats["sim_s"],
+                 complete=stats.get("complete", True), unfinished=stats.get("unfinished", []),
+                 strict_tested=stats.get("strict_tested"), run=stats.get("run"),
+                 machine=(stats.get("run") or {}).get("machine") or machine_name(), command=command, date=today())
+    presets = rec.setdefault("presets", {})
+    if rec.get("preset") and rec["preset"] not in presets:  # a file written before presets were kept apart
+        presets[rec["preset"]] = {k: v for k, v in rec.items() if k not in ("presets", "synth_validated_per_s",
+                                                                            "synth_bench")}
+    presets[preset] = entry
+    if preset == "multidex_like" or rec.get("preset") in (None, preset):
+        rec.update(entry)
     rec.setdefault("synth_validated_per_s", {})
-    rec = stamp(rec)
     write_json(path, rec)
     return rec
 

@@ -34,6 +34,7 @@ the same solver settings.
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import functools
 import time
@@ -137,10 +138,19 @@ def _float(protocol):
 
 
 def _device_model(scene: GraspScene, device) -> mjx.Model:
-    """``mjx.put_model`` of the scene; for padded scenes, triangulated object hulls and canonical mesh statics."""
-    mx = mjx.put_model(scene.model, device=device)
+    """``mjx.put_model`` of the scene; for padded scenes, triangulated object hulls and canonical mesh statics.
+
+    Padded scenes also get ``geom_sameframe = 0`` (mjSAMEFRAME_NONE: the geom pose is computed in full) on the object
+    pieces. MuJoCo sets the flag from the mesh frame, so it differs between objects (a piece whose frame is the body
+    frame gets a shortcut), and MJX keeps it static: without this, objects of one piece bucket would not share a
+    program.
+    """
     if scene.padding is None:
-        return mx
+        return mjx.put_model(scene.model, device=device)
+    model = copy.deepcopy(scene.model)
+    pieces = np.isin(model.geom_dataid, scene.obj_mesh_ids) & (model.geom_type == mujoco.mjtGeom.mjGEOM_MESH)
+    model.geom_sameframe[pieces] = 0
+    mx = mjx.put_model(model, device=device)
     convex = list(mx._impl.mesh_convex)
     for i in scene.obj_mesh_ids:
         convex[i] = jax.device_put(triangulated_convex(scene.model, i), device)

@@ -182,12 +182,13 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     keys = [object_key(cfg.seed, n) for n in names]
     tot = dict(compile_s=0.0, synth_s=0.0, sim_s=0.0)
     round_s = None
+    durations: list[float] = []
     rnd = 0
     try:
         while todo:
             elapsed = time.perf_counter() - t_start
-            if time_budget is not None and round_s is not None and elapsed + round_s > time_budget:
-                break
+            if time_budget is not None and elapsed + (round_s or 0.0) > time_budget:
+                break  # (a budget of 0 starts no round: the shards are only assembled)
             t_round = time.perf_counter()
             alloc = _allocate(states, todo, buckets, cfg)
             # --- synthesis: all rows of the round, in calls of a fixed row count (one compile) ---
@@ -224,8 +225,10 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
                     save(states[i].shard(settings))
             todo = [i for i in todo if not shard_complete(states[i].shard(settings), cfg)]
             rnd += 1
-            # the first round carries the compiles; later rounds are timed without them
-            round_s = time.perf_counter() - t_round - c_s
+            # a round's expected length: the longest since the first one (which compiles the synthesizer), without
+            # physics compiles (each piece bucket compiles once, in its first round)
+            durations.append(time.perf_counter() - t_round - c_s)
+            round_s = max(durations[1:]) if len(durations) > 1 else durations[0]
             if on_round is not None:
                 on_round(dict(round=rnd, rows=len(oi), validated=sum(s.n_val for s in states),
                               candidates=sum(s.n_cand for s in states), finished=len(names) - len(todo),

@@ -1,0 +1,107 @@
+"""Build the folders the device scripts carry to the GPU machine (it has JAX with CUDA, but no mujoco and no meshes).
+
+    python evals/device/make_carry.py            # .whl/ (~36 MB) and .objbundle/ (~12 MB)
+    python evals/device/make_carry.py --arm      # also .whl_arm/ (ompl, for the arm baseline)
+
+* ``.whl/``: mujoco 3.17.0, mujoco-mjx 3.17.0, trimesh and websockets wheels for CPython 3.12 on manylinux x86_64
+  (``pip download``), plus the gymnasium-robotics 1.4.2 wheel repacked with only its two ShadowHand MJCFs, the
+  meshes and textures they load, and its metadata: ``sdjax.robots`` finds the MJCFs through the distribution's
+  files, and the full wheel (13 MB) is too large to carry beside the rest.
+* ``.objbundle/``: every library object in compact form (``python -m sdjax.data.objects --export-bundle``); the
+  first build of the objects (convex decomposition, SDF) takes a while on a CPU and is cached.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import hashlib
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PLATFORM = ["--only-binary=:all:", "--python-version", "3.12", "--implementation", "cp", "--platform",
+            "manylinux_2_28_x86_64", "--platform", "manylinux2014_x86_64"]
+HAND_DIRS = ("gymnasium_robotics/envs/assets/adroit_hand/", "gymnasium_robotics/envs/assets/hand/")
+
+
+def hand_asset_files() -> set[str]:
+    """Wheel paths of the mesh and texture files the ``shadowhand`` and ``openai`` hand specs load (the installed
+    package's hands, after ``sdjax.robots`` removes everything that is not the hand)."""
+    import os
+
+    from sdjax.robots import load_hand
+
+    keep = set()
+    for name in ("shadowhand", "openai"):
+        spec = load_hand(name).spec()
+        base = Path(spec.modelfiledir)
+        for folder, files in ((spec.meshdir, [m.file for m in spec.meshes]),
+                              (spec.texturedir, [t.file for t in spec.textures])):
+            for f in files:
+                if f:
+                    full = Path(os.path.normpath(base / folder / f))
+                    keep.add(full.as_posix().split("site-packages/", 1)[1])
+    return keep
+
+
+def pip_download(dest: Path, *reqs: str, platform: bool = True) -> None:
+    cmd = [sys.executable, "-m", "pip", "download", "-q", "--no-deps", "-d", str(dest), *reqs]
+    subprocess.run(cmd + (PLATFORM if platform else []), check=True)
+
+
+def repack_gymnasium_robotics(src: Path, dest: Path) -> Path:
+    """The wheel ``src`` with only the ShadowHand MJCFs, the meshes and textures they use and its dist-info, RECORD
+    rewritten for what is kept."""
+    out = dest / src.name
+    assets = hand_asset_files()
+
+    def kept(f: str) -> bool:
+        return (".dist-info/" in f or f in assets
+                or (f.endswith(".xml") and f.startswith(HAND_DIRS) and f.count("/") == 4))
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
+        info = [i for i in zin.infolist() if kept(i.filename)]
+        record_name = next(i.filename for i in info if i.filename.endswith(".dist-info/RECORD"))
+        rows = []
+        for i in info:
+            if i.filename == record_name:
+                continue
+            data = zin.read(i)
+            zout.writestr(i, data)
+            digest = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
+            rows.append(f"{i.filename},sha256={digest},{len(data)}")
+        rows.append(f"{record_name},,")
+        zout.writestr(record_name, "\n".join(rows) + "\n")
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--arm", action="store_true", help="also build .whl_arm/ (ompl 2.0.1)")
+    ap.add_argument("--no-bundle", action="store_true", help="skip .objbundle/")
+    a = ap.parse_args(argv)
+    whl = ROOT / ".whl"
+    whl.mkdir(exist_ok=True)
+    pip_download(whl, "mujoco==3.17.0", "mujoco-mjx==3.17.0", "trimesh", "websockets")
+    with tempfile.TemporaryDirectory() as tmp:
+        pip_download(Path(tmp), "gymnasium-robotics==1.4.2", platform=False)
+        src = next(Path(tmp).glob("gymnasium_robotics-*.whl"))
+        print("repacked", repack_gymnasium_robotics(src, whl))
+    if a.arm:
+        (ROOT / ".whl_arm").mkdir(exist_ok=True)
+        pip_download(ROOT / ".whl_arm", "ompl==2.0.1")
+    if not a.no_bundle:
+        subprocess.run([sys.executable, "-m", "sdjax.data.objects", "--export-bundle", str(ROOT / ".objbundle"),
+                        "--list", "all", "--compact"], check=True)
+    size = sum(p.stat().st_size for d in (".whl", ".whl_arm", ".objbundle") if (ROOT / d).exists()
+               for p in (ROOT / d).rglob("*") if p.is_file())
+    print(f"carry folders: {size / 2**20:.1f} MiB in all (a device call carries at most 64 MiB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

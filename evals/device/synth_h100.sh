@@ -1,0 +1,16 @@
+# One device call: build or continue the default grasp dataset `sdjax-synth --preset multidex_like` (issue 10).
+# Carry [".whl", ".objbundle", "runs/data/multidex_like/parts"] (the parts folder once it exists; build the first
+# two with `python evals/device/make_carry.py`). Resumable: each call continues the shards the last one brought
+# back. SYNTH_S bounds the synthesis rounds (the dataset assembly and the strict backlog come after it), CHUNK is
+# the MJX batch (one compile per piece bucket: 4 buckets, ~40 s each).
+# Returns in $OUT: parts.tgz (every shard), stats.json, grasp_data.json (docs/results, with the steady-state rate).
+set -x
+source evals/device/setup.sh || exit 1
+SYNTH_S=${SYNTH_S:-450}; CHUNK=${CHUNK:-4096}
+nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
+python3 -m sdjax.cli.synth --preset multidex_like --out runs/data/multidex_like --resume --chunk $CHUNK \
+  --time-budget $SYNTH_S --no-progress --results docs/results/grasp_data.json 2>&1 | grep -v -i "warn"
+python3 evals/bench_synth.py --from-stats runs/data/multidex_like/stats.json 2>&1 | grep -v -i warn
+tar czf $OUT/parts.tgz -C runs/data/multidex_like parts
+cp runs/data/multidex_like/stats.json docs/results/grasp_data.json $OUT/
+true
