@@ -33,7 +33,10 @@ def machine_name() -> str:
 
 def command_line() -> str:
     prog = os.path.basename(sys.argv[0])
-    if prog in ("__main__.py", "-c", "") or prog.endswith(".py"):
+    cli = os.path.join("sdjax", "cli", "")
+    if cli in sys.argv[0] and prog.endswith(".py") and not prog.startswith("_"):  # python -m sdjax.cli.X = sdjax-X
+        prog = "sdjax-" + prog[:-3]
+    elif prog in ("__main__.py", "-c", "") or prog.endswith(".py"):
         prog = f"python {sys.argv[0]}"
     return " ".join([prog] + [shlex.quote(a) for a in sys.argv[1:]])
 

@@ -137,3 +137,19 @@ def test_pipeline_config_validation():
         CFG.replace(per_object=0)
     with pytest.raises(ValueError, match="unknown preset"):
         PRESETS["huge"]
+
+
+def test_results_keep_presets_apart(tmp_path, out_dir):
+    from sdjax.cli.synth import markdown_table, merge_results
+
+    _, stats = out_dir
+    p = tmp_path / "grasp_data.json"
+    merge_results(p, stats, preset="small", command="c1")
+    rec = merge_results(p, {**stats, "grasps_total": 11600, "complete": False, "unfinished": ["x"]},
+                        preset="multidex_like", command="c2")
+    assert rec["presets"]["small"]["grasps_total"] == stats["grasps_total"]
+    assert rec["grasps_total"] == 11600 and rec["preset"] == "multidex_like" and rec["complete"] is False
+    rec = merge_results(p, stats, preset="small", command="c3")  # a later small run leaves the top level alone
+    assert rec["grasps_total"] == 11600 and rec["presets"]["small"]["command"] == "c3"
+    md = markdown_table(rec)
+    assert "Preset `small`" in md and "Preset `multidex_like`" in md and "**Unfinished** (1 objects short)" in md

@@ -213,21 +213,43 @@ def print_statistics(stats: dict) -> None:
 
 
 def markdown_table(rec: dict) -> str:
-    """Markdown statistics table of a results record (``docs/results/grasp_data.json``), for docs/data.md."""
-    lines = [f"Preset `{rec.get('preset', '?')}`, command `{rec.get('command', '?')}`, machine {rec.get('machine', '?')}, "
-             f"{rec.get('date', '?')}.", "", "| object | validated grasps |", "|---|---|"]
+    """Markdown statistics of a results record (``docs/results/grasp_data.json``), one section per preset, for
+    docs/data.md."""
+    entries = rec.get("presets") or {rec.get("preset", "?"): rec}
+    out = []
+    for name, e in entries.items():
+        out.append(_preset_markdown(name, e))
+    rates = rec.get("synth_validated_per_s") or {}
+    if rates:
+        out += ["| machine | validated grasps/s (`evals/bench_synth.py`) | source |", "|---|---|---|"]
+        for m, v in rates.items():
+            src = (rec.get("synth_bench") or {}).get(m, {})
+            what = (f"steady state of the `{src.get('preset')}` run ({src.get('rounds')} rounds, "
+                    f"{src.get('tests_per_s') or float('nan'):.1f} grasp tests/s)" if src.get("source") == "sdjax-synth run"
+                    else f"{src.get('batches', '?')} timed batches of {src.get('batch', '?')} on {src.get('objects', '?')}")
+            out.append(f"| {m} | {v:.3f} | {what} |")
+    return "\n\n".join(out)
+
+
+def _preset_markdown(name: str, rec: dict) -> str:
+    state = "" if rec.get("complete", True) else f" **Unfinished** ({len(rec.get('unfinished', []))} objects short)."
+    lines = [f"**Preset `{name}`**: command `{rec.get('command', '?')}`, machine {rec.get('machine', '?')}, "
+             f"{rec.get('date', '?')}.{state}", ""]
+    cand = rec.get("candidates_per_object") or {}
+    lines += ["| object | validated grasps | candidates | pass rate |", "|---|---|---|---|"]
     for o, n in (rec.get("grasps_per_object") or {}).items():
-        lines.append(f"| {o} | {n} |")
+        c = cand.get(o)
+        lines.append(f"| {o} | {n} | {c if c is not None else '-'} | {n / c:.2f} |" if c else f"| {o} | {n} | - | - |")
     lines += ["", "| metric | value |", "|---|---|",
               f"| objects | {rec['objects']} |", f"| validated grasps (total / min per object) | {rec['grasps_total']} /"
               f" {rec['grasps_per_object_min']} |",
               f"| candidates | {rec.get('candidates', '?')} |",
               f"| candidate pass rate (scenediffuser) | {rec['candidate_pass_rate']:.3f} |",
+              f"| strict pass rate (of candidates; strict tested on {rec.get('strict_tested', '?')} rows) | "
+              f"{rec.get('strict_pass_rate', float('nan')):.3f} |",
               f"| joint diversity (rad; SceneDiffuser 0.05-0.34) | {rec['diversity_rad']:.3f} |",
               f"| penetration (mm, mean / max over validated) | {rec['penetration_mm']:.2f} / "
               f"{rec.get('penetration_mm_max', float('nan')):.2f} |"]
-    for m, v in (rec.get("synth_validated_per_s") or {}).items():
-        lines.append(f"| validated grasps/s, {m} (`evals/bench_synth.py`) | {v:.3f} |")
     return "\n".join(lines)
 
 
@@ -243,7 +265,7 @@ def merge_results(path: str | Path, stats: dict, *, preset: str, command: str) -
     entry.update(preset=preset, candidates=stats["candidates"], grasps_per_object=stats["grasps_per_object"],
                  strict_pass_rate=stats["strict_pass_rate"], penetration_mm_max=stats["penetration_mm_max"],
                  joint_std_rad=stats["joint_std_rad"], synth_s=stats["synth_s"], sim_s=stats["sim_s"],
-                 complete=stats.get("complete", True), unfinished=stats.get("unfinished", []),
+                 candidates_per_object=stats.get("candidates_per_object"), complete=stats.get("complete", True), unfinished=stats.get("unfinished", []),
                  strict_tested=stats.get("strict_tested"), run=stats.get("run"),
                  machine=(stats.get("run") or {}).get("machine") or machine_name(), command=command, date=today())
     presets = rec.setdefault("presets", {})

@@ -161,8 +161,8 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     states = [_Obj.start(n, shards.get(n)) for n in names]
     todo = [i for i, s in enumerate(states) if not shard_complete(s.shard(settings), cfg)]
     untested = {i: _strict_candidates(states[i], cfg) for i in range(len(names))}
-    if not todo and not any(len(u) for u in untested.values()):
-        return {s.name: s.shard(settings) for s in states}
+    if (not todo and not any(len(u) for u in untested.values())) or (time_budget is not None and time_budget <= 0):
+        return {s.name: s.shard(settings) for s in states}  # nothing to do, or (budget 0) assemble only
 
     objs = [get_object(n) for n in names]
     sh = synth_hand or build_synth_hand(load_hand(cfg.hand, points_per_link=cfg.contact_points_per_link))
