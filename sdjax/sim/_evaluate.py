@@ -19,8 +19,9 @@ class GraspVerdicts:
 
     Attributes:
       success: (B,) bool, every direction passed, finite, and (strict) initial penetration within the limit.
-      displacement: (B, 6) m, body-origin displacement during each load phase (+x, -x, +y, -y, +z, -z).
-      direction_ok: (B, 6) bool, ``displacement < max_displacement``.
+      displacement: (B, 6) m, body-origin displacement during each load phase (+x, -x, +y, -y, +z, -z); inf when the
+        simulation went non-finite, NaN for phases an early exit did not simulate.
+      direction_ok: (B, 6) bool, ``displacement < max_displacement`` (False for phases not simulated).
       init_penetration: (B,) m, deepest initial hand-object contact penetration in the simulator.
       settle_displacement: (B,) m, object origin displacement during the squeeze/settle phase.
       targets: (B, 30) PD targets after the squeeze [root 6, 24 joints in MultiDex order].
@@ -52,8 +53,10 @@ def verdicts_from_trajectories(frame_pos: np.ndarray, init_pen: np.ndarray, targ
     idx = s + pr.phase_frames * np.arange(len(DIRECTIONS) + 1)
     snap = frame_pos[:, idx]  # (B, 7, 3)
     disp = np.linalg.norm(snap[:, 1:] - snap[:, :-1], axis=-1)
-    finite = np.asarray(finite, bool) & np.all(np.isfinite(disp), axis=1)
-    disp = np.where(np.isfinite(disp), disp, np.inf)
+    # NaN positions of a finite run are frames an early exit did not simulate (the phase verdict is then unknown
+    # and counts as not passed, displacement NaN); a run that went non-finite is flagged by ``finite`` (inf).
+    finite = np.asarray(finite, bool)
+    disp = np.where(np.isfinite(disp), disp, np.where(finite[:, None], np.nan, np.inf))
     ok = disp < pr.max_displacement
     success = np.all(ok, axis=1) & finite
     if pr.max_init_penetration is not None:
@@ -65,7 +68,8 @@ def verdicts_from_trajectories(frame_pos: np.ndarray, init_pen: np.ndarray, targ
 
 
 def evaluate_grasps(hand, obj, qpos33, *, protocol: GraspProtocol | str = "scenediffuser", backend: str = "mujoco",
-                    workers: int | None = None, scene: GraspScene | None = None, **backend_kwargs) -> GraspVerdicts:
+                    workers: int | None = None, scene: GraspScene | None = None, early_exit: bool = False,
+                    **backend_kwargs) -> GraspVerdicts:
     """Physics grasp test of ``qpos33`` grasps of one object.
 
     Args:
@@ -77,6 +81,8 @@ def evaluate_grasps(hand, obj, qpos33, *, protocol: GraspProtocol | str = "scene
       backend: "mujoco" (C MuJoCo, ``workers`` processes) or "mjx" (jit + vmap, sharded over local devices).
       workers: process count for the mujoco backend (default: all CPU cores).
       scene: a prebuilt ``build_grasp_scene`` result to reuse (must match ``protocol``).
+      early_exit: (mujoco backend) stop each test at its first failed load phase: same ``success``, fewer frames;
+        the phases not simulated get NaN displacement and ``direction_ok`` False.
       backend_kwargs: passed to the mjx backend ``run_batch_mjx`` (``buckets``, ``num_devices``, ``timings``).
     Returns:
       GraspVerdicts.
@@ -90,7 +96,7 @@ def evaluate_grasps(hand, obj, qpos33, *, protocol: GraspProtocol | str = "scene
         raise ValueError(f"scene was built for protocol {scene.protocol.name!r}, asked for {protocol.name!r}")
     q30 = scene.to_sim(qpos33_to_sim(qpos33))
     if backend == "mujoco":
-        frame_pos, pen, targets, finite = _run_mujoco(scene, q30, workers)
+        frame_pos, pen, targets, finite = _run_mujoco(scene, q30, workers, early_exit)
     elif backend == "mjx":
         from sdjax.sim._mjx_backend import run_batch_mjx
 
@@ -100,11 +106,11 @@ def evaluate_grasps(hand, obj, qpos33, *, protocol: GraspProtocol | str = "scene
     return verdicts_from_trajectories(frame_pos, pen, scene.from_sim(targets), finite, protocol, backend)
 
 
-def _run_mujoco(scene: GraspScene, q30: np.ndarray, workers: int | None):
+def _run_mujoco(scene: GraspScene, q30: np.ndarray, workers: int | None, early_exit: bool = False):
     """C MuJoCo rollouts of ``q30`` (B, 30) as the arrays ``verdicts_from_trajectories`` takes."""
     from sdjax.sim._mujoco_backend import run_batch, stack_results
 
-    return stack_results(run_batch(scene, q30, workers=workers), scene.protocol.num_frames)
+    return stack_results(run_batch(scene, q30, workers=workers, early_exit=early_exit), scene.protocol.num_frames)
 
 
 def agreement_rate(a: GraspVerdicts, b: GraspVerdicts) -> float:

@@ -54,12 +54,16 @@ def initial_penetration(d: mujoco.MjData) -> float:
     return float(max(0.0, -np.min(d.contact.dist[: d.ncon])))
 
 
-def run_one(scene: GraspScene, q30: np.ndarray, tree: cKDTree | None = None) -> dict:
-    """Run the full protocol for one grasp ``q30`` (30,) in C MuJoCo.
+def run_one(scene: GraspScene, q30: np.ndarray, tree: cKDTree | None = None, early_exit: bool = False) -> dict:
+    """Run the protocol for one grasp ``q30`` (30,) in C MuJoCo.
 
+    Args:
+      early_exit: stop at the end of the first load phase whose displacement fails the pass rule (the verdict is
+        then already known: about 60 % of synthesized candidates fail the first push, so a filter runs about 1.5x
+        fewer frames); the frames not simulated are NaN in ``frame_pos`` while ``finite`` stays True.
     Returns:
       dict with ``targets`` (30,), ``init_penetration`` (m), ``frame_pos`` (num_frames + 1, 3) object origin after
-      each frame (row 0 = start), ``finite`` (bool).
+      each frame (row 0 = start), ``finite`` (bool), ``frames_run`` (int).
     """
     pr = scene.protocol
     m = scene.model
@@ -73,6 +77,8 @@ def run_one(scene: GraspScene, q30: np.ndarray, tree: cKDTree | None = None) -> 
     frame_pos = np.zeros((pr.num_frames + 1, 3))
     frame_pos[0] = d.qpos[qa:qa + 3]
     finite = True
+    frames_run = pr.num_frames
+    phase_start = pr.settle_frames
     for frame in range(pr.num_frames):
         phase = int(phase_of_frame(frame, pr))
         for _ in range(pr.substeps):
@@ -83,13 +89,20 @@ def run_one(scene: GraspScene, q30: np.ndarray, tree: cKDTree | None = None) -> 
         if not np.all(np.isfinite(d.qpos)):
             finite = False
             frame_pos[frame + 1:] = np.nan
+            frames_run = frame + 1
             break
-    return dict(targets=targets, init_penetration=pen, frame_pos=frame_pos, finite=finite)
+        if early_exit and frame + 1 == phase_start + pr.phase_frames:  # end of a load phase
+            if not np.linalg.norm(frame_pos[frame + 1] - frame_pos[phase_start]) < pr.max_displacement:
+                frame_pos[frame + 2:] = np.nan
+                frames_run = frame + 1
+                break
+            phase_start = frame + 1
+    return dict(targets=targets, init_penetration=pen, frame_pos=frame_pos, finite=finite, frames_run=frames_run)
 
 
-def _run_chunk(scene: GraspScene, q30: np.ndarray) -> list[dict]:
+def _run_chunk(scene: GraspScene, q30: np.ndarray, early_exit: bool = False) -> list[dict]:
     tree = cKDTree(scene.obj_points)
-    return [run_one(scene, q, tree) for q in q30]
+    return [run_one(scene, q, tree, early_exit) for q in q30]
 
 
 def stack_results(res: list[dict], num_frames: int):
@@ -101,17 +114,17 @@ def stack_results(res: list[dict], num_frames: int):
             np.stack([r["targets"] for r in res]), np.array([r["finite"] for r in res], bool))
 
 
-def run_batch(scene: GraspScene, q30: np.ndarray, workers: int | None = None) -> list[dict]:
+def run_batch(scene: GraspScene, q30: np.ndarray, workers: int | None = None, early_exit: bool = False) -> list[dict]:
     """Run ``run_one`` for every row of ``q30`` (B, 30); ``workers`` processes (default: CPU count, 1 = in-process)."""
     q30 = np.asarray(q30, np.float64)
     B = len(q30)
     workers = min(workers or os.cpu_count() or 1, max(B, 1))
     if workers <= 1 or B <= 1:
-        return _run_chunk(scene, q30)
+        return _run_chunk(scene, q30, early_exit)
     chunks = np.array_split(np.arange(B), workers)
     ctx = mp.get_context("spawn")  # never fork a process that has initialised JAX
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-        futs = [ex.submit(_run_chunk, scene, q30[idx]) for idx in chunks]
+        futs = [ex.submit(_run_chunk, scene, q30[idx], early_exit) for idx in chunks]
         out = []
         for f in futs:
             out.extend(f.result())

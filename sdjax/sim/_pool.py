@@ -67,8 +67,9 @@ class MujocoTestPool:
         self._ex = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
                                           initializer=_cpu_only)
 
-    def submit(self, scene: GraspScene, qpos33) -> PendingVerdicts:
-        """Queue the grasp tests of ``qpos33`` (B, 33), MultiDex qpos in the object frame, in ``scene``."""
+    def submit(self, scene: GraspScene, qpos33, *, early_exit: bool = False) -> PendingVerdicts:
+        """Queue the grasp tests of ``qpos33`` (B, 33), MultiDex qpos in the object frame, in ``scene``
+        (``early_exit``: stop each test at its first failed load phase, see ``run_one``)."""
         from sdjax.sim._mujoco_backend import _run_chunk
 
         q = np.asarray(qpos33, np.float64)
@@ -77,7 +78,7 @@ class MujocoTestPool:
         q30 = scene.to_sim(qpos33_to_sim(q))
         n_chunks = min(len(q30), max(2 * self.workers, -(-len(q30) // self.max_chunk)))
         chunks = [c for c in np.array_split(np.arange(len(q30)), n_chunks) if len(c)]
-        return PendingVerdicts(scene, [self._ex.submit(_run_chunk, scene, q30[c]) for c in chunks], len(q30))
+        return PendingVerdicts(scene, [self._ex.submit(_run_chunk, scene, q30[c], early_exit) for c in chunks], len(q30))
 
     def close(self, kill: bool = False) -> None:
         """Stop the workers; queued tests are dropped. Running chunks finish first, or with ``kill`` the worker

@@ -259,7 +259,7 @@ def _submit_strict(pool, pending, in_flight, untested, scenes, states, cfg) -> N
     for i, rows in untested.items():
         rows = np.array([r for r in rows if r not in in_flight[i]], np.int64)
         if len(rows):
-            pending.append((i, rows, pool.submit(scenes[i], states[i].cols["qpos"][rows])))
+            pending.append((i, rows, pool.submit(scenes[i], states[i].cols["qpos"][rows], early_exit=True)))
             in_flight[i].update(rows.tolist())
         untested[i] = np.zeros(0, np.int64)
 
@@ -305,7 +305,7 @@ def _filter(q, oi, alloc, buckets, scenes, programs, pool, cfg):
     compile_s = 0.0
     if cfg.sim_backend == "mujoco":
         jobs = [(i, np.where(ok & (oi == i))[0]) for i in alloc]
-        jobs = [(i, r, pool.submit(scenes[i], q[r])) for i, r in jobs if len(r)]
+        jobs = [(i, r, pool.submit(scenes[i], q[r], early_exit=True)) for i, r in jobs if len(r)]
         for i, r, p in jobs:
             v = p.result()
             sd[r], pen[r] = v.success, v.init_penetration
