@@ -2,14 +2,27 @@
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/parts"] (the parts folder once it exists; build the first
 # two with `python evals/device/make_carry.py`). Resumable: each call continues the shards the last one brought
 # back. SYNTH_S bounds the synthesis rounds (the dataset assembly and the strict backlog come after it), CHUNK is
-# the MJX batch (one compile per piece bucket: 4 buckets, ~40 s each).
+# the MJX batch (one compile per piece bucket: 4 buckets, ~40 s each). Should the early-exit MJX stream fail, the
+# rest of the budget runs with full rollouts (--no-mjx-stream).
 # Returns in $OUT: parts.tgz (every shard), stats.json, grasp_data.json (docs/results, with the steady-state rate).
-set -x
+set -x -o pipefail
 source evals/device/setup.sh || exit 1
 SYNTH_S=${SYNTH_S:-450}; CHUNK=${CHUNK:-4096}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
-python3 -m sdjax.cli.synth --preset multidex_like --out runs/data/multidex_like --resume --chunk $CHUNK \
-  --time-budget $SYNTH_S --no-progress --results docs/results/grasp_data.json 2>&1 | grep -v -i "warn"
+T0=$(date +%s)
+# bring the shards home every minute too, in case the call is cut short
+( while sleep 60; do [ -d runs/data/multidex_like/parts ] && tar czf $OUT/parts.tgz.tmp -C runs/data/multidex_like parts \
+    && mv $OUT/parts.tgz.tmp $OUT/parts.tgz; done ) &
+SAVER=$!
+synth() {
+  python3 -m sdjax.cli.synth --preset multidex_like --out runs/data/multidex_like --resume --chunk $CHUNK \
+    --no-progress --results docs/results/grasp_data.json "$@" 2>&1 | grep -v -i "warn" | tee -a $OUT/synth.log
+}
+if ! synth --time-budget $SYNTH_S; then
+  LEFT=$((SYNTH_S - $(date +%s) + T0))
+  [ $LEFT -gt 150 ] && synth --time-budget $LEFT --no-mjx-stream
+fi
+kill $SAVER
 python3 evals/bench_synth.py --from-stats runs/data/multidex_like/stats.json 2>&1 | grep -v -i warn
 tar czf $OUT/parts.tgz -C runs/data/multidex_like parts
 cp runs/data/multidex_like/stats.json docs/results/grasp_data.json $OUT/

@@ -44,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="round sizes: BATCH new candidates per unfinished object, or one piece bucket per round with "
                         "CHUNK rows shared by need (the MJX default)")
     p.add_argument("--chunk", type=int, default=None, help="rows per MJX physics batch (adaptive allocation)")
+    p.add_argument("--no-mjx-stream", action="store_true",
+                   help="MJX filter with full rollouts instead of the early-exit slot stream (same verdict rule)")
     p.add_argument("--resume", action="store_true",
                    help="continue the shards in OUT/parts made with the same settings (finished objects are kept)")
     p.add_argument("--time-budget", type=float, default=None, metavar="S",
@@ -69,6 +71,8 @@ def config_from_args(args: argparse.Namespace):
             kw[field] = tuple(v) if field == "objects" else v
     if args.steps is not None:
         kw["synth"] = dataclasses.replace(cfg.synth, num_steps=int(args.steps))
+    if args.no_mjx_stream:
+        kw["mjx_stream"] = False
     return cfg.replace(**kw)
 
 

@@ -53,7 +53,8 @@ class PipelineConfig:
       weights: energy weights.
       allocation: "fixed" (``batch`` new candidates per unfinished object and round) or "adaptive" (one piece
         bucket per round gets ``chunk`` rows, shared by need; see ``sdjax.synth._rounds``).
-      chunk: rows per MJX physics batch and per synthesis call under the adaptive allocation.
+      chunk: rows per MJX physics batch (stream slots) and per synthesis call under the adaptive allocation.
+      mjx_stream: run the MJX filter as the early-exit stream (``sdjax.sim._mjx_stream``) instead of full rollouts.
     """
 
     objects: tuple[str, ...] = ()
@@ -71,6 +72,7 @@ class PipelineConfig:
     weights: EnergyWeights = EnergyWeights()
     allocation: str = "fixed"
     chunk: int = 1024
+    mjx_stream: bool = True
 
     def __post_init__(self):
         if self.per_object < 1 or self.batch < 1 or self.max_candidates < 1 or self.chunk < 1:
@@ -190,7 +192,8 @@ def settings_hash(cfg: PipelineConfig) -> str:
     prefix of the sequence each object gets, so a finished dataset can be extended with ``--resume``; nor the
     physics backend (MJX and C MuJoCo verdicts agree to about 0.9, see ``sdjax.sim``)."""
     d = cfg.to_dict()
-    for k in ("objects", "workers", "sim_backend", "allocation", "chunk", "per_object", "max_candidates"):
+    for k in ("objects", "workers", "sim_backend", "allocation", "chunk", "per_object", "max_candidates",
+              "mjx_stream"):
         d.pop(k)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 

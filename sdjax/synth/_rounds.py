@@ -14,7 +14,10 @@ tried.
   piece bucket ``chunk`` rows a round (the MJX batch), shared by what its objects still need at their observed pass
   rates: one compiled physics program per piece bucket, one synthesis program, and no padded rows.
 * **Physics.** ``sim_backend="mjx"``: every object is padded to its piece bucket (``sdjax.sim.shared_padding``) and
-  each bucket's objects share one program. ``"mujoco"``: the objects' own pieces, C MuJoCo in a process pool.
+  each bucket's objects share one program; with ``mjx_stream`` (default) the test runs as a slot-refilling stream
+  that stops each grasp at its first failed load phase (``sdjax.sim._mjx_stream``; same verdict rule, about 1.5x
+  fewer frames on synthesized candidates). ``"mujoco"``: the objects' own pieces, C MuJoCo in a process pool, also
+  with the early exit.
 * **Strict verdict.** Always C MuJoCo (``strict`` needs float64), in a background ``MujocoTestPool`` while the next
   round runs. With the MJX filter the pool may fall behind the accelerator: rows still untested when the run stops
   keep ``strict_tested = False`` and are submitted again by a resumed run.
@@ -325,8 +328,15 @@ def _filter(q, oi, alloc, buckets, scenes, programs, pool, cfg):
             m = oi[rows] == i
             q30[m] = scenes[i].to_sim(qpos33_to_sim(q[rows[m]]))
         t = {}
-        pos, p0, tg, fin = run_batch_mjx_multi(programs[key], local[oi[rows]], q30, buckets=(cfg.chunk,), timings=t)
+        if cfg.mjx_stream:  # early exit: a slot whose grasp failed a phase takes the next grasp
+            from sdjax.sim._mjx_stream import run_stream_mjx
+
+            r = run_stream_mjx(programs[key], local[oi[rows]], q30, slots=cfg.chunk, timings=t)
+            sd[rows], pen[rows] = r["success"], r["init_penetration"]
+        else:
+            pos, p0, tg, fin = run_batch_mjx_multi(programs[key], local[oi[rows]], q30, buckets=(cfg.chunk,),
+                                                   timings=t)
+            v = verdicts_from_trajectories(pos, p0, tg, fin, scenes[members[0]].protocol, "mjx")
+            sd[rows], pen[rows] = v.success, v.init_penetration
         compile_s += t.get("compile_s", 0.0)
-        v = verdicts_from_trajectories(pos, p0, tg, fin, scenes[members[0]].protocol, "mjx")
-        sd[rows], pen[rows] = v.success, v.init_penetration
     return sd, pen, compile_s
