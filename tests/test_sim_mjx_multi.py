@@ -100,7 +100,9 @@ def test_evaluate_grasps_multi_keeps_row_order_and_padded_geometry():
 
 
 def test_library_objects_of_one_bucket_have_one_program_structure():
-    """Objects whose piece frames differ (MuJoCo's static ``geom_sameframe``) still get equal device-model trees."""
+    """Objects whose piece frames differ (MuJoCo's static ``geom_sameframe``), or whose inertial frame is or is not
+    the body frame (a centred cube vs a pyramid: ``body_simple``, the mass-matrix structure), still get equal
+    device-model trees."""
     import jax
 
     from sdjax.data.objects import get_object
@@ -108,10 +110,13 @@ def test_library_objects_of_one_bucket_have_one_program_structure():
     from sdjax.sim._mjx_backend import _device_model
 
     trees, frames = [], []
-    for name in ("contactdb+cube_medium", "contactdb+cylinder_small"):
+    for name in ("contactdb+cube_medium", "contactdb+cylinder_small", "contactdb+pyramid_medium"):
         o = get_object(name)
         sc = build_grasp_scene(get_hand(), o, SCENEDIFFUSER, padding=shared_padding(o))
         frames.append(sc.model.geom_sameframe.copy())
         trees.append(jax.tree_util.tree_structure(_device_model(sc, jax.devices()[0])))
-    assert not np.array_equal(frames[0], frames[1])  # what the fix is for
-    assert trees[0] == trees[1]
+        assert sc.model.body_simple[sc.obj_body] == 0
+    assert not np.array_equal(frames[0], frames[1])  # what the geom fix is for
+    assert trees[0] == trees[1] == trees[2]
+    plain = build_grasp_scene(get_hand(), get_object("contactdb+cube_medium"), SCENEDIFFUSER)
+    assert plain.model.body_simple[plain.obj_body] != 0  # what the inertial fix is for (unpadded scenes keep it)

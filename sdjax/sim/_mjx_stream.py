@@ -17,7 +17,10 @@ phase start: ``>= max_displacement`` or non-finite finishes the grasp (failed), 
 (passed). Free slots are refilled with the next pending grasps by a jitted *init* over all slots (initial
 penetration, squeeze targets, ctrl: the same computation as ``_run``'s ``init_one``) merged into the slot state
 under a boolean mask (``jnp.where``), so all shapes stay static. When no grasp is pending, the blocks go on until
-every occupied slot is finished; idle slots keep simulating whatever they hold and are ignored.
+every occupied slot is finished; idle slots keep simulating whatever they hold and are ignored. That tail costs up
+to one protocol per slot, so the device work falls with the grasp frames only for B much larger than S: on 16
+grasps with 8 slots (full protocol, CPU) the grasps needed 391 frames each but the slots ran 8000 frames, as many as
+the batched test.
 
 **Exactness.** Within this module's programs the early exit changes no verdict and no number. A slot's
 trajectory depends only on its grasp: the frames are split into blocks with the state kept on the device in between,

@@ -131,6 +131,26 @@ def _check_object(obj) -> None:
         raise ValueError(f"object.points: expected (N, 3), got {pts.shape}")
 
 
+def _generic_inertial(com: np.ndarray, inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The object's inertial frame moved off the special cases MuJoCo compiles differently.
+
+    A free body whose COM is at the body origin and whose inertia is diagonal in the body frame (a centred cube,
+    cylinder or sphere) gets ``body_sameframe`` / ``body_simple`` set at compile time, which changes the mass-matrix
+    structure, a static of the MJX model: such an object cannot share a compiled program with the others of its
+    piece bucket. Shared-program (padded) scenes therefore shift such a COM by 1 micrometre and give such an inertia
+    off-diagonal terms of 1e-6 of its largest moment, far below anything the grasp test resolves.
+    """
+    com = np.array(com, float)
+    inertia = np.array(inertia, float)
+    if np.all(np.abs(com) < 1e-7):
+        com = com + 1e-6
+    off = inertia - np.diag(np.diag(inertia))
+    if np.all(np.abs(off) <= 1e-9 * np.abs(inertia).max()):
+        eps = 1e-6 * np.abs(inertia).max()
+        inertia = inertia + eps * (np.ones((3, 3)) - np.eye(3))
+    return com, inertia
+
+
 def build_grasp_scene(hand, obj, protocol: GraspProtocol | str = "scenediffuser", *, hand_name: str | None = None,
                       object_name: str | None = None, padding: HullPadding | None = None) -> GraspScene:
     """Compile the grasp-test scene for one (hand, object, protocol); reuse it for every grasp of that object.
@@ -209,8 +229,11 @@ def build_grasp_scene(hand, obj, protocol: GraspProtocol | str = "scenediffuser"
     obody = spec.worldbody.add_body(name="object")
     obody.add_freejoint(name="object_free")
     obody.mass = float(obj.mass)
-    obody.ipos = np.asarray(obj.com, float).tolist()
+    ipos = np.asarray(obj.com, float)
     I = np.asarray(obj.inertia, float)
+    if padding is not None:
+        ipos, I = _generic_inertial(ipos, I)
+    obody.ipos = ipos.tolist()
     obody.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
     obody.explicitinertial = True
     obj_geoms = []
