@@ -7,7 +7,8 @@ the frames simulated and the wall time of both.
 
 * ``--backend mujoco``: C MuJoCo, ``--workers`` processes (``sdjax.sim.evaluate_grasps(..., early_exit=True)``).
 * ``--backend mjx``: the batched MJX test against the slot-refilling stream (``sdjax.sim._mjx_stream``), ``--slots``
-  slots; compile time apart.
+  slots; compile time apart. The two are different XLA programs, so borderline grasps may flip (float rounding in a
+  chaotic contact rollout); the agreement is recorded.
 
 Writes ``early_exit[machine/backend]`` into ``--out`` (default ``docs/results/bench_grasp_eval.json``).
 
@@ -54,8 +55,10 @@ def main(argv=None) -> int:
         q = ds.qpos[np.resize(rows, a.per_object)]
         obj = get_object(name)
         full, early, frames, t_full, t_early, comp = _run(a, hand, obj, q)
-        if not np.array_equal(full.success, early.success):
+        agree = full.success == early.success
+        if a.backend == "mujoco" and not agree.all():  # C MuJoCo is deterministic: the early exit must change nothing
             raise SystemExit(f"{name}: early-exit verdicts differ from the full test's")
+        tot["agree"] = tot.get("agree", 0) + int(agree.sum())  # MJX: two XLA programs, equal up to float rounding
         f = np.where(full.direction_ok.all(1), 6, np.argmin(full.direction_ok, axis=1))
         first_fail += np.bincount(f, minlength=7)
         tot["full_s"] += t_full
@@ -74,7 +77,7 @@ def main(argv=None) -> int:
                early_s=tot["early_s"], speedup=tot["full_s"] / max(tot["early_s"], 1e-9),
                tests_per_s_full=tot["grasps"] / tot["full_s"], tests_per_s_early=tot["grasps"] / tot["early_s"],
                first_failed_phase=first_fail[:6].tolist(), passes=int(first_fail[6]), objects=list(a.objects),
-               per_object=a.per_object, dataset=a.dataset, verdicts_equal=True, command=command_line(), date=today(),
+               per_object=a.per_object, dataset=a.dataset, verdict_agreement=tot["agree"] / tot["grasps"], command=command_line(), date=today(),
                **({"workers": a.workers} if a.backend == "mujoco" else {"slots": a.slots,
                                                                         "compile_s": tot["compile_s"]}))
     print(f"{machine} {a.backend}: {rec['frames_per_grasp_early']:.0f} of 500 frames per grasp with early exit, "

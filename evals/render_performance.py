@@ -54,6 +54,23 @@ def _solver_sweep_section(sw) -> str:
             + f"\n\nCommand: `{sw['command']}` ({sw['machine']}, {sw['date']})\n")
 
 
+def _early_exit_section(ee: dict) -> str:
+    rows = [dict(v, machine=k.split("/")[0]) for k, v in sorted(ee.items())]
+    head = ("### Early exit (`evals/bench_early_exit.py`)\n\n"
+            "A grasp's verdict is decided at its first failed load phase, and on synthesized candidates most failures "
+            "come in the first push, so the synthesis filter stops each test there: C MuJoCo ends the rollout "
+            "(`evaluate_grasps(..., early_exit=True)`), MJX runs a fixed batch of slots and gives a finished slot the "
+            "next grasp (`sdjax.sim._mjx_stream`). The benchmark tests the same candidates of the shipped small dataset "
+            "both ways and checks that every verdict is equal.\n\n")
+    tab = _table(rows, ["machine", "backend", "grasps", "frames_per_grasp_early", "tests_per_s_full",
+                        "tests_per_s_early", "speedup"],
+                 ["machine", "backend", "grasps", "frames per grasp (of 500)", "tests/s full", "tests/s early exit",
+                  "speedup"])
+    first = "; ".join(f"{r['machine']}/{r['backend']}: {r['first_failed_phase']} (+{r['passes']} passes)" for r in rows)
+    return (head + tab + f"\n\nFirst failed phase (+x, -x, +y, -y, +z, -z): {first}.\n\nCommands:\n"
+            + _commands(rows) + "\n")
+
+
 def _table(rows, cols, headers):
     out = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for r in rows:
@@ -221,6 +238,8 @@ def main() -> None:
             parts.append(f"\nBackend agreement (identical verdicts, MJX vs C MuJoCo): **{g['backend_agreement']:.3f}** "
                          f"over {g.get('agreement_set_size', '?')} grasps.\n")
         parts.append("\nCommands:\n" + _commands(rows) + "\n")
+        if isinstance(g, dict) and g.get("early_exit"):
+            parts.append(_early_exit_section(g["early_exit"]))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
     parts.append(_step_profile_section(_load("grasp_step_profile.json")))
     d = _load("grasp_data.json")

@@ -225,13 +225,14 @@ def markdown_table(rec: dict) -> str:
         out.append(_preset_markdown(name, e))
     rates = rec.get("synth_validated_per_s") or {}
     if rates:
-        out += ["| machine | validated grasps/s (`evals/bench_synth.py`) | source |", "|---|---|---|"]
+        tab = ["| machine | validated grasps/s (`evals/bench_synth.py`) | source |", "|---|---|---|"]
         for m, v in rates.items():
             src = (rec.get("synth_bench") or {}).get(m, {})
             what = (f"steady state of the `{src.get('preset')}` run ({src.get('rounds')} rounds, "
                     f"{src.get('tests_per_s') or float('nan'):.1f} grasp tests/s)" if src.get("source") == "sdjax-synth run"
                     else f"{src.get('batches', '?')} timed batches of {src.get('batch', '?')} on {src.get('objects', '?')}")
-            out.append(f"| {m} | {v:.3f} | {what} |")
+            tab.append(f"| {m} | {v:.3f} | {what} |")
+        out.append("\n".join(tab))
     return "\n\n".join(out)
 
 
