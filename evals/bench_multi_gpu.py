@@ -114,11 +114,12 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="global batch of the check, the same for every n so one 1-device reference serves all "
                         "(default: the per-device batch when every count divides it, else 2 x the least common "
                         "multiple of the counts)")
-    g.add_argument("--loss-tol", type=float, default=1e-4,
+    g.add_argument("--loss-tol", type=float, default=1e-3,
                    help="the check passes when |loss_n - loss_1| <= loss-tol x max(1, |loss_1|). Not 0: float32 "
                         "BatchNorm statistics reduce in another order when sharded (about 1e-6 relative at step 1 "
                         "on the CPU), and Adam turns rounding-level gradients into +-lr updates, so after 2-3 steps "
-                        "the CPU checks measured 2e-7 .. 2e-5; a sharding error such as per-shard BatchNorm "
+                        "the CPU checks measured 2e-7 .. 2e-5 with jax 0.11 and 1.8e-4 with jax 0.12.1 (one "
+                        "parameter a whole lr step apart); a sharding error such as per-shard BatchNorm "
                         "statistics would already change the first step's loss, recorded as first_loss_abs_diff)")
     g.add_argument("--check-precision", choices=("default", "high", "highest"), default="highest",
                    help="jax.default_matmul_precision of the check runs (not of the timed runs): 'highest' keeps "

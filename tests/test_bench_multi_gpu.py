@@ -50,11 +50,12 @@ def test_sharded_training_loss_equals_single_device(tmp_path):
     eq = two["equality"]["train"]
     assert eq["check_steps"] == 2 and eq["check_batch"] == 4
     # step 1 starts from the identical state: only float32 BatchNorm statistics reduce in another order (measured
-    # about 2e-6); after step 2 Adam's +-lr moves on rounding-level gradients add to it (measured 7e-6 .. 2e-5)
+    # about 2e-6), so a sharding error shows here; after step 2 Adam's +-lr moves on rounding-level gradients add
+    # to it (measured 7e-6 .. 2e-5 with jax 0.11, 1.8e-4 with jax 0.12.1: one parameter a whole lr step apart)
     assert len(eq["losses_single"]) == len(eq["losses_sharded"]) == 2
     assert eq["first_loss_abs_diff"] < 1e-5, eq
-    assert abs(eq["loss_sharded"] - eq["loss_single"]) < 1e-4 * max(1.0, abs(eq["loss_single"])), eq
-    assert eq["loss_equal"] is True and eq["loss_tol"] == 1e-4
+    assert abs(eq["loss_sharded"] - eq["loss_single"]) < 1e-3 * max(1.0, abs(eq["loss_single"])), eq
+    assert eq["loss_equal"] is True and eq["loss_tol"] == 1e-3
     assert eq["params_max_abs_diff"] <= 3 * 1e-4 * eq["check_steps"], eq  # at most a few Adam steps of lr 1e-4
     assert "eval_grasp_tests_per_s" not in two
     assert res["runs"][-1]["model_params"] > 0
