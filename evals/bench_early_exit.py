@@ -77,7 +77,8 @@ def main(argv=None) -> int:
                early_s=tot["early_s"], speedup=tot["full_s"] / max(tot["early_s"], 1e-9),
                tests_per_s_full=tot["grasps"] / tot["full_s"], tests_per_s_early=tot["grasps"] / tot["early_s"],
                first_failed_phase=first_fail[:6].tolist(), passes=int(first_fail[6]), objects=list(a.objects),
-               per_object=a.per_object, dataset=a.dataset, verdict_agreement=tot["agree"] / tot["grasps"], command=command_line(), date=today(),
+               per_object=a.per_object, dataset=a.dataset, verdict_agreement=tot["agree"] / tot["grasps"],
+               command=command_line(), date=today(),
                **({"workers": a.workers} if a.backend == "mujoco" else {"slots": a.slots,
                                                                         "compile_s": tot["compile_s"]}))
     print(f"{machine} {a.backend}: {rec['frames_per_grasp_early']:.0f} of 500 frames per grasp with early exit, "

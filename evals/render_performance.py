@@ -61,7 +61,7 @@ def _early_exit_section(ee: dict) -> str:
             "come in the first push, so the synthesis filter stops each test there: C MuJoCo ends the rollout "
             "(`evaluate_grasps(..., early_exit=True)`), MJX runs a fixed batch of slots and gives a finished slot the "
             "next grasp (`sdjax.sim._mjx_stream`). The benchmark tests the same candidates of the shipped small dataset "
-            "both ways and checks that every verdict is equal.\n\n")
+            "both ways; C MuJoCo verdicts must be equal, MJX records their agreement (two XLA programs).\n\n")
     tab = _table(rows, ["machine", "backend", "grasps", "frames_per_grasp_early", "tests_per_s_full",
                         "tests_per_s_early", "speedup"],
                  ["machine", "backend", "grasps", "frames per grasp (of 500)", "tests/s full", "tests/s early exit",

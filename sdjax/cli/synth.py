@@ -179,19 +179,19 @@ def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True
 
 def _run_summary(rounds: list[dict]) -> dict:
     """Timings of this run's rounds; the steady-state rate leaves out round 1 (it compiles the synthesizer)."""
+    from sdjax.results import machine_name
+
     if not rounds:
         return {"rounds": 0}
     last, steady = rounds[-1], rounds[1:]
     val = sum(r["round_validated"] for r in steady)
-    sec = sum(r["round_synth_s"] + r["round_sim_s"] for r in steady)
-    from sdjax.results import machine_name
-
-    return {"rounds": len(rounds), "machine": machine_name(), "elapsed_s": last["elapsed_s"], "compile_s": last["compile_s"],
-            "synth_s": last["synth_s"], "sim_s": last["sim_s"],
+    sim = sum(r["round_sim_s"] for r in steady)
+    sec = sim + sum(r["round_synth_s"] for r in steady)
+    return {"rounds": len(rounds), "machine": machine_name(), "elapsed_s": last["elapsed_s"],
+            "compile_s": last["compile_s"], "synth_s": last["synth_s"], "sim_s": last["sim_s"],
             "validated": sum(r["round_validated"] for r in rounds), "candidates": sum(r["rows"] for r in rounds),
             "steady_validated_per_s": val / sec if sec > 0 else None,
-            "steady_tests_per_s": sum(r["rows"] for r in steady) / sum(r["round_sim_s"] for r in steady)
-            if steady and sum(r["round_sim_s"] for r in steady) > 0 else None}
+            "steady_tests_per_s": sum(r["rows"] for r in steady) / sim if sim > 0 else None}
 
 
 def print_statistics(stats: dict) -> None:
@@ -227,13 +227,17 @@ def markdown_table(rec: dict) -> str:
     if rates:
         tab = ["| machine | validated grasps/s (`evals/bench_synth.py`) | source |", "|---|---|---|"]
         for m, v in rates.items():
-            src = (rec.get("synth_bench") or {}).get(m, {})
-            what = (f"steady state of the `{src.get('preset')}` run ({src.get('rounds')} rounds, "
-                    f"{src.get('tests_per_s') or float('nan'):.1f} grasp tests/s)" if src.get("source") == "sdjax-synth run"
-                    else f"{src.get('batches', '?')} timed batches of {src.get('batch', '?')} on {src.get('objects', '?')}")
-            tab.append(f"| {m} | {v:.3f} | {what} |")
+            tab.append(f"| {m} | {v:.3f} | {_rate_source((rec.get('synth_bench') or {}).get(m, {}))} |")
         out.append("\n".join(tab))
     return "\n\n".join(out)
+
+
+def _rate_source(src: dict) -> str:
+    """Where a ``synth_validated_per_s`` figure came from (its ``synth_bench`` record)."""
+    if src.get("source") == "sdjax-synth run":
+        return (f"steady state of the `{src.get('preset')}` run ({src.get('rounds')} rounds, "
+                f"{src.get('tests_per_s') or float('nan'):.1f} grasp tests/s)")
+    return f"{src.get('batches', '?')} timed batches of {src.get('batch', '?')} on {src.get('objects', '?')}"
 
 
 def _preset_markdown(name: str, rec: dict) -> str:
@@ -244,7 +248,7 @@ def _preset_markdown(name: str, rec: dict) -> str:
     lines += ["| object | validated grasps | candidates | pass rate |", "|---|---|---|---|"]
     for o, n in (rec.get("grasps_per_object") or {}).items():
         c = cand.get(o)
-        lines.append(f"| {o} | {n} | {c if c is not None else '-'} | {n / c:.2f} |" if c else f"| {o} | {n} | - | - |")
+        lines.append(f"| {o} | {n} | {c} | {n / c:.2f} |" if c else f"| {o} | {n} | - | - |")
     lines += ["", "| metric | value |", "|---|---|",
               f"| objects | {rec['objects']} |", f"| validated grasps (total / min per object) | {rec['grasps_total']} /"
               f" {rec['grasps_per_object_min']} |",
@@ -270,7 +274,8 @@ def merge_results(path: str | Path, stats: dict, *, preset: str, command: str) -
     entry.update(preset=preset, candidates=stats["candidates"], grasps_per_object=stats["grasps_per_object"],
                  strict_pass_rate=stats["strict_pass_rate"], penetration_mm_max=stats["penetration_mm_max"],
                  joint_std_rad=stats["joint_std_rad"], synth_s=stats["synth_s"], sim_s=stats["sim_s"],
-                 candidates_per_object=stats.get("candidates_per_object"), complete=stats.get("complete", True), unfinished=stats.get("unfinished", []),
+                 candidates_per_object=stats.get("candidates_per_object"), complete=stats.get("complete", True),
+                 unfinished=stats.get("unfinished", []),
                  strict_tested=stats.get("strict_tested"), run=stats.get("run"),
                  machine=(stats.get("run") or {}).get("machine") or machine_name(), command=command, date=today())
     presets = rec.setdefault("presets", {})

@@ -120,6 +120,16 @@ def agreement_rate(a: GraspVerdicts, b: GraspVerdicts) -> float:
     return float(np.mean(a.success == b.success)) if a.success.size else float("nan")
 
 
+def rows_to_sim(scenes, qpos33: np.ndarray, obj_idx: np.ndarray) -> np.ndarray:
+    """(B, 30) simulator-convention hand DoF of MultiDex qpos rows ``qpos33`` (B, 33), row b converted by
+    ``scenes[obj_idx[b]]`` (a sequence or mapping of ``GraspScene`` s), one conversion per object."""
+    q30 = np.zeros((len(qpos33), 30))
+    for k in set(np.asarray(obj_idx).tolist()):
+        rows = np.where(obj_idx == k)[0]
+        q30[rows] = scenes[k].to_sim(qpos33_to_sim(qpos33[rows]))
+    return q30
+
+
 def shared_padding(obj, n_verts: int = 64) -> HullPadding:
     """The ``HullPadding`` an object gets when it shares MJX programs with others: its piece count rounded up to
     1, 2, 4, 8 or 16 (objects of one bucket share one program), ``n_verts`` vertices per piece."""
@@ -163,9 +173,7 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
     scenes = {k: build_grasp_scene(hand, objects[k], protocol, padding=shared_padding(objects[k], n_verts))
               for k in used}
     rows_of = {k: np.where(oi == k)[0] for k in used}
-    q30 = np.zeros((len(q), 30))
-    for k, rows in rows_of.items():
-        q30[rows] = scenes[k].to_sim(qpos33_to_sim(q[rows]))
+    q30 = rows_to_sim(scenes, q, oi)
     if backend == "mujoco":
         for k, rows in rows_of.items():
             out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = _run_mujoco(scenes[k], q30[rows], workers)

@@ -176,12 +176,9 @@ def _object_arrays(scene: GraspScene, n_points: int, dtype) -> ObjectArrays:
                         jnp.asarray(scene.obj_volume, dtype))
 
 
-@functools.partial(jax.jit, static_argnames=("static",))
-def _run(mx, obj_leaves, hand: HandArrays, objs: ObjectArrays, obj_idx, q30, *, static: _Static):
-    """(B,) object rows + (B, 30) hand DoF -> frame_pos (B, F + 1, 3), init_pen (B,), targets (B, 30), finite (B,)."""
-    pr = static.protocol
-    qa, va, ob = static.obj_qpos_adr, static.obj_dof_adr, static.obj_body
-    thresh2 = float(pr.squeeze_contact_dist) ** 2
+def model_fn(mx, obj_leaves, objs: ObjectArrays, static: _Static):
+    """(model_of, object_of): the device model and the ``ObjectArrays`` of object row ``i`` (a traced int), the
+    per-row object leaves gathered into the shared model."""
     leaves, treedef = jax.tree_util.tree_flatten(mx)
 
     def model_of(i):
@@ -193,40 +190,59 @@ def _run(mx, obj_leaves, hand: HandArrays, objs: ObjectArrays, obj_idx, q30, *, 
     def object_of(i):
         return jax.tree_util.tree_map(lambda a: a[i], objs)
 
+    return model_of, object_of
+
+
+def grasp_test_init(m, o: ObjectArrays, d0, hand: HandArrays, q, static: _Static):
+    """Initial stage of one grasp test: hand at ``q`` (30,), object at the identity; initial penetration, squeeze
+    targets and PD ctrl. Returns (qpos, ctrl, init_pen (), targets (30,))."""
+    pr = static.protocol
+    qa = static.obj_qpos_adr
+    qpos = d0.qpos.at[qa + 3].set(1.0).at[hand.hand_qpos_adr].set(q)
+    d = d0.replace(qpos=qpos)  # positions, COM frames (for mjx.jac) and contacts; no dynamics needed here
+    d = mjx.collision(m, mjx.com_pos(m, mjx.kinematics(m, d)))
+    dist = d._impl.contact.dist
+    pen = jnp.maximum(0.0, -jnp.min(dist)) if dist.shape[0] else jnp.zeros(())
+    R = d.geom_xmat[hand.pt_geom]  # (P, 3, 3)
+    p = d.geom_xpos[hand.pt_geom] + jnp.einsum("pij,pj->pi", R, hand.pt_local)
+    n = jnp.einsum("pij,pj->pi", R, hand.nrm_local)
+    pts = o.points
+    d2 = jnp.sum(p * p, -1)[:, None] - 2.0 * p @ pts.T + jnp.sum(pts * pts, -1)[None, :]
+    near = jnp.min(d2, axis=1) < float(pr.squeeze_contact_dist) ** 2  # (P,)
+    jacp = jax.vmap(lambda pt, b: mjx.jac(m, d, pt, b)[0])(p, hand.pt_body)  # (P, nv, 3)
+    s = jnp.einsum("p,pvk,pk->v", near.astype(jacp.dtype), jacp, n)[hand.hand_dof_adr]
+    targets = q + squeeze_step(s, hand.finger_mask, pr.squeeze_delta)
+    ctrl = d.ctrl.at[hand.ctrl_of_dof].set(targets.astype(d.ctrl.dtype))
+    return qpos, ctrl, pen, targets
+
+
+def protocol_substep(m, o: ObjectArrays, d, phase, static: _Static):
+    """One MuJoCo step of the protocol: the phase's object wrench into ``xfrc_applied``, then ``mjx.step``."""
+    pr = static.protocol
+    qa, va, ob = static.obj_qpos_adr, static.obj_dof_adr, static.obj_body
+    xf = object_xfrc(jnp, pr, d.qpos[qa:qa + 7], d.qvel[va:va + 6], phase, o.mass, o.com, o.inertia, o.volume)
+    d = d.replace(xfrc_applied=d.xfrc_applied.at[ob].set(xf.astype(d.xfrc_applied.dtype)))
+    return mjx.step(m, d)
+
+
+@functools.partial(jax.jit, static_argnames=("static",))
+def _run(mx, obj_leaves, hand: HandArrays, objs: ObjectArrays, obj_idx, q30, *, static: _Static):
+    """(B,) object rows + (B, 30) hand DoF -> frame_pos (B, F + 1, 3), init_pen (B,), targets (B, 30), finite (B,)."""
+    pr = static.protocol
+    qa = static.obj_qpos_adr
+    model_of, object_of = model_fn(mx, obj_leaves, objs, static)
     d0 = mjx.make_data(mx)
     q30 = q30.astype(d0.qpos.dtype)
 
     def init_one(i, q):
-        m, o = model_of(i), object_of(i)
-        qpos = d0.qpos.at[qa + 3].set(1.0).at[hand.hand_qpos_adr].set(q)
-        d = d0.replace(qpos=qpos)  # positions, COM frames (for mjx.jac) and contacts; no dynamics needed here
-        d = mjx.collision(m, mjx.com_pos(m, mjx.kinematics(m, d)))
-        dist = d._impl.contact.dist
-        pen = jnp.maximum(0.0, -jnp.min(dist)) if dist.shape[0] else jnp.zeros(())
-        R = d.geom_xmat[hand.pt_geom]  # (P, 3, 3)
-        p = d.geom_xpos[hand.pt_geom] + jnp.einsum("pij,pj->pi", R, hand.pt_local)
-        n = jnp.einsum("pij,pj->pi", R, hand.nrm_local)
-        pts = o.points
-        d2 = jnp.sum(p * p, -1)[:, None] - 2.0 * p @ pts.T + jnp.sum(pts * pts, -1)[None, :]
-        near = jnp.min(d2, axis=1) < thresh2  # (P,)
-        jacp = jax.vmap(lambda pt, b: mjx.jac(m, d, pt, b)[0])(p, hand.pt_body)  # (P, nv, 3)
-        s = jnp.einsum("p,pvk,pk->v", near.astype(jacp.dtype), jacp, n)[hand.hand_dof_adr]
-        targets = q + squeeze_step(s, hand.finger_mask, pr.squeeze_delta)
-        ctrl = d.ctrl.at[hand.ctrl_of_dof].set(targets.astype(d.ctrl.dtype))
-        return qpos, ctrl, pen, targets
+        return grasp_test_init(model_of(i), object_of(i), d0, hand, q, static)
 
     def rollout_one(i, qpos, ctrl):
         m, o = model_of(i), object_of(i)
 
-        def substep(d, phase):
-            xf = object_xfrc(jnp, pr, d.qpos[qa:qa + 7], d.qvel[va:va + 6], phase, o.mass, o.com, o.inertia,
-                             o.volume)
-            d = d.replace(xfrc_applied=d.xfrc_applied.at[ob].set(xf.astype(d.xfrc_applied.dtype)))
-            return mjx.step(m, d)
-
         def frame(d, f):
             phase = phase_of_frame(f, pr)
-            d = jax.lax.fori_loop(0, pr.substeps, lambda _, x: substep(x, phase), d)
+            d = jax.lax.fori_loop(0, pr.substeps, lambda _, x: protocol_substep(m, o, x, phase, static), d)
             return d, d.qpos[qa:qa + 3]
 
         d = d0.replace(qpos=qpos, ctrl=ctrl)

@@ -10,13 +10,13 @@ from 500 to about 330, i.e. about 1.5x more grasp tests per second on a GPU, whe
 **Procedure.** ``run_stream_mjx`` keeps ``slots`` simulation slots on the device (one compiled program set per
 (model structure, slots, block_frames)). Each slot holds one grasp and its own frame counter. One jitted *block*
 advances every slot by ``block_frames`` frames, each slot under the load of *its own* phase
-(``phase_of_frame(frame, protocol)`` per slot), with the same substep loop, object wrench (``object_xfrc``) and
-``mjx.step`` as ``_mjx_backend._run``, and returns the object origin of every slot after the block. The host then,
+(``phase_of_frame(frame, protocol)`` per slot), with ``_mjx_backend._run``'s substep (``protocol_substep``: object
+wrench, then ``mjx.step``), and returns the object origin of every slot after the block. The host then,
 for every slot that reached the end of a push phase, computes that phase's displacement from the origin stored at the
 phase start: ``>= max_displacement`` or non-finite finishes the grasp (failed), a sixth passed phase finishes it
 (passed). Free slots are refilled with the next pending grasps by a jitted *init* over all slots (initial
-penetration, squeeze targets, ctrl: the same computation as ``_run``'s ``init_one``) merged into the slot state
-under a boolean mask (``jnp.where``), so all shapes stay static. When no grasp is pending, the blocks go on until
+penetration, squeeze targets, ctrl: ``_mjx_backend.grasp_test_init``, as in ``_run``) merged into the slot
+state under a boolean mask (``jnp.where``), so all shapes stay static. When no grasp is pending, the blocks go on until
 every occupied slot is finished; idle slots keep simulating whatever they hold and are ignored. That tail costs up
 to one protocol per slot, so the device work falls with the grasp frames only for B much larger than S: on 16
 grasps with 8 slots (full protocol, CPU) the grasps needed 391 frames each but the slots ran 8000 frames, as many as
@@ -32,7 +32,7 @@ stopping there keeps ``success``; passed grasps run all frames; only phases that
 ``early_exit=False`` (every grasp through the whole protocol, other slot neighbours).
 
 Against ``run_batch_mjx_multi`` + ``verdicts_from_trajectories`` the per-grasp operations are the same (the init and
-the substep loop are ``_run``'s, op for op) and so is the pass rule, but the XLA program is another one, and XLA
+the substep are ``_run``'s functions) and so is the pass rule, but the XLA program is another one, and XLA
 rounds differently between programs (it does so between bucket sizes of ``run_batch_mjx_multi`` itself).
 Near-rigid contacts and the Newton solver's tolerance stop amplify last-bit differences: on the 2-core CPU, after
 120 frames, held grasps differ by up to 3 mm between buckets 8 and 16 of ``run_batch_mjx_multi``, and this module's
@@ -64,8 +64,9 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from sdjax.sim._common import object_xfrc, phase_of_frame, squeeze_step
-from sdjax.sim._mjx_backend import INIT_MAP_BATCH, MjxProgram, _check_q30, _float, _Static, precision
+from sdjax.sim._common import phase_of_frame
+from sdjax.sim._mjx_backend import (INIT_MAP_BATCH, MjxProgram, _check_q30, _float, _Static, grasp_test_init,
+                                    model_fn, precision, protocol_substep)
 from sdjax.sim._protocol import DIRECTIONS
 
 N_PHASES = len(DIRECTIONS)
@@ -87,23 +88,6 @@ class SlotState(NamedTuple):
     pos_finite: jax.Array
 
 
-def _model_fn(mx, obj_leaves, objs, static: _Static):
-    """(model_of, object_of): the device model and ``ObjectArrays`` of object row ``i`` (a traced int), as in
-    ``_mjx_backend._run``."""
-    leaves, treedef = jax.tree_util.tree_flatten(mx)
-
-    def model_of(i):
-        lv = list(leaves)
-        for j, k in enumerate(static.obj_leaves):
-            lv[k] = obj_leaves[j][i]
-        return jax.tree_util.tree_unflatten(treedef, lv)
-
-    def object_of(i):
-        return jax.tree_util.tree_map(lambda a: a[i], objs)
-
-    return model_of, object_of
-
-
 def _init_slots(mx, obj_leaves, hand, objs, obj_idx, q30, *, static: _Static):
     """Fresh slot states of S grasps: the initial stage of ``_run`` (pose, collision, squeeze, PD targets).
 
@@ -114,31 +98,13 @@ def _init_slots(mx, obj_leaves, hand, objs, obj_idx, q30, *, static: _Static):
       (SlotState with frame 0 and pos_finite True, init_pen (S,) m, targets (S, 30) PD targets, pos0 (S, 3) m
       initial object origin).
     """
-    pr = static.protocol
     qa = static.obj_qpos_adr
-    thresh2 = float(pr.squeeze_contact_dist) ** 2
-    model_of, object_of = _model_fn(mx, obj_leaves, objs, static)
+    model_of, object_of = model_fn(mx, obj_leaves, objs, static)
     d0 = mjx.make_data(mx)
     q30 = q30.astype(d0.qpos.dtype)
 
-    def init_one(i, q):  # the same operations as _run's init_one
-        m, o = model_of(i), object_of(i)
-        qpos = d0.qpos.at[qa + 3].set(1.0).at[hand.hand_qpos_adr].set(q)
-        d = d0.replace(qpos=qpos)
-        d = mjx.collision(m, mjx.com_pos(m, mjx.kinematics(m, d)))
-        dist = d._impl.contact.dist
-        pen = jnp.maximum(0.0, -jnp.min(dist)) if dist.shape[0] else jnp.zeros(())
-        R = d.geom_xmat[hand.pt_geom]  # (P, 3, 3)
-        p = d.geom_xpos[hand.pt_geom] + jnp.einsum("pij,pj->pi", R, hand.pt_local)
-        n = jnp.einsum("pij,pj->pi", R, hand.nrm_local)
-        pts = o.points
-        d2 = jnp.sum(p * p, -1)[:, None] - 2.0 * p @ pts.T + jnp.sum(pts * pts, -1)[None, :]
-        near = jnp.min(d2, axis=1) < thresh2  # (P,)
-        jacp = jax.vmap(lambda pt, b: mjx.jac(m, d, pt, b)[0])(p, hand.pt_body)  # (P, nv, 3)
-        s = jnp.einsum("p,pvk,pk->v", near.astype(jacp.dtype), jacp, n)[hand.hand_dof_adr]
-        targets = q + squeeze_step(s, hand.finger_mask, pr.squeeze_delta)
-        ctrl = d.ctrl.at[hand.ctrl_of_dof].set(targets.astype(d.ctrl.dtype))
-        return qpos, ctrl, pen, targets
+    def init_one(i, q):  # _run's initial stage
+        return grasp_test_init(model_of(i), object_of(i), d0, hand, q, static)
 
     S = q30.shape[0]
     qpos, ctrl, pen, targets = jax.lax.map(lambda a: init_one(*a), (obj_idx, q30), batch_size=min(INIT_MAP_BATCH, S))
@@ -168,22 +134,16 @@ def _block(mx, obj_leaves, hand, objs, state: SlotState, *, static: _Static, blo
     """
     del hand  # part of the common signature; the rollout needs no hand arrays
     pr = static.protocol
-    qa, va, ob = static.obj_qpos_adr, static.obj_dof_adr, static.obj_body
-    model_of, object_of = _model_fn(mx, obj_leaves, objs, static)
+    qa = static.obj_qpos_adr
+    model_of, object_of = model_fn(mx, obj_leaves, objs, static)
 
     def run_slot(i, d, f0, fin):
         m, o = model_of(i), object_of(i)
 
-        def substep(d, phase):
-            xf = object_xfrc(jnp, pr, d.qpos[qa:qa + 7], d.qvel[va:va + 6], phase, o.mass, o.com, o.inertia,
-                             o.volume)
-            d = d.replace(xfrc_applied=d.xfrc_applied.at[ob].set(xf.astype(d.xfrc_applied.dtype)))
-            return mjx.step(m, d)
-
         def frame(carry, j):
             d, fin = carry
             phase = jnp.minimum(phase_of_frame(f0 + j, pr), N_PHASES - 1)
-            d = jax.lax.fori_loop(0, pr.substeps, lambda _, x: substep(x, phase), d)
+            d = jax.lax.fori_loop(0, pr.substeps, lambda _, x: protocol_substep(m, o, x, phase, static), d)
             return (d, fin & jnp.all(jnp.isfinite(d.qpos[qa:qa + 3]))), None
 
         (d, fin), _ = jax.lax.scan(frame, (d, fin), jnp.arange(block_frames, dtype=f0.dtype))

@@ -10,7 +10,8 @@ with the next MJX batch, and collect the verdicts later, so the host's CPU cores
 ...     verdicts = pending.result()              # GraspVerdicts, rows in order
 
 Workers are spawned (never forked: the parent has usually initialised JAX) once per pool and reused by every
-``submit``; a submission is split into about ``2 x workers`` chunks so that several submissions share the cores.
+``submit``; a submission is split into at least ``2 x workers`` chunks of at most ``max_chunk`` rows, so that
+several submissions share the cores and a stop waits little.
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ __all__ = ["MujocoTestPool", "PendingVerdicts"]
 class PendingVerdicts:
     """The verdicts of one ``MujocoTestPool.submit`` call, available through ``result()``."""
 
-    def __init__(self, scene: GraspScene, futures: list, n: int):
-        self._scene, self._futures, self._n = scene, futures, n
+    def __init__(self, scene: GraspScene, futures: list):
+        self._scene, self._futures = scene, futures
 
     def done(self) -> bool:
         return all(f.done() for f in self._futures)
@@ -78,7 +79,7 @@ class MujocoTestPool:
         q30 = scene.to_sim(qpos33_to_sim(q))
         n_chunks = min(len(q30), max(2 * self.workers, -(-len(q30) // self.max_chunk)))
         chunks = [c for c in np.array_split(np.arange(len(q30)), n_chunks) if len(c)]
-        return PendingVerdicts(scene, [self._ex.submit(_run_chunk, scene, q30[c], early_exit) for c in chunks], len(q30))
+        return PendingVerdicts(scene, [self._ex.submit(_run_chunk, scene, q30[c], early_exit) for c in chunks])
 
     def close(self, kill: bool = False) -> None:
         """Stop the workers; queued tests are dropped. Running chunks finish first, or with ``kill`` the worker

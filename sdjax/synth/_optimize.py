@@ -186,13 +186,15 @@ def synthesize(
     return _synthesize_jit(sh, obj, keys, cfg, weights)
 
 
+def _grasp_from_key(sh, obj, k, cfg, weights) -> SynthResult:
+    """One grasp from its key: palm-facing initialisation, then the annealed optimisation."""
+    ki, ko = jax.random.split(k)
+    return optimize_grasp(sh, obj, init_grasp(sh, obj, ki, cfg), ko, cfg, weights)
+
+
 @jax.jit
 def _synthesize_jit(sh, obj, keys, cfg, weights):
-    def one(k):
-        ki, ko = jax.random.split(k)
-        return optimize_grasp(sh, obj, init_grasp(sh, obj, ki, cfg), ko, cfg, weights)
-
-    return jax.vmap(one)(keys)
+    return jax.vmap(lambda k: _grasp_from_key(sh, obj, k, cfg, weights))(keys)
 
 
 def stack_objects(objs) -> SynthObject:
@@ -231,8 +233,6 @@ def _synthesize_rows_jit(sh, objs, obj_idx, keys, cfg, weights):
         # every leaf of row i's object, except the SDF stack, which the lookup reads through ``layer`` (no copy)
         obj = jax.tree_util.tree_map(lambda a: a[i], objs.replace(sdf=None))
         sdf = dataclasses.replace(objs.sdf, origin=objs.sdf.origin[i], spacing=objs.sdf.spacing[i], layer=i)
-        obj = obj.replace(sdf=sdf)
-        ki, ko = jax.random.split(k)
-        return optimize_grasp(sh, obj, init_grasp(sh, obj, ki, cfg), ko, cfg, weights)
+        return _grasp_from_key(sh, obj.replace(sdf=sdf), k, cfg, weights)
 
     return jax.vmap(one)(obj_idx, keys)

@@ -55,7 +55,11 @@ def candidate_keys(base: jax.Array, start: int, n: int, block: int) -> jax.Array
 
 def shard_complete(s: ObjectShard, cfg: PipelineConfig) -> bool:
     """Whether the object needs no more candidates under ``cfg``."""
-    return s.num_validated >= cfg.per_object or len(s.qpos) >= cfg.max_candidates
+    return _complete(s.num_validated, len(s.qpos), cfg)
+
+
+def _complete(n_val: int, n_cand: int, cfg: PipelineConfig) -> bool:
+    return n_val >= cfg.per_object or n_cand >= cfg.max_candidates
 
 
 @dataclasses.dataclass
@@ -85,6 +89,9 @@ class _Obj:
     @property
     def n_val(self) -> int:
         return int(self.cols["sd"].sum())
+
+    def complete(self, cfg: PipelineConfig) -> bool:
+        return _complete(self.n_val, self.n_cand, cfg)
 
     def add(self, **rows) -> None:
         for k, v in rows.items():
@@ -139,7 +146,8 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
       hand: the ``HandModel`` of the physics test.
       cfg: pipeline settings (``sim_backend``, ``allocation``, ``chunk``, ``strict_on``, ...).
       shards: shards to continue from (a resumed run), by name; they must carry ``settings_hash(cfg)``.
-      save: called with an object's updated shard after each round it took part in (and at the end).
+      save: called with an object's shard whenever it changed: after each round it took part in or in which its
+        strict verdicts came back, and at the end for the verdicts collected last.
       time_budget: seconds; no round is started that is expected to end later (None: no limit).
       on_round: called after each round with {"round", "rows", "validated", "candidates", "finished",
         "round_validated", "round_synth_s", "round_sim_s" (physics without compiles), "pending_strict", "elapsed_s",
@@ -162,9 +170,9 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
         if s.settings != settings:
             raise ValueError(f"shard of {n!r} was made with settings {s.settings}, this run has {settings}")
     states = [_Obj.start(n, shards.get(n)) for n in names]
-    todo = [i for i, s in enumerate(states) if not shard_complete(s.shard(settings), cfg)]
-    untested = {i: _strict_candidates(states[i], cfg) for i in range(len(names))}
-    if (not todo and not any(len(u) for u in untested.values())) or (time_budget is not None and time_budget <= 0):
+    todo = [i for i, s in enumerate(states) if not s.complete(cfg)]
+    backlog = any(len(_strict_candidates(s, cfg)) for s in states)
+    if (not todo and not backlog) or (time_budget is not None and time_budget <= 0):
         return {s.name: s.shard(settings) for s in states}  # nothing to do, or (budget 0) assemble only
 
     objs = [get_object(n) for n in names]
@@ -182,6 +190,7 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     pool = MujocoTestPool(workers)
     pending: list = []  # (object index, row indices, PendingVerdicts) of strict tests in flight
     in_flight = {i: set() for i in range(len(names))}
+    dirty: set = set()  # objects whose shard changed since it was last saved
     keys = [object_key(cfg.seed, n) for n in names]
     tot = dict(compile_s=0.0, synth_s=0.0, sim_s=0.0)
     round_s = None
@@ -219,14 +228,11 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
                 s.synth_s += t_syn * k / len(oi)
                 s.sim_s += t_sim * k / len(oi)
             # --- strict verdicts in the background ---
-            for i in alloc:
-                untested[i] = _strict_candidates(states[i], cfg)
-            _submit_strict(pool, pending, in_flight, untested, scenes["strict"], states, cfg)
-            _collect_strict(pending, in_flight, states, wait=not mjx)
-            for i in alloc:
-                if save is not None:
-                    save(states[i].shard(settings))
-            todo = [i for i in todo if not shard_complete(states[i].shard(settings), cfg)]
+            _submit_strict(pool, pending, in_flight, alloc, scenes["strict"], states, cfg)
+            dirty.update(alloc)
+            dirty.update(_collect_strict(pending, in_flight, states, wait=not mjx))
+            _save(dirty, states, save, settings)
+            todo = [i for i in todo if not states[i].complete(cfg)]
             rnd += 1
             # a round's expected length: the longest since the first one (which compiles the synthesizer), without
             # physics compiles (each piece bucket compiles once, in its first round)
@@ -239,16 +245,21 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
                               pending_strict=sum(len(p[1]) for p in pending),
                               elapsed_s=time.perf_counter() - t_start, **tot))
         # rows no round has submitted yet (a resumed run's backlog), then wait for what the budget allows
-        _submit_strict(pool, pending, in_flight, untested, scenes["strict"], states, cfg)
+        _submit_strict(pool, pending, in_flight, range(len(states)), scenes["strict"], states, cfg)
         deadline = None if time_budget is None else t_start + time_budget
-        _collect_strict(pending, in_flight, states, wait=True, deadline=deadline)
+        dirty.update(_collect_strict(pending, in_flight, states, wait=True, deadline=deadline))
     finally:
         pool.close(kill=True)  # what is still running past the budget is dropped (and resumed later)
-    out = {s.name: s.shard(settings) for s in states}
+    _save(dirty, states, save, settings)
+    return {s.name: s.shard(settings) for s in states}
+
+
+def _save(dirty: set, states: list[_Obj], save, settings: str) -> None:
+    """Hand the shards of the objects changed since their last save to ``save``; ``dirty`` is emptied."""
     if save is not None:
-        for s in out.values():
-            save(s)
-    return out
+        for i in sorted(dirty):
+            save(states[i].shard(settings))
+    dirty.clear()
 
 
 def _strict_candidates(s: _Obj, cfg: PipelineConfig) -> np.ndarray:
@@ -258,17 +269,19 @@ def _strict_candidates(s: _Obj, cfg: PipelineConfig) -> np.ndarray:
     return np.where(want & ~c["tested"])[0]
 
 
-def _submit_strict(pool, pending, in_flight, untested, scenes, states, cfg) -> None:
-    for i, rows in untested.items():
-        rows = np.array([r for r in rows if r not in in_flight[i]], np.int64)
+def _submit_strict(pool, pending, in_flight, objects, scenes, states, cfg) -> None:
+    """Queue the strict tests of ``objects`` ' rows that wait for one and are not in flight yet."""
+    for i in objects:
+        rows = np.array([r for r in _strict_candidates(states[i], cfg) if r not in in_flight[i]], np.int64)
         if len(rows):
             pending.append((i, rows, pool.submit(scenes[i], states[i].cols["qpos"][rows], early_exit=True)))
             in_flight[i].update(rows.tolist())
-        untested[i] = np.zeros(0, np.int64)
 
 
-def _collect_strict(pending, in_flight, states, *, wait: bool, deadline: float | None = None) -> None:
-    keep = []
+def _collect_strict(pending, in_flight, states, *, wait: bool, deadline: float | None = None) -> set:
+    """Take the finished strict tests into the object states (waiting first when ``wait``, until ``deadline``);
+    returns the indices of the objects updated."""
+    keep, updated = [], set()
     for i, rows, p in pending:
         if wait and (deadline is None or time.perf_counter() < deadline):
             p.wait(None if deadline is None else max(0.0, deadline - time.perf_counter()))
@@ -277,9 +290,11 @@ def _collect_strict(pending, in_flight, states, *, wait: bool, deadline: float |
             states[i].cols["st"][rows] = v.success
             states[i].cols["tested"][rows] = True
             in_flight[i].difference_update(rows.tolist())
+            updated.add(i)
         else:
             keep.append((i, rows, p))
     pending[:] = keep
+    return updated
 
 
 def _synth_in_calls(sh, stack, oi, keys, cfg):
@@ -300,7 +315,7 @@ def _synth_in_calls(sh, stack, oi, keys, cfg):
 def _filter(q, oi, alloc, buckets, scenes, programs, pool, cfg):
     """Protocol-``scenediffuser`` verdicts of the round's rows: success (B,), initial penetration (B,), compile s."""
     from sdjax.sim import verdicts_from_trajectories
-    from sdjax.sim._common import qpos33_to_sim
+    from sdjax.sim._evaluate import rows_to_sim
 
     B = len(q)
     sd, pen = np.zeros(B, bool), np.full(B, np.nan)
@@ -323,10 +338,7 @@ def _filter(q, oi, alloc, buckets, scenes, programs, pool, cfg):
             programs[key] = program_for_scenes([scenes[i] for i in members])
         local = np.full(len(scenes), -1)
         local[members] = np.arange(len(members))
-        q30 = np.zeros((len(rows), 30))
-        for i in set(oi[rows].tolist()):
-            m = oi[rows] == i
-            q30[m] = scenes[i].to_sim(qpos33_to_sim(q[rows[m]]))
+        q30 = rows_to_sim(scenes, q[rows], oi[rows])
         t = {}
         if cfg.mjx_stream:  # early exit: a slot whose grasp failed a phase takes the next grasp
             from sdjax.sim._mjx_stream import run_stream_mjx
