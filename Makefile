@@ -10,11 +10,12 @@ VPY := $(VENV)/bin/python
 ORACLE_VENV := .venv-oracle
 DEMO_EXP ?= toy2d
 
-.PHONY: demo test test-fast test-oracles venv venv-oracle bench clean help
+.PHONY: demo test test-fast test-slow test-oracles venv venv-oracle bench clean help
 
 help:
 	@echo "make demo          create .venv, install sdjax, train + sample + evaluate the default experiment ($(DEMO_EXP))"
 	@echo "make test          create .venv, install, run the test suite (and the oracle tests in .venv-oracle)"
+	@echo "make test-slow     run the tests marked slow (the longer MJX checks) left out of make test"
 	@echo "make test-oracles  run only the oracle tests (pytorch-kinematics, smplx) in a Python 3.11 venv"
 
 $(VENV)/.installed: pyproject.toml
@@ -43,6 +44,9 @@ test: venv venv-oracle
 	$(VPY) -m pytest -q -n 2 --dist loadfile tests
 	$(VPY) -m pytest -q -p no:cacheprovider --nbmake experiments/notebooks
 	$(MAKE) test-oracles
+
+test-slow: venv
+	$(VPY) -m pytest -q -n 2 --dist loadfile -m slow tests
 
 test-fast: venv
 	$(VPY) -m pytest -q -x tests

@@ -44,6 +44,7 @@ def test_mjx_matches_c_mujoco_on_hand_made_cases():
     assert np.all(vm.displacement[1:3].max(axis=1) > 0.03)
 
 
+@pytest.mark.slow  # 2-4 min of MJX compiles on 2 CPU cores: `make test-slow`
 @pytest.mark.mjx
 def test_mjx_strict_protocol_runs_in_float64_and_holds_what_c_mujoco_holds():
     """``strict`` has no object damping; float32 MJX went non-finite on these grasps, float64 MJX holds them."""

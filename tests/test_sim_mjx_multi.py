@@ -24,6 +24,7 @@ def thin_cylinder():
     return make_object(m, "thin_cylinder")
 
 
+@pytest.mark.slow  # 2-4 min of MJX compiles on 2 CPU cores: `make test-slow`
 @pytest.mark.mjx
 def test_padded_objects_share_one_program_and_match_c_mujoco():
     from sdjax.sim import _mjx_backend as X

@@ -30,6 +30,7 @@ from sdjax.sim._handmade import perturb_grasps
 SLOTS = 8
 
 
+@pytest.mark.slow  # 2-4 min of MJX compiles on 2 CPU cores: `make test-slow`
 @pytest.mark.mjx
 def test_stream_gives_the_batched_verdicts_and_stops_failures_early():
     from sdjax.sim._mjx_backend import program_for_scenes, run_batch_mjx_multi

@@ -5,6 +5,9 @@
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
   $(ls .whl/*.whl .whl_*/*.whl 2>/dev/null) || return 1
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 SDJAX_CACHE=$PWD/runs/cache
+# XLA programs persist in runs/cache/jax (ignored, so it stays on a warm machine): a second call that runs the same
+# programs (a resumed synthesis, an eval after training) skips their compiles.
+export JAX_COMPILATION_CACHE_DIR=$PWD/runs/cache/jax JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=2
 [ -d .objbundle ] && export SDJAX_OBJECT_BUNDLE=$PWD/.objbundle
 mkdir -p runs/cache
 python3 -c "import jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)"
