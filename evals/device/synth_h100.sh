@@ -4,7 +4,8 @@
 # back. SYNTH_S bounds the synthesis rounds (the dataset assembly and the strict backlog come after it), CHUNK is
 # the MJX batch (one compile per piece bucket: 4 buckets, ~40 s each). Should the early-exit MJX stream fail, the
 # rest of the budget runs with full rollouts (--no-mjx-stream).
-# Returns in $OUT: parts.tgz (every shard), stats.json, grasp_data.json (docs/results, with the steady-state rate).
+# Returns in $OUT: parts.tgz (every shard), stats.json, grasp_data.json (docs/results, with the steady-state rate),
+# synth.log, xla_cache.tgz (the persistent XLA cache, see the end).
 set -x -o pipefail
 source evals/device/setup.sh || exit 1
 SYNTH_S=${SYNTH_S:-450}; CHUNK=${CHUNK:-4096}
@@ -26,4 +27,7 @@ kill $SAVER
 python3 evals/bench_synth.py --from-stats runs/data/multidex_like/stats.json 2>&1 | grep -v -i warn
 tar czf $OUT/parts.tgz -C runs/data/multidex_like parts
 cp runs/data/multidex_like/stats.json docs/results/grasp_data.json $OUT/
+# the compiled XLA programs, for the next session's first call on the same card (carry runs/cache/jax after
+# `mkdir -p runs/cache && tar xzf xla_cache.tgz -C runs/cache`); left out when over $OUT's 16 MiB per file
+tar czf /tmp/xla_cache.tgz -C runs/cache jax && [ $(stat -c %s /tmp/xla_cache.tgz) -lt 16000000 ] && cp /tmp/xla_cache.tgz $OUT/
 true
