@@ -2,6 +2,6 @@
 # default dataset for SYNTH_S seconds (evals/device/synth_h100.sh), then train grasp_multidex for TRAIN_S seconds
 # on whatever dataset that assembled and evaluate it (evals/device/grasp_multidex_h100.sh). Carry as for
 # synth_h100.sh. On a machine kept warm since the last call, runs/ (shards, XLA cache) is still there.
-# Returns in $OUT the files of both scripts (7 files).
+# Returns in $OUT the files of both scripts (8 files).
 SYNTH_S=${SYNTH_S:-200} bash evals/device/synth_h100.sh
 TRAIN_S=${TRAIN_S:-180} bash evals/device/grasp_multidex_h100.sh

@@ -2,8 +2,13 @@
 # .whl_*/ such as .whl_arm/ with ompl, see docs/performance.md) into /tmp/site and puts sdjax on the path.
 # A carried compact object bundle .objbundle/ (python -m sdjax.data.objects --export-bundle .objbundle --compact)
 # becomes $SDJAX_OBJECT_BUNDLE. Usage: `source evals/device/setup.sh`
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
-  $(ls .whl/*.whl .whl_*/*.whl 2>/dev/null) || return 1
+# installed once per set of wheels: a script sourced after another in the same call (grasp_chain_h100.sh) skips it
+WHEELS=$(ls .whl/*.whl .whl_*/*.whl 2>/dev/null)
+if [ "$(cat /tmp/site/.sdjax_wheels 2>/dev/null)" != "$(echo $WHEELS | md5sum)" ]; then
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
+    $WHEELS || return 1
+  echo $WHEELS | md5sum > /tmp/site/.sdjax_wheels
+fi
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 SDJAX_CACHE=$PWD/runs/cache
 # XLA programs persist in runs/cache/jax (ignored, so it stays on a warm machine): a second call that runs the same
 # programs (a resumed synthesis, an eval after training) skips their compiles.

@@ -123,9 +123,10 @@ def agreement_rate(a: GraspVerdicts, b: GraspVerdicts) -> float:
 def rows_to_sim(scenes, qpos33: np.ndarray, obj_idx: np.ndarray) -> np.ndarray:
     """(B, 30) simulator-convention hand DoF of MultiDex qpos rows ``qpos33`` (B, 33), row b converted by
     ``scenes[obj_idx[b]]`` (a sequence or mapping of ``GraspScene`` s), one conversion per object."""
+    oi = np.asarray(obj_idx)
     q30 = np.zeros((len(qpos33), 30))
-    for k in set(np.asarray(obj_idx).tolist()):
-        rows = np.where(obj_idx == k)[0]
+    for k in set(oi.tolist()):
+        rows = np.where(oi == k)[0]
         q30[rows] = scenes[k].to_sim(qpos33_to_sim(qpos33[rows]))
     return q30
 
