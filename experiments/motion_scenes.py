@@ -90,7 +90,7 @@ PRESETS = {
     # small CPU run: 5 rooms (4 train, 1 unseen test), 2 refined copies per reference, 2048 model points, a narrow
     # net (d_model 256: GroupNorm(32) in the eps-net needs several channels per group), lr 1e-3
     "cpu": {"data.n_rooms": 5, "data.n_test": 1, "data.max_splits": 1, "data.candidates": 2, "data.steps": 60,
-            "data.lr": 0.015, "data.sdf_dim": 64, "data.guide_points": 1024,
+            "data.lr": 0.015, "data.sdf_dim": 128, "data.guide_points": 1024,
             "model.n_points": 2048, "model.d_model": 256, "model.nblocks": 1, "model.num_heads": 4,
             "model.dim_head": 64, "model.encoder_width": 0.25, "train.batch_size": 16, "train.lr": 1e-3,
             "train.steps": 1500, "train.time_limit_s": 480, "train.log_every": 25, "train.ckpt_every": 250},

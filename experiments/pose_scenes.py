@@ -79,7 +79,7 @@ PRESETS = {
     # small CPU run: 5 rooms (4 train, 1 unseen test), 2048 model points, a narrow net, lr 1e-3 (300 steps at
     # the full config's 1e-4 left the L2 loss at ~1.0)
     "cpu": {"data.n_rooms": 5, "data.n_test": 1, "data.scene_points": 32768, "data.candidates": 4,
-            "data.steps": 60, "data.gen_points": 2048, "data.max_splits": 1, "data.sdf_dim": 64,
+            "data.steps": 60, "data.gen_points": 2048, "data.max_splits": 1, "data.sdf_dim": 128,
             "data.guide_points": 2048,
             # d_model 256: the eps-net's GroupNorm(32) over a single token needs several channels per group
             # (at 64 it keeps 2 values per group and the model cannot learn)
@@ -119,6 +119,11 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--scale", type=float, default=2.5, help="guidance lambda")
     parser.add_argument("--collision-weight", type=float, default=1.0, help="alpha_1 (A6)")
     parser.add_argument("--contact-weight", type=float, default=0.02, help="alpha_2 (A7)")
+    parser.add_argument("--scene-point-weight", type=float, default=0.0,
+                        help="weight of the scene-point penetration term (an sdjax addition: room points the "
+                             "paper's non-collision test puts inside the body); 0 = the paper's A6 + A7 guidance")
+    parser.add_argument("--near-points", type=int, default=2048,
+                        help="room points nearest the body that the scene-point term looks at")
     parser.add_argument("--max-rooms", type=int, default=0, help="evaluate the first N test rooms (0 = all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--results", action="store_true",
@@ -149,7 +154,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     seed = int(getattr(args, "seed", 0))
     xmin, xmax = H.checkpoint_bounds(loaded)
     w = HumanGuidanceWeights(collision=float(getattr(args, "collision_weight", 1.0)),
-                             contact=float(getattr(args, "contact_weight", 0.02)))
+                             contact=float(getattr(args, "contact_weight", 0.02)),
+                             scene_points=float(getattr(args, "scene_point_weight", 0.0)),
+                             near_points=int(getattr(args, "near_points", 2048)))
     body = H.route_body(cfg)
     sampler = P.make_room_sampler(loaded.module(), loaded.schedule, body, xmin, xmax,
                                   scale=float(getattr(args, "scale", 2.5)), weights=w)
@@ -170,7 +177,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
             for c0 in range(0, K, bs):
                 key = jax.random.fold_in(jax.random.PRNGKey(seed), ri * 100_003 + c0)  # same key in both settings
                 t0 = time.perf_counter()
-                x = np.asarray(jax.block_until_ready(sampler(pts, sdf, gpts, key, bs, guided)))[:, 0]
+                x = np.asarray(jax.block_until_ready(sampler(pts, sdf, gpts, key, bs, guided, room.points)))[:, 0]
                 timing[name] += time.perf_counter() - t0
                 xs.append(x)
             xn = np.concatenate(xs)[:K]
@@ -181,7 +188,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
         per_room.append(rec)
     out: dict = {"body": body_name(body), "rooms": len(rooms), "samples_per_room": K,
                  "scale": float(getattr(args, "scale", 2.5)),
-                 "alpha_collision": w.collision, "alpha_contact": w.contact, "contact_threshold_m": 0.02,
+                 "alpha_collision": w.collision, "alpha_contact": w.contact,
+                 "alpha_scene_points": w.scene_points, "near_points": w.near_points,
+                 "sdf_dim": int(getattr(d, "sdf_dim", 0)), "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "train_step": int(getattr(loaded, "step", 0))}
     out.update(H.aggregate_settings(per_room, timing, body_name(body)))
@@ -244,12 +253,48 @@ def render_human_md(md_path=None, *, pose_rec: dict | None = None, motion_rec: d
     parts = []
     if recs["pose"] is not None:
         parts.append(render_markdown(recs["pose"]))
+        sweep = results.RESULTS_DIR / "pose_guidance_sweep.json"
+        if default and sweep.exists():
+            runs = json.loads(sweep.read_text())
+            parts += [render_sweep(r) for r in (runs if isinstance(runs, list) else [runs])]
     if recs["motion"] is not None:
         from experiments import motion_scenes
 
         parts.append(motion_scenes.render_section(recs["motion"]))
     md_path.write_text("\n".join(parts))
     return md_path
+
+
+SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "apd_transl", "apd_markers", "objective_collision",
+              "objective_contact", "sample_s")
+
+
+def render_sweep(rec: dict) -> str:
+    """The scene-point weight sweep (``evals/pose_guidance_sweep.py``) as a markdown section."""
+    lines = [f"## Guidance weight sweep (room SDF grid {rec.get('sdf_dim')}^3)", "",
+             f"`{rec.get('command')}` ({rec.get('machine')}, {rec.get('date')}): checkpoint `{rec.get('checkpoint')}` "
+             f"step {rec.get('train_step')}, {rec.get('samples_per_room')} samples per unseen room and setting, "
+             f"room SDF grid {rec.get('sdf_dim')}^3, "
+             "the same keys in every setting; sample_s is the sampling time in seconds.", "",
+             "| setting | " + " | ".join(SWEEP_KEYS) + " |", "|" + "---|" * (len(SWEEP_KEYS) + 1)]
+
+    def fmt(r):
+        return " | ".join(f"{r[k]:.6f}" if k.startswith("non_collision") else f"{r[k]:.4g}" for k in SWEEP_KEYS)
+
+    lines.append(f"| without guidance | {fmt(rec['without_guidance'])} |")
+    for r in rec["rows"]:
+        w = r["scene_point_weight"]
+        name = "A6 + A7 (paper)" if w == 0 else f"A6 + A7 + scene points x {w:g}"
+        lines.append(f"| {name} | {fmt(r)} |")
+    return "\n".join(lines + [""])
+
+
+def _scene_term_text(rec: dict) -> str:
+    w = rec.get("alpha_scene_points", 0.0)
+    if not w:
+        return ""
+    return (f", scene points {w:g} over the {rec.get('near_points')} room points nearest each body: an sdjax "
+            "addition, see below")
 
 
 def render_markdown(rec: dict) -> str:
@@ -263,7 +308,8 @@ def render_markdown(rec: dict) -> str:
              f"{rec.get('rooms')} unseen {_SCENE_TEXT.get(rec.get('body'), '')} x {rec.get('samples_per_room')} "
              "samples, "
              f"guidance lambda {rec.get('scale')} (alpha collision {rec.get('alpha_collision')}, contact "
-             f"{rec.get('alpha_contact')}), contact threshold {rec.get('contact_threshold_m')} m by true distance, "
+             f"{rec.get('alpha_contact')}{_scene_term_text(rec)}), contact threshold "
+             f"{rec.get('contact_threshold_m')} m by true distance, "
              f"{rec.get('markers')} marker vertices, {rec.get('model_points')} model points.", "",
              "| metric | without guidance | with guidance | test-room data poses (generator) |", "|---|---|---|---|"]
     lines += H.metric_rows(rec, _TABLE_KEYS)
@@ -284,6 +330,24 @@ def render_markdown(rec: dict) -> str:
                   f"(non_collision_sdf {wo.get('non_collision_sdf', float('nan')):.4f} -> "
                   f"{w.get('non_collision_sdf', float('nan')):.4f}) shows the bodies buried in furniture that "
                   "guidance removes.", ""]
+    if w.get("contact", 0.0) < wo.get("contact", 1.0):
+        lines += [f"Contact is lower with guidance ({wo['contact']:.3f} -> {w['contact']:.3f}): unguided samples "
+                  "that sink into seats count as touching them, and A6 (alpha 1.0) lifts them clear faster than A7 "
+                  "(alpha 0.02) pulls them back within 2 cm. With the room SDF on a 64^3 grid (15 cm voxels, the "
+                  "earlier CPU preset) guidance raised contact instead, by hiding body vertices inside furniture "
+                  "where the coarse grid reads positive; the presets now use 128^3. "
+                  "`python evals/pose_guidance_sweep.py` measures the trade-off against the scene-point term "
+                  "(`docs/results/pose_guidance_sweep.json`; `--contact-weight` sets alpha_2).", ""]
+    if rec.get("alpha_scene_points", 0.0):
+        lines += ["Guidance. The paper's A6 penalises body vertices inside the room SDF, while its non-collision "
+                  "score counts room points inside the body (by the nearest body vertex's normal). The two "
+                  "disagree at furniture edges between vertices, where the SDF grid interpolates box edges, and "
+                  "in the gaps between limbs, where a touching room point tests as inside; since A7 pulls bodies "
+                  "onto furniture, the paper's guidance alone can lower that score. sdjax adds the scene-point "
+                  "term (`sdjax.tasks.human.scene_penetration_loss`: the mean depth of the room points the "
+                  "score calls inside, over the room points nearest the body). `--scene-point-weight 0` gives the "
+                  "paper's guidance; `python evals/pose_guidance_sweep.py` measures the weight trade-off "
+                  "(`docs/results/pose_guidance_sweep.json`).", ""]
     if rec.get("machine") == "cpu":
         lines += ["Status: a smoke-scale CPU run (the settings below: a few rooms, a narrow net, a few hundred "
                   "steps), so the unguided samples are far from the data distribution (compare the APDs with the "

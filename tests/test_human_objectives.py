@@ -207,3 +207,52 @@ def test_body_on_seat_has_contact(body):
         e = jnp.zeros(27).at[k].set(1e-3)
         fd = (f(xj + e) - f(xj - e)) / 2e-3
         np.testing.assert_allclose(g[k], fd, rtol=0.05, atol=2e-4)
+
+
+def _sphere(n=400, r=0.1, c=(0.0, 0.0, 0.0)):
+    """A unit-normal point sphere: vertices (n, 3) and outward normals (Fibonacci lattice)."""
+    i = np.arange(n) + 0.5
+    phi, th = np.arccos(1 - 2 * i / n), np.pi * (1 + 5 ** 0.5) * i
+    nrm = np.stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)], 1)
+    return jnp.asarray(np.asarray(c) + r * nrm, jnp.float32), jnp.asarray(nrm, jnp.float32)
+
+
+def test_scene_penetration_depth_and_gradient_move_the_body_off():
+    from sdjax.tasks.human import nearest_vertex_signed_distance, scene_penetration_loss
+
+    v, n = _sphere()
+    # scene points: 3 inside the r = 0.1 sphere (0.04 / 0.06 / 0.07 from the centre), 2 outside
+    pts = jnp.array([[0.04, 0, 0], [0, 0.06, 0], [0, 0, -0.07], [0.3, 0, 0], [0, 0, 0.5]], jnp.float32)
+    s = np.asarray(nearest_vertex_signed_distance(pts, v, n))
+    assert np.all(s[:3] > 0) and np.all(s[3:] < 0)
+    # the nearest lattice vertex is within the lattice spacing of the true closest point
+    np.testing.assert_allclose(s, [0.06, 0.04, 0.03, -0.2, -0.4], atol=0.012)
+    loss = scene_penetration_loss(v, n, pts, near_points=4)  # the point at z = 0.5 is not among the 4 nearest
+    np.testing.assert_allclose(loss, s[:3].mean(), rtol=1e-5)
+    # outside points only: zero loss, zero gradient
+    assert float(scene_penetration_loss(v, n, pts[3:])) == 0.0
+    # the point at x = 0.04 leaves through the nearest surface (x = 0.1) when the sphere moves along -x: depth
+    # = 0.06 + shift_x, so d loss / d shift_x = 1 and descent moves the body off the point
+    f = lambda t: scene_penetration_loss(v + t, n, pts[:1])
+    g = np.asarray(jax.grad(f)(jnp.zeros(3)))
+    assert 0.9 < g[0] < 1.01 and np.all(np.abs(g[1:]) < 0.2)
+    # ... and matches central finite differences where the nearest vertex does not change
+    e = 1e-3
+    fd = (f(jnp.array([e, 0, 0])) - f(jnp.array([-e, 0, 0]))) / (2 * e)
+    np.testing.assert_allclose(g[0], fd, rtol=1e-2)
+
+
+def test_pose_objective_scene_point_term_is_off_by_default_and_adds_when_weighted():
+    from sdjax.tasks.human import HumanGuidanceWeights, scene_penetration_loss
+
+    body = load_builtin_body()
+    v, n = builtin_vertices(body, jnp.asarray(standing_pose()))
+    ci = jnp.asarray(np.nonzero(np.asarray(body.contact_mask))[0])
+    sdf = _floor_sdf(16, align=True)
+    # a "seat edge" of points through the torso, 1.2 m up: inside the body by the paper's test
+    pts = jnp.asarray(np.stack([np.linspace(-0.3, 0.3, 31), np.zeros(31), np.full(31, 1.2)], 1), jnp.float32)
+    base = pose_objective(v, n, ci, sdf, pts)
+    w = HumanGuidanceWeights(scene_points=2.0)
+    extra = scene_penetration_loss(v, n, pts)
+    assert float(extra) > 0.02
+    np.testing.assert_allclose(pose_objective(v, n, ci, sdf, pts, w), base + 2.0 * extra, rtol=1e-5)

@@ -16,11 +16,13 @@ from sdjax.tasks.human.objectives import (
     contact_loss,
     motion_objective,
     nearest_distance,
+    nearest_vertex_signed_distance,
     pose_objective,
+    scene_penetration_loss,
     smoothness_loss,
 )
 
 __all__ = ["HumanGuidanceWeights", "apd", "body_signed_distance", "collision_loss", "collision_loss_batch",
            "contact_loss", "contact_score", "diversity", "motion_objective", "nearest_distance",
-           "non_collision_score", "non_collision_sdf_score", "pose_objective", "smoothness_loss",
-           "std_over_samples"]
+           "nearest_vertex_signed_distance", "non_collision_score", "non_collision_sdf_score", "pose_objective",
+           "scene_penetration_loss", "smoothness_loss", "std_over_samples"]

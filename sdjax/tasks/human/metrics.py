@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sdjax.data.scene_sdf import SceneSDF, scene_sdf_query
-from sdjax.tasks.human.objectives import nearest_distance
+from sdjax.tasks.human.objectives import nearest_distance, nearest_vertex_signed_distance
 
 __all__ = ["apd", "std_over_samples", "diversity", "body_signed_distance", "non_collision_score",
            "non_collision_sdf_score", "contact_score"]
@@ -47,11 +47,7 @@ def diversity(transl, params, markers) -> dict:
 
 def body_signed_distance(scene_points: jax.Array, vertices: jax.Array, normals: jax.Array) -> jax.Array:
     """(N,) signed distance of each scene point to the body, metres, positive inside (nearest-vertex normal sign)."""
-    d2 = jnp.sum((scene_points[:, None, :] - vertices[None, :, :]) ** 2, -1)
-    j = jnp.argmin(d2, axis=1)
-    diff = vertices[j] - scene_points
-    sign = jnp.sign(jnp.sum(diff * normals[j], -1))
-    return sign * jnp.sqrt(jnp.maximum(jnp.take_along_axis(d2, j[:, None], 1)[:, 0], 0.0))
+    return nearest_vertex_signed_distance(scene_points, vertices, normals)
 
 
 def non_collision_score(scene_points: jax.Array, vertices: jax.Array, normals: jax.Array) -> jax.Array:

@@ -10,6 +10,12 @@ penetration over the whole batch; :func:`collision_loss_batch` keeps that behavi
   (normals detached), the mean nearest distance to the scene points. sdjax uses TRUE distances; the original used
   squared chamfer distances (``squared_distance=True`` reproduces it).
 - Smoothness (A8): mean over (frames, vertices, xyz) of the squared second difference of vertex positions.
+- Scene-point penetration (an sdjax addition, not in the paper): A6 seen from the other side. Over the scene points
+  nearest the body, the mean depth of those the paper's non-collision test puts inside the body (the nearest body
+  vertex's normal faces away from the point). A6 looks only at body vertices in the SDF, so it misses furniture
+  edges poking between vertices, the SDF grid's interpolation error at box edges, and the concave gaps between
+  limbs where the paper's nearest-vertex test calls a touching scene point "inside"; this term sees what the
+  paper's score counts. ``HumanGuidanceWeights.scene_points`` = 0 gives the paper's guidance.
 
 Weights: alpha = 1.0 (collision), 0.02 (contact), 0.001 (smoothness), as in the paper and the original scripts.
 """
@@ -25,18 +31,25 @@ import numpy as np
 from sdjax.data.scene_sdf import SceneSDF, scene_sdf_query
 
 __all__ = ["HumanGuidanceWeights", "collision_loss", "collision_loss_batch", "contact_loss", "nearest_distance",
-           "smoothness_loss", "pose_objective", "motion_objective"]
+           "nearest_vertex_signed_distance", "scene_penetration_loss", "smoothness_loss", "pose_objective",
+           "motion_objective"]
 
 
 @dataclasses.dataclass(frozen=True)
 class HumanGuidanceWeights:
-    """alpha_1..3 of eqs. A6-A8 and the contact settings (the original's defaults)."""
+    """alpha_1..3 of eqs. A6-A8 and the contact settings (the original's defaults).
+
+    ``scene_points`` weights :func:`scene_penetration_loss` (an sdjax addition; 0, the paper's guidance, by
+    default here) over the ``near_points`` scene points nearest the body.
+    """
 
     collision: float = 1.0
     contact: float = 0.02
     smoothness: float = 0.001
     degree_threshold: float = 15.0
     squared_distance: bool = False
+    scene_points: float = 0.0
+    near_points: int = 2048
 
 
 def collision_loss(vertices: jax.Array, sdf: SceneSDF) -> jax.Array:
@@ -75,6 +88,34 @@ def nearest_distance(queries: jax.Array, points: jax.Array, *, squared: bool = F
     return jnp.sqrt(jnp.maximum(d2, 1e-12))
 
 
+def nearest_vertex_signed_distance(points: jax.Array, vertices: jax.Array, normals: jax.Array) -> jax.Array:
+    """Signed distance of each point (N, 3) to a body surface (V, 3) with outward normals (V, 3) -> (N,), metres.
+
+    The paper's test: the nearest vertex v gives sign((v - p) . n_v) |v - p| (positive inside). The nearest vertex
+    and the sign are chosen without gradient; the gradient flows through |v - p| (safe at zero distance).
+    """
+    c = jax.lax.stop_gradient(jnp.mean(vertices, 0))
+    p0, v0 = jax.lax.stop_gradient(points) - c, jax.lax.stop_gradient(vertices) - c
+    # |v|^2 - 2 p.v ranks the vertices like |p - v|^2 with an (N, V) matrix product, no (N, V, 3) temporary
+    # (centred on the body, so float32 resolves sub-millimetre differences)
+    j = jnp.argmin(jnp.sum(v0 ** 2, -1)[None, :] - 2.0 * p0 @ v0.T, axis=1)
+    diff = vertices[j] - points
+    sign = jnp.sign(jnp.sum(jax.lax.stop_gradient(diff) * jax.lax.stop_gradient(normals)[j], -1))
+    return sign * jnp.sqrt(jnp.maximum(jnp.sum(diff ** 2, -1), 1e-12))
+
+
+def scene_penetration_loss(vertices: jax.Array, normals: jax.Array, scene_points: jax.Array, *,
+                           near_points: int = 2048) -> jax.Array:
+    """Scene points inside one body: mean depth (m) of the penetrating ones among the ``near_points`` scene points
+    (N, 3) nearest the body's centroid (0 if none). vertices / normals: (V, 3) posed surface, outward normals."""
+    c = jax.lax.stop_gradient(jnp.mean(vertices, 0))
+    k = min(int(near_points), scene_points.shape[0])
+    _, idx = jax.lax.top_k(-jnp.sum((jax.lax.stop_gradient(scene_points) - c) ** 2, -1), k)
+    s = nearest_vertex_signed_distance(scene_points[idx], vertices, normals)
+    inside = (s > 0).astype(s.dtype)
+    return jnp.sum(s * inside) / jnp.maximum(jnp.sum(inside), 1.0)
+
+
 def contact_loss(vertices: jax.Array, normals: jax.Array, scene_points: jax.Array, *,
                  degree_threshold: float = 15.0, squared_distance: bool = False) -> jax.Array:
     """A7 for one body's contact-part vertices.
@@ -104,7 +145,8 @@ def smoothness_loss(vertices: jax.Array) -> jax.Array:
 
 def pose_objective(vertices: jax.Array, normals: jax.Array, contact_idx: jax.Array, sdf: SceneSDF,
                    scene_points: jax.Array, weights: HumanGuidanceWeights = HumanGuidanceWeights()) -> jax.Array:
-    """alpha_1 * A6 + alpha_2 * A7 for one posed body (lower is better).
+    """alpha_1 * A6 + alpha_2 * A7 (+ ``weights.scene_points`` x the scene-point penetration) for one posed body
+    (lower is better).
 
     Args:
       vertices / normals: (V, 3) posed surface. contact_idx: (C,) int indices of the contact-part vertices.
@@ -113,7 +155,11 @@ def pose_objective(vertices: jax.Array, normals: jax.Array, contact_idx: jax.Arr
     coll = collision_loss(vertices, sdf)
     cont = contact_loss(vertices[contact_idx], normals[contact_idx], scene_points,
                         degree_threshold=weights.degree_threshold, squared_distance=weights.squared_distance)
-    return weights.collision * coll + weights.contact * cont
+    out = weights.collision * coll + weights.contact * cont
+    if weights.scene_points:
+        out = out + weights.scene_points * scene_penetration_loss(vertices, normals, scene_points,
+                                                                  near_points=weights.near_points)
+    return out
 
 
 def motion_objective(vertices: jax.Array, normals: jax.Array, contact_idx: jax.Array, sdf: SceneSDF,

@@ -43,7 +43,7 @@ from sdjax.bodies.builtin import POSE_DIM, BuiltinBody
 from sdjax.data.scene_sdf import SceneSDF, boxes_sdf_grid
 from sdjax.tasks.human.body import body_pose_dim, body_surface
 from sdjax.tasks.human.metrics import contact_score, diversity, non_collision_score, non_collision_sdf_score
-from sdjax.tasks.human.objectives import HumanGuidanceWeights, collision_loss, contact_loss
+from sdjax.tasks.human.objectives import HumanGuidanceWeights, collision_loss, contact_loss, scene_penetration_loss
 
 __all__ = ["PoseDataConfig", "PoseRoom", "RoomBox", "build_pose_dataset", "load_pose_split", "cache_root",
            "fit_bounds", "normalize", "denormalize", "rotate_poses_z", "PoseTrainData", "room_sdf",
@@ -369,34 +369,44 @@ def marker_indices(body: BuiltinBody, n: int = N_MARKERS, seed: int = 0) -> np.n
 
 
 def make_pose_loss(body: BuiltinBody, xmin, xmax, weights: HumanGuidanceWeights = HumanGuidanceWeights()):
-    """``loss(x_norm (D,), sdf, points (M, 3)) -> (total, collision A6, contact A7)`` for one pose (lower is better).
+    """``loss(x_norm (D,), sdf, points (M, 3), room_points (N, 3) | None) -> (total, A6, A7, scene-point term)``
+    for one pose (lower is better).
 
     ``body`` is the built-in body (D = 27) or an :class:`~sdjax.bodies.smplx_body.SMPLXBody` (D = 79).
 
-    total = alpha_1 A6 + alpha_2 A7 of the un-normalised pose (contact with true distances unless
-    ``weights.squared_distance``; downward-normal mask ``weights.degree_threshold``).
+    total = alpha_1 A6 + alpha_2 A7 (+ ``weights.scene_points`` x the scene-point penetration) of the
+    un-normalised pose (contact with true distances unless ``weights.squared_distance``; downward-normal mask
+    ``weights.degree_threshold``). A7 uses ``points``; the scene-point term takes the ``weights.near_points`` of
+    ``room_points`` (default ``points``) nearest the body.
     """
     ci = jnp.asarray(np.nonzero(np.asarray(body.contact_mask))[0])
     lo, hi = jnp.asarray(xmin, jnp.float32), jnp.asarray(xmax, jnp.float32)
 
-    def loss(x, sdf, pts):
+    def loss(x, sdf, pts, room_pts=None):
         v, n = body_surface(body, denormalize(x, lo, hi))
         coll = collision_loss(v, sdf)
         cont = contact_loss(v[ci], n[ci], pts, degree_threshold=weights.degree_threshold,
                             squared_distance=weights.squared_distance)
-        return weights.collision * coll + weights.contact * cont, coll, cont
+        total = weights.collision * coll + weights.contact * cont
+        scene = jnp.zeros((), coll.dtype)
+        if weights.scene_points:
+            scene = scene_penetration_loss(v, n, pts if room_pts is None else room_pts,
+                                           near_points=weights.near_points)
+            total = total + weights.scene_points * scene
+        return total, coll, cont, scene
 
     return loss
 
 
 def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale: float = 2.5, clip: float = 0.1,
                       weights: HumanGuidanceWeights = HumanGuidanceWeights()):
-    """A jitted ``sample(points (1, N, C), sdf, guide_points (M, 3), key, batch, guided) -> x (batch, 1, D)``
-    (D = 27 for the built-in body, 79 for SMPL-X).
+    """A jitted ``sample(points (1, N, C), sdf, guide_points (M, 3), key, batch, guided, room_points=None)
+    -> x (batch, 1, D)`` (D = 27 for the built-in body, 79 for SMPL-X).
 
     The room is encoded once and its tokens broadcast to the batch. With ``guided`` (static) the posterior mean
     takes the pose-optimizer step of SceneDiffuser (clip 0.1 before scaling by lambda = ``scale``, ``div_var``)
-    on phi = -(alpha_1 A6 + alpha_2 A7). ``batch`` is static.
+    on phi = -(alpha_1 A6 + alpha_2 A7 [+ the scene-point term over ``room_points``, see
+    :func:`make_pose_loss`]). ``batch`` is static.
     """
     from flax import nnx
 
@@ -407,24 +417,26 @@ def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale:
     def eps_fn(st, x_t, t, cond):
         return nnx.merge(graphdef, st)(x_t, t, cond["context"])
 
-    def run(st, points, sdf, gpts, key, batch, guided):
+    def run(st, points, sdf, gpts, rpts, key, batch, guided):
         ctx = nnx.merge(graphdef, st).condition(points)
         ctx = jnp.broadcast_to(ctx, (batch,) + ctx.shape[1:])
         guides = ()
         if guided:
             # the room arrays are closed over (unbatched under the guide's vmap), so one program serves every room
-            guides = (diffusion.Guide(lambda x, _c: -loss(x[0], sdf, gpts)[0], scale=scale, mode="div_var",
+            guides = (diffusion.Guide(lambda x, _c: -loss(x[0], sdf, gpts, rpts)[0], scale=scale, mode="div_var",
                                       clip=clip, clip_order="before_scale"),)
         return diffusion.sample_ddpm(eps_fn, st, schedule, {"context": ctx}, key, (batch, 1, dim),
                                      guides=guides)
 
     jitted = jax.jit(run, static_argnames=("batch", "guided"))
 
-    def sample(points, sdf, guide_points, key, batch: int, guided: bool):
+    def sample(points, sdf, guide_points, key, batch: int, guided: bool, room_points=None):
         points = jnp.asarray(points, jnp.float32)
         if points.ndim != 3 or points.shape[0] != 1:
             raise ValueError(f"points: expected (1, N, C) for one room, got {points.shape}")
-        return jitted(state, points, sdf, jnp.asarray(guide_points, jnp.float32), key, int(batch), bool(guided))
+        gp = jnp.asarray(guide_points, jnp.float32)
+        rp = gp if room_points is None else jnp.asarray(room_points, jnp.float32)
+        return jitted(state, points, sdf, gp, rp, key, int(batch), bool(guided))
 
     return sample
 
