@@ -191,7 +191,8 @@ def metric_rows(rec: dict, keys) -> list[str]:
         c = rec.get("test_data", {}).get(k)
         if a is None:
             continue
-        lines.append(f"| {k} | {a:.4g} | {b:.4g} | {'' if c is None else f'{c:.4g}'} |")
+        f = (lambda v: f"{v:.6f}") if k.startswith("non_collision") else (lambda v: f"{v:.4g}")
+        lines.append(f"| {k} | {f(a)} | {f(b)} | {'' if c is None else f(c)} |")
     return lines
 
 

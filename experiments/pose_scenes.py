@@ -310,7 +310,8 @@ def render_markdown(rec: dict) -> str:
              f"guidance lambda {rec.get('scale')} (alpha collision {rec.get('alpha_collision')}, contact "
              f"{rec.get('alpha_contact')}{_scene_term_text(rec)}), contact threshold "
              f"{rec.get('contact_threshold_m')} m by true distance, "
-             f"{rec.get('markers')} marker vertices, {rec.get('model_points')} model points.", "",
+             f"{rec.get('markers')} marker vertices, {rec.get('model_points')} model points"
+             + (f", room SDF grid {rec['sdf_dim']}^3." if rec.get("sdf_dim") else "."), "",
              "| metric | without guidance | with guidance | test-room data poses (generator) |", "|---|---|---|---|"]
     lines += H.metric_rows(rec, _TABLE_KEYS)
     lines += ["", "Definitions: APD / std over the K samples of one room for translation (m), the other 24 "
