@@ -52,6 +52,7 @@ def main(argv=None) -> int:
 
     from experiments import pose_scenes
     from sdjax import train
+    from sdjax.tasks.human import HumanGuidanceWeights
 
     loaded = train.load_checkpoint(a.ckpt)
     if loaded.cfg.name != "pose_scenes":
@@ -61,11 +62,13 @@ def main(argv=None) -> int:
 
         loaded = dataclasses.replace(loaded, cfg=dataclasses.replace(
             loaded.cfg, data=dataclasses.replace(loaded.cfg.data, sdf_dim=a.sdf_dim)))
-    base = dict(samples=a.samples, sample_batch=a.sample_batch, scale=2.5, collision_weight=1.0,
-                contact_weight=0.02, near_points=a.near_points, max_rooms=a.max_rooms, seed=0, results=False)
+    paper = HumanGuidanceWeights()  # the paper's lambda 2.5 and alphas; only the scene-point weight is swept
+    base = dict(samples=a.samples, sample_batch=a.sample_batch, scale=2.5, collision_weight=paper.collision,
+                contact_weight=paper.contact, near_points=a.near_points, max_rooms=a.max_rooms, seed=0, results=False)
     unguided, rows = sweep_rows(lambda ns: pose_scenes.evaluate(loaded.cfg, loaded, ns), weights, base)
     rec = {"checkpoint": a.ckpt, "train_step": int(loaded.step), "samples_per_room": a.samples,
-           "near_points": a.near_points, "sdf_dim": int(loaded.cfg.data.sdf_dim), "scale": 2.5, "alpha_collision": 1.0, "alpha_contact": 0.02,
+           "near_points": a.near_points, "sdf_dim": int(loaded.cfg.data.sdf_dim), "scale": base["scale"],
+           "alpha_collision": base["collision_weight"], "alpha_contact": base["contact_weight"],
            "without_guidance": unguided, "rows": rows, "machine": machine_name(), "command": command_line(),
            "date": today()}
     # one run per (checkpoint, step, grid, samples): a rerun replaces its own row, other settings stay

@@ -183,6 +183,11 @@ def aggregate_settings(cases: list[dict], timing: dict, body: str = "builtin") -
     return out
 
 
+def fmt_metric(key: str, value: float) -> str:
+    """A metric for a table: the saturated non-collision scores to 6 decimals (0.9999 hides their changes)."""
+    return f"{value:.6f}" if key.startswith("non_collision") else f"{value:.4g}"
+
+
 def metric_rows(rec: dict, keys) -> list[str]:
     """Markdown rows ``| metric | without | with | test data |`` of the ``keys`` present in the record."""
     lines = []
@@ -191,8 +196,7 @@ def metric_rows(rec: dict, keys) -> list[str]:
         c = rec.get("test_data", {}).get(k)
         if a is None:
             continue
-        f = (lambda v: f"{v:.6f}") if k.startswith("non_collision") else (lambda v: f"{v:.4g}")
-        lines.append(f"| {k} | {f(a)} | {f(b)} | {'' if c is None else f(c)} |")
+        lines.append(f"| {k} | {fmt_metric(k, a)} | {fmt_metric(k, b)} | {'' if c is None else fmt_metric(k, c)} |")
     return lines
 
 

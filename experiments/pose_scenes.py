@@ -274,12 +274,11 @@ def render_sweep(rec: dict) -> str:
     lines = [f"## Guidance weight sweep (room SDF grid {rec.get('sdf_dim')}^3)", "",
              f"`{rec.get('command')}` ({rec.get('machine')}, {rec.get('date')}): checkpoint `{rec.get('checkpoint')}` "
              f"step {rec.get('train_step')}, {rec.get('samples_per_room')} samples per unseen room and setting, "
-             f"room SDF grid {rec.get('sdf_dim')}^3, "
              "the same keys in every setting; sample_s is the sampling time in seconds.", "",
              "| setting | " + " | ".join(SWEEP_KEYS) + " |", "|" + "---|" * (len(SWEEP_KEYS) + 1)]
 
     def fmt(r):
-        return " | ".join(f"{r[k]:.6f}" if k.startswith("non_collision") else f"{r[k]:.4g}" for k in SWEEP_KEYS)
+        return " | ".join(H.fmt_metric(k, r[k]) for k in SWEEP_KEYS)
 
     lines.append(f"| without guidance | {fmt(rec['without_guidance'])} |")
     for r in rec["rows"]:

@@ -256,3 +256,6 @@ def test_pose_objective_scene_point_term_is_off_by_default_and_adds_when_weighte
     extra = scene_penetration_loss(v, n, pts)
     assert float(extra) > 0.02
     np.testing.assert_allclose(pose_objective(v, n, ci, sdf, pts, w), base + 2.0 * extra, rtol=1e-5)
+    # room_points replaces the points of the scene-point term only (A7 keeps pts): room points far away add nothing
+    far = pts + jnp.array([5.0, 0.0, 0.0])
+    np.testing.assert_allclose(pose_objective(v, n, ci, sdf, pts, w, room_points=far), base, rtol=1e-6)

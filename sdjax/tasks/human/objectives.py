@@ -144,20 +144,23 @@ def smoothness_loss(vertices: jax.Array) -> jax.Array:
 
 
 def pose_objective(vertices: jax.Array, normals: jax.Array, contact_idx: jax.Array, sdf: SceneSDF,
-                   scene_points: jax.Array, weights: HumanGuidanceWeights = HumanGuidanceWeights()) -> jax.Array:
+                   scene_points: jax.Array, weights: HumanGuidanceWeights = HumanGuidanceWeights(),
+                   room_points: jax.Array | None = None) -> jax.Array:
     """alpha_1 * A6 + alpha_2 * A7 (+ ``weights.scene_points`` x the scene-point penetration) for one posed body
     (lower is better).
 
     Args:
       vertices / normals: (V, 3) posed surface. contact_idx: (C,) int indices of the contact-part vertices.
-      sdf: scene SDF. scene_points: (N, 3).
+      sdf: scene SDF. scene_points: (N, 3), for A7 and, unless ``room_points`` (N', 3) is given, the scene-point
+      term (which looks at the ``weights.near_points`` of them nearest the body).
     """
     coll = collision_loss(vertices, sdf)
     cont = contact_loss(vertices[contact_idx], normals[contact_idx], scene_points,
                         degree_threshold=weights.degree_threshold, squared_distance=weights.squared_distance)
     out = weights.collision * coll + weights.contact * cont
     if weights.scene_points:
-        out = out + weights.scene_points * scene_penetration_loss(vertices, normals, scene_points,
+        pts = scene_points if room_points is None else room_points
+        out = out + weights.scene_points * scene_penetration_loss(vertices, normals, pts,
                                                                   near_points=weights.near_points)
     return out
 

@@ -43,7 +43,7 @@ from sdjax.bodies.builtin import POSE_DIM, BuiltinBody
 from sdjax.data.scene_sdf import SceneSDF, boxes_sdf_grid
 from sdjax.tasks.human.body import body_pose_dim, body_surface
 from sdjax.tasks.human.metrics import contact_score, diversity, non_collision_score, non_collision_sdf_score
-from sdjax.tasks.human.objectives import HumanGuidanceWeights, collision_loss, contact_loss, scene_penetration_loss
+from sdjax.tasks.human.objectives import HumanGuidanceWeights, collision_loss, contact_loss, pose_objective
 
 __all__ = ["PoseDataConfig", "PoseRoom", "RoomBox", "build_pose_dataset", "load_pose_split", "cache_root",
            "fit_bounds", "normalize", "denormalize", "rotate_poses_z", "PoseTrainData", "room_sdf",
@@ -369,31 +369,20 @@ def marker_indices(body: BuiltinBody, n: int = N_MARKERS, seed: int = 0) -> np.n
 
 
 def make_pose_loss(body: BuiltinBody, xmin, xmax, weights: HumanGuidanceWeights = HumanGuidanceWeights()):
-    """``loss(x_norm (D,), sdf, points (M, 3), room_points (N, 3) | None) -> (total, A6, A7, scene-point term)``
-    for one pose (lower is better).
+    """``loss(x_norm (D,), sdf, points (M, 3), room_points (N, 3) | None) -> ()`` for one pose (lower is better).
 
     ``body`` is the built-in body (D = 27) or an :class:`~sdjax.bodies.smplx_body.SMPLXBody` (D = 79).
 
-    total = alpha_1 A6 + alpha_2 A7 (+ ``weights.scene_points`` x the scene-point penetration) of the
-    un-normalised pose (contact with true distances unless ``weights.squared_distance``; downward-normal mask
-    ``weights.degree_threshold``). A7 uses ``points``; the scene-point term takes the ``weights.near_points`` of
-    ``room_points`` (default ``points``) nearest the body.
+    :func:`~sdjax.tasks.human.objectives.pose_objective` of the un-normalised pose: alpha_1 A6 + alpha_2 A7
+    (+ ``weights.scene_points`` x the scene-point penetration). A7 uses ``points``; the scene-point term takes
+    the ``weights.near_points`` of ``room_points`` (default ``points``) nearest the body.
     """
     ci = jnp.asarray(np.nonzero(np.asarray(body.contact_mask))[0])
     lo, hi = jnp.asarray(xmin, jnp.float32), jnp.asarray(xmax, jnp.float32)
 
     def loss(x, sdf, pts, room_pts=None):
         v, n = body_surface(body, denormalize(x, lo, hi))
-        coll = collision_loss(v, sdf)
-        cont = contact_loss(v[ci], n[ci], pts, degree_threshold=weights.degree_threshold,
-                            squared_distance=weights.squared_distance)
-        total = weights.collision * coll + weights.contact * cont
-        scene = jnp.zeros((), coll.dtype)
-        if weights.scene_points:
-            scene = scene_penetration_loss(v, n, pts if room_pts is None else room_pts,
-                                           near_points=weights.near_points)
-            total = total + weights.scene_points * scene
-        return total, coll, cont, scene
+        return pose_objective(v, n, ci, sdf, pts, weights, room_pts)
 
     return loss
 
@@ -423,7 +412,7 @@ def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale:
         guides = ()
         if guided:
             # the room arrays are closed over (unbatched under the guide's vmap), so one program serves every room
-            guides = (diffusion.Guide(lambda x, _c: -loss(x[0], sdf, gpts, rpts)[0], scale=scale, mode="div_var",
+            guides = (diffusion.Guide(lambda x, _c: -loss(x[0], sdf, gpts, rpts), scale=scale, mode="div_var",
                                       clip=clip, clip_order="before_scale"),)
         return diffusion.sample_ddpm(eps_fn, st, schedule, {"context": ctx}, key, (batch, 1, dim),
                                      guides=guides)
