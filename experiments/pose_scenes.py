@@ -124,6 +124,12 @@ def add_eval_arguments(parser) -> None:
                              "paper's non-collision test puts inside the body); 0 = the paper's A6 + A7 guidance")
     parser.add_argument("--near-points", type=int, default=2048,
                         help="room points nearest the body that the scene-point term looks at")
+    parser.add_argument("--guide-units", choices=("normalised", "physical"), default="normalised",
+                        help="where the guidance gradient is clipped and scaled: 'normalised' (the paper: per "
+                             "min-max unit, up to ~1.1 m of translation per step with room-wide bounds) or "
+                             "'physical' (metres and radians, mapped back; an sdjax option)")
+    parser.add_argument("--guide-mode", choices=("div_var", "normal"), default="div_var",
+                        help="'div_var' (the paper: no variance factor) or 'normal' (times the posterior variance)")
     parser.add_argument("--max-rooms", type=int, default=0, help="evaluate the first N test rooms (0 = all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--results", action="store_true",
@@ -159,7 +165,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                              near_points=int(getattr(args, "near_points", 2048)))
     body = H.route_body(cfg)
     sampler = P.make_room_sampler(loaded.module(), loaded.schedule, body, xmin, xmax,
-                                  scale=float(getattr(args, "scale", 2.5)), weights=w)
+                                  scale=float(getattr(args, "scale", 2.5)), weights=w,
+                                  mode=getattr(args, "guide_mode", "div_var"),
+                                  units=getattr(args, "guide_units", "normalised"))
     markers = P.marker_indices(body)
     per_room: list[dict] = []
     timing = {"with_guidance": 0.0, "without_guidance": 0.0}
@@ -190,6 +198,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                  "scale": float(getattr(args, "scale", 2.5)),
                  "alpha_collision": w.collision, "alpha_contact": w.contact,
                  "alpha_scene_points": w.scene_points, "near_points": w.near_points,
+                 "guide_units": getattr(args, "guide_units", "normalised"),
+                 "guide_mode": getattr(args, "guide_mode", "div_var"),
                  "sdf_dim": int(getattr(d, "sdf_dim", 0)), "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "train_step": int(getattr(loaded, "step", 0))}

@@ -75,6 +75,21 @@ def test_dim_mask_freezes_dims_and_broadcasts():
         Guide(quad_phi, dim_mask=np.ones((1, 1, D)))
 
 
+def test_precondition_clips_and_scales_in_physical_units():
+    # z = normalised coords of x = z / p (p = 1 / half-range). phi(x) = sum(c * x) has g_x = c; the preconditioned
+    # step must be lam * clip(c) in x, i.e. lam * clip(c) * p in z, not lam * clip(c / p) (clipped per z unit).
+    p = np.array([1 / 4.45, 1 / 0.41, 1.0])
+    c = np.array([0.05, 0.5, -0.02])
+    phi = lambda z, _c: jnp.sum(jnp.asarray(c) * z[0] / jnp.asarray(p))  # noqa: E731
+    mu = jnp.zeros((1, 1, 3))
+    out = apply_guides((Guide(phi, scale=2.5, precondition=p),), mu, None, 0, 1.0)
+    np.testing.assert_allclose(np.asarray(out[0, 0]), 2.5 * np.clip(c, -0.1, 0.1) * p, rtol=1e-5)
+    plain = apply_guides((Guide(phi, scale=2.5),), mu, None, 0, 1.0)
+    np.testing.assert_allclose(np.asarray(plain[0, 0]), 2.5 * np.clip(c / p, -0.1, 0.1), rtol=1e-5)
+    with pytest.raises(ValueError, match="precondition"):
+        Guide(phi, precondition=np.array([1.0, 0.0, 1.0]))
+
+
 def test_guides_apply_in_sequence_at_updated_mean():
     # guide 1 moves by lam1 * W; guide 2 (phi = |x|^2 / 2, grad x) is evaluated at the moved mean
     g1 = Guide(lambda x, c: jnp.sum(W * x), scale=0.3, clip=None)

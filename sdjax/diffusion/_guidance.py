@@ -15,7 +15,10 @@ Per guide and step, with g = grad phi(mu), w = scale(t) * schedule(t) and var = 
   ================  =====================  ===============================================
 
 clip(v) = clip(v, -clip, clip) per element (no clipping when ``clip=None``); the delta is then multiplied by
-``dim_mask`` (zeros freeze dims, e.g. the grasp translation and wrist joints). With ``inner_steps = n`` the guide
+``dim_mask`` (zeros freeze dims, e.g. the grasp translation and wrist joints). A diagonal ``precondition`` P
+replaces g by P g before the table and multiplies the delta by P after it: with x = z / P the normalised
+coordinates z of physical units x (P = 1 / half-range), P g_z = g_x, so the step is clipped and scaled in
+physical units (metres, radians) and mapped back to z, instead of being clipped per normalised unit. With ``inner_steps = n`` the guide
 takes n such steps, each at its own updated mean.
 """
 
@@ -54,6 +57,8 @@ class Guide:
         nested tuple so the guide stays hashable.
       schedule: None or a jnp-traceable callable ``schedule(t) -> scalar`` multiplying the scale.
       inner_steps: number of gradient steps per denoising step (>= 1).
+      precondition: None or a positive array broadcastable to (L, D): the gradient is multiplied by it before
+        clipping and the delta after (a diagonal metric; see the module docstring). Stored as a nested tuple.
     """
 
     fn: Callable[[jax.Array, Any], jax.Array]
@@ -64,6 +69,7 @@ class Guide:
     dim_mask: Any = None
     schedule: Callable[[jax.Array], jax.Array] | None = None
     inner_steps: int = 1
+    precondition: Any = None
 
     def __post_init__(self):
         if not callable(self.fn):
@@ -85,6 +91,12 @@ class Guide:
             if m.ndim > 2:
                 raise ValueError(f"Guide.dim_mask: expected a shape broadcastable to (L, D), got {m.shape}")
             object.__setattr__(self, "dim_mask", _to_nested_tuple(m))
+        if self.precondition is not None and not isinstance(self.precondition, (tuple, float)):
+            m = np.asarray(self.precondition, dtype=np.float64)
+            if m.ndim > 2 or not np.all(np.isfinite(m)) or not np.all(m > 0):
+                raise ValueError("Guide.precondition: expected positive finite values broadcastable to (L, D), "
+                                 f"got shape {m.shape}")
+            object.__setattr__(self, "precondition", _to_nested_tuple(m))
 
     def weight(self, t: jax.Array) -> jax.Array:
         """The step's lambda: scale(t) * schedule(t) (scalar)."""
@@ -96,6 +108,9 @@ class Guide:
     def delta(self, mu: jax.Array, cond: Any, t: jax.Array, var: jax.Array) -> jax.Array:
         """One guidance step's update for a batch of means mu (B, L, D) at scalar timestep t and variance var."""
         g = jax.vmap(jax.grad(self.fn))(mu, cond)
+        p = None if self.precondition is None else jnp.asarray(self.precondition, mu.dtype)
+        if p is not None:
+            g = g * p
         w = self.weight(t).astype(mu.dtype)
         c = None if self.clip is None else float(self.clip)
         if self.clip_order == "before_scale":
@@ -105,6 +120,8 @@ class Guide:
             d = d if c is None else jnp.clip(d, -c, c)
         if self.mode == "normal":
             d = d * var.astype(mu.dtype)
+        if p is not None:
+            d = d * p
         if self.dim_mask is not None:
             d = d * jnp.asarray(self.dim_mask, mu.dtype)
         return d

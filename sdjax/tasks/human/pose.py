@@ -387,21 +387,42 @@ def make_pose_loss(body: BuiltinBody, xmin, xmax, weights: HumanGuidanceWeights 
     return loss
 
 
+GUIDE_UNITS = ("normalised", "physical")
+
+
+def guide_precondition(xmin, xmax, units: str):
+    """The guide's diagonal ``precondition`` (1, D) for ``units`` (None for "normalised", the paper's).
+
+    "physical": P = 2 / (xmax - xmin), so the gradient is clipped and scaled in metres and radians rather than per
+    normalised unit. With room-wide translation bounds (about +-4.5 m under z-rotation) the paper's step of
+    lambda x 0.1 normalised units moves a body up to about 1.1 m sideways per denoising step, which the contact
+    threshold of 0.02 m cannot survive; in physical units the step is lambda x 0.1 = 0.25 m (or rad) at most.
+    """
+    if units not in GUIDE_UNITS:
+        raise ValueError(f"guide units: expected one of {GUIDE_UNITS}, got {units!r}")
+    if units == "normalised":
+        return None
+    return (2.0 / (np.asarray(xmax, np.float64) - np.asarray(xmin, np.float64)))[None, :]
+
+
 def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale: float = 2.5, clip: float = 0.1,
-                      weights: HumanGuidanceWeights = HumanGuidanceWeights()):
+                      weights: HumanGuidanceWeights = HumanGuidanceWeights(), mode: str = "div_var",
+                      units: str = "normalised"):
     """A jitted ``sample(points (1, N, C), sdf, guide_points (M, 3), key, batch, guided, room_points=None)
     -> x (batch, 1, D)`` (D = 27 for the built-in body, 79 for SMPL-X).
 
     The room is encoded once and its tokens broadcast to the batch. With ``guided`` (static) the posterior mean
     takes the pose-optimizer step of SceneDiffuser (clip 0.1 before scaling by lambda = ``scale``, ``div_var``)
     on phi = -(alpha_1 A6 + alpha_2 A7 [+ the scene-point term over ``room_points``, see
-    :func:`make_pose_loss`]). ``batch`` is static.
+    :func:`make_pose_loss`]). ``batch`` is static. ``mode`` and ``units`` (:func:`guide_precondition`) default to
+    the paper's: no variance factor, the gradient clipped per normalised unit.
     """
     from flax import nnx
 
     graphdef, state = nnx.split(module)
     loss = make_pose_loss(body, xmin, xmax, weights)
     dim = body_pose_dim(body)
+    precond = guide_precondition(xmin, xmax, units)
 
     def eps_fn(st, x_t, t, cond):
         return nnx.merge(graphdef, st)(x_t, t, cond["context"])
@@ -412,8 +433,8 @@ def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale:
         guides = ()
         if guided:
             # the room arrays are closed over (unbatched under the guide's vmap), so one program serves every room
-            guides = (diffusion.Guide(lambda x, _c: -loss(x[0], sdf, gpts, rpts), scale=scale, mode="div_var",
-                                      clip=clip, clip_order="before_scale"),)
+            guides = (diffusion.Guide(lambda x, _c: -loss(x[0], sdf, gpts, rpts), scale=scale, mode=mode,
+                                      clip=clip, clip_order="before_scale", precondition=precond),)
         return diffusion.sample_ddpm(eps_fn, st, schedule, {"context": ctx}, key, (batch, 1, dim),
                                      guides=guides)
 
