@@ -1,15 +1,24 @@
-"""How much of the scene-point term does pose guidance need? Sweep its weight on one pose_scenes checkpoint.
+"""Which pose guidance works? Sweep guidance settings on one pose_scenes checkpoint, the same keys throughout.
 
-The paper's guidance (A6 collision + A7 contact) penalises body vertices inside the room SDF; the paper's
-non-collision score counts room points inside the body. The sdjax scene-point term
-(:func:`sdjax.tasks.human.scene_penetration_loss`) penalises what that score counts. This script samples the unseen
-test rooms once without guidance and once per weight (weight 0 = the paper's guidance, the same keys throughout)
-and tabulates non-collision (both sides), contact and diversity, so the weight trade-off is measured, not guessed.
+Each ``--setting`` is one guided row: comma-separated ``key=value`` over
+
+  units      normalised (the paper: the gradient is clipped per min-max unit) | physical (metres and radians)
+  mode       div_var (the paper: no variance factor) | normal (times the posterior variance)
+  scale      lambda (the paper: 2.5)
+  collision  alpha_1 of A6 (1.0)        contact  alpha_2 of A7 (0.02)
+  scene      weight of the sdjax scene-point term (0; see sdjax.tasks.human.scene_penetration_loss)
+
+``paper`` is the paper's guidance (every default). The unguided row is sampled once. The table gives the paper's
+non-collision (scene points outside the body), the vertex-side score, the paper's contact at 0.02 m, and
+contact_clean (contact with no vertex deeper than 0.02 m in the room SDF: the paper's contact also credits bodies
+sunk into furniture), so a setting's trade-off is measured, not guessed.
 
     sdjax-train --exp pose_scenes --preset cpu --out runs/pose_cpu --train.steps 900
-    python evals/pose_guidance_sweep.py --ckpt runs/pose_cpu --weights 0,0.1,0.3 --samples 250
+    python evals/pose_guidance_sweep.py --ckpt runs/pose_cpu --samples 250 \\
+        --setting paper --setting units=physical,mode=normal,scale=1000,contact=0.1
 
-Appends to ``docs/results/pose_guidance_sweep.json`` (``--out``; a list of runs) and prints a markdown table.
+Appends to ``docs/results/pose_guidance_sweep.json`` (``--out``; a list of runs; a rerun of the same checkpoint,
+step, SDF grid, guide points, samples and settings replaces its own run) and prints a markdown table.
 """
 
 from __future__ import annotations
@@ -20,24 +29,64 @@ from pathlib import Path
 from sdjax.results import RESULTS_DIR, append_runs, command_line, machine_name, today
 
 from experiments.pose_scenes import SWEEP_KEYS as KEYS
-from experiments.pose_scenes import render_sweep
+from experiments.pose_scenes import render_sweep, sweep_setting_name
+
+# setting key -> (evaluate() argument, type, the paper's value)
+SETTING_KEYS = {
+    "units": ("guide_units", str, "normalised"),
+    "mode": ("guide_mode", str, "div_var"),
+    "scale": ("scale", float, 2.5),
+    "collision": ("collision_weight", float, 1.0),
+    "contact": ("contact_weight", float, 0.02),
+    "scene": ("scene_point_weight", float, 0.0),
+}
+RUN_KEY = ("checkpoint", "train_step", "sdf_dim", "guide_points", "samples_per_room", "settings")
+CHOICES = {"units": ("normalised", "physical"), "mode": ("div_var", "normal")}
 
 
-def sweep_rows(evaluate, weights, base_args: dict) -> tuple[dict, list[dict]]:
-    """(unguided metrics, one row per weight) from ``evaluate(namespace) -> pose_scenes result dict``."""
+def parse_setting(text: str) -> dict:
+    """``"units=physical,scale=1000"`` (or ``"paper"``) -> the full setting {evaluate() argument: value}."""
+    out = {arg: default for arg, _, default in SETTING_KEYS.values()}
+    text = text.strip()
+    if text in ("", "paper"):
+        return out
+    for part in text.split(","):
+        key, sep, val = part.partition("=")
+        key = key.strip()
+        if not sep or key not in SETTING_KEYS:
+            raise ValueError(f"setting {text!r}: expected key=value pairs with keys {sorted(SETTING_KEYS)}, "
+                             f"got {part!r}")
+        arg, typ, _ = SETTING_KEYS[key]
+        try:
+            v = typ(val.strip())
+        except ValueError:
+            raise ValueError(f"setting {text!r}: {key} needs a {typ.__name__}, got {val!r}") from None
+        if key in CHOICES and v not in CHOICES[key]:
+            raise ValueError(f"setting {text!r}: {key} must be one of {CHOICES[key]}, got {v!r}")
+        if typ is float and v < 0:
+            raise ValueError(f"setting {text!r}: {key} must be >= 0, got {v}")
+        out[arg] = v
+    return out
+
+
+def sweep_rows(evaluate, settings: list[dict], base_args: dict) -> tuple[dict, list[dict]]:
+    """(unguided metrics, one row per setting) from ``evaluate(namespace) -> pose_scenes result dict``."""
     unguided, rows = None, []
-    for w in weights:
-        res = evaluate(argparse.Namespace(**base_args, scene_point_weight=float(w)))
+    for s in settings:
+        res = evaluate(argparse.Namespace(**base_args, **s))
         if unguided is None:
             unguided = {k: res["without_guidance"][k] for k in KEYS}
-        rows.append({"scene_point_weight": float(w), **{k: res["with_guidance"][k] for k in KEYS}})
+        rows.append({**s, **{k: res["with_guidance"][k] for k in KEYS}})
     return unguided, rows
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="\n".join(__doc__.split("\n")[2:10]))
     p.add_argument("--ckpt", required=True, help="a pose_scenes training output directory (holds checkpoints/)")
-    p.add_argument("--weights", default="0,0.1,0.3", help="comma-separated scene-point weights (0 = paper)")
+    p.add_argument("--setting", action="append", default=None,
+                   help="one guided row: 'paper' or key=value pairs (repeatable; default: paper)")
     p.add_argument("--samples", type=int, default=250, help="samples per test room and setting")
     p.add_argument("--sample-batch", type=int, default=250, help="samples per sampler call")
     p.add_argument("--near-points", type=int, default=2048, help="room points the scene-point term looks at")
@@ -46,13 +95,13 @@ def main(argv=None) -> int:
                    help="nodes per axis of the room SDF grid (guidance and non_collision_sdf); 0 = the checkpoint's")
     p.add_argument("--out", default=str(RESULTS_DIR / "pose_guidance_sweep.json"))
     a = p.parse_args(argv)
-    weights = [float(w) for w in a.weights.split(",") if w.strip()]
-    if not weights or min(weights) < 0:
-        p.error(f"--weights: expected non-negative numbers, got {a.weights!r}")
+    try:
+        settings = [parse_setting(s) for s in (a.setting or ["paper"])]
+    except ValueError as e:
+        p.error(f"--setting: {e}")
 
     from experiments import pose_scenes
     from sdjax import train
-    from sdjax.tasks.human import HumanGuidanceWeights
 
     loaded = train.load_checkpoint(a.ckpt)
     if loaded.cfg.name != "pose_scenes":
@@ -62,17 +111,16 @@ def main(argv=None) -> int:
 
         loaded = dataclasses.replace(loaded, cfg=dataclasses.replace(
             loaded.cfg, data=dataclasses.replace(loaded.cfg.data, sdf_dim=a.sdf_dim)))
-    paper = HumanGuidanceWeights()  # the paper's lambda 2.5 and alphas; only the scene-point weight is swept
-    base = dict(samples=a.samples, sample_batch=a.sample_batch, scale=2.5, collision_weight=paper.collision,
-                contact_weight=paper.contact, near_points=a.near_points, max_rooms=a.max_rooms, seed=0, results=False)
-    unguided, rows = sweep_rows(lambda ns: pose_scenes.evaluate(loaded.cfg, loaded, ns), weights, base)
+    base = dict(samples=a.samples, sample_batch=a.sample_batch, near_points=a.near_points, max_rooms=a.max_rooms,
+                seed=0, results=False)
+    unguided, rows = sweep_rows(lambda ns: pose_scenes.evaluate(loaded.cfg, loaded, ns), settings, base)
     rec = {"checkpoint": a.ckpt, "train_step": int(loaded.step), "samples_per_room": a.samples,
-           "near_points": a.near_points, "sdf_dim": int(loaded.cfg.data.sdf_dim), "scale": base["scale"],
-           "alpha_collision": base["collision_weight"], "alpha_contact": base["contact_weight"],
-           "without_guidance": unguided, "rows": rows, "machine": machine_name(), "command": command_line(),
-           "date": today()}
-    # one run per (checkpoint, step, grid, samples): a rerun replaces its own row, other settings stay
-    append_runs(Path(a.out), [rec], key=("checkpoint", "train_step", "sdf_dim", "samples_per_room"))
+           "near_points": a.near_points, "sdf_dim": int(loaded.cfg.data.sdf_dim),
+           "guide_points": int(loaded.cfg.data.guide_points), "without_guidance": unguided, "rows": rows,
+           "machine": machine_name(), "command": command_line(), "date": today()}
+    rec["settings"] = [sweep_setting_name(r, rec) for r in rows]
+    # a rerun (same checkpoint, step, grid, guide points, samples and settings) replaces its own run; others stay
+    append_runs(Path(a.out), [rec], key=RUN_KEY)
     print(render_sweep(rec))
     print(f"wrote {a.out}")
     return 0

@@ -183,6 +183,22 @@ def aggregate_settings(cases: list[dict], timing: dict, body: str = "builtin") -
     return out
 
 
+def add_guide_step_arguments(parser) -> None:
+    """``--guide-units`` and ``--guide-mode``: how the pose / motion guidance step is taken (defaults: the paper's)."""
+    parser.add_argument("--guide-units", choices=("normalised", "physical"), default="normalised",
+                        help="where the guidance gradient is clipped and scaled: 'normalised' (the paper: per "
+                             "min-max unit, up to ~1.1 m of translation per step with room-wide bounds) or "
+                             "'physical' (metres and radians, mapped back; an sdjax option)")
+    parser.add_argument("--guide-mode", choices=("div_var", "normal"), default="div_var",
+                        help="'div_var' (the paper: no variance factor) or 'normal' (times the posterior variance, "
+                             "so the step anneals; use a lambda near 1000)")
+
+
+def guide_step_settings(args) -> dict:
+    """The ``mode`` / ``units`` sampler keywords of parsed :func:`add_guide_step_arguments` options."""
+    return {"mode": getattr(args, "guide_mode", "div_var"), "units": getattr(args, "guide_units", "normalised")}
+
+
 def fmt_metric(key: str, value: float) -> str:
     """A metric for a table: the saturated non-collision scores to 6 decimals (0.9999 hides their changes)."""
     return f"{value:.6f}" if key.startswith("non_collision") else f"{value:.4g}"

@@ -131,6 +131,7 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--collision-weight", type=float, default=1.0, help="alpha_1 (A6)")
     parser.add_argument("--contact-weight", type=float, default=0.02, help="alpha_2 (A7)")
     parser.add_argument("--smoothness-weight", type=float, default=0.001, help="alpha_3 (A8)")
+    H.add_guide_step_arguments(parser)
     parser.add_argument("--guide-points", type=int, default=0,
                         help="room points of the contact guidance (0 = the checkpoint's data.guide_points)")
     parser.add_argument("--max-rooms", type=int, default=0, help="evaluate the first N test rooms (0 = all)")
@@ -171,7 +172,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     body = H.route_body(cfg)
     T = cfg.model.horizon
     sampler = M.make_motion_sampler(loaded.module(), loaded.schedule, body, xmin, xmax, frames=T, scale=scale,
-                                    weights=w)
+                                    weights=w, **H.guide_step_settings(args))
     markers = P.marker_indices(body)
     per_case: list[dict] = []
     data_rows: list[dict] = []
@@ -210,7 +211,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                   f"contact {rec['without_guidance']['contact']:.3f} -> {rec['with_guidance']['contact']:.3f}",
                   flush=True)
     out: dict = {"body": body_name(body), "rooms": len(rooms), "cases": len(per_case), "samples_per_case": K,
-                 "frames": T, "observation": bool(d.observation), "scale": scale, "alpha_collision": w.collision,
+                 "frames": T, "observation": bool(d.observation), "scale": scale,
+                 **{f"guide_{k}": v for k, v in H.guide_step_settings(args).items()}, "alpha_collision": w.collision,
                  "alpha_contact": w.contact, "alpha_smoothness": w.smoothness, "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "guide_points": int(getattr(args, "guide_points", 0)) or d.guide_points,

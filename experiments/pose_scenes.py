@@ -124,12 +124,7 @@ def add_eval_arguments(parser) -> None:
                              "paper's non-collision test puts inside the body); 0 = the paper's A6 + A7 guidance")
     parser.add_argument("--near-points", type=int, default=2048,
                         help="room points nearest the body that the scene-point term looks at")
-    parser.add_argument("--guide-units", choices=("normalised", "physical"), default="normalised",
-                        help="where the guidance gradient is clipped and scaled: 'normalised' (the paper: per "
-                             "min-max unit, up to ~1.1 m of translation per step with room-wide bounds) or "
-                             "'physical' (metres and radians, mapped back; an sdjax option)")
-    parser.add_argument("--guide-mode", choices=("div_var", "normal"), default="div_var",
-                        help="'div_var' (the paper: no variance factor) or 'normal' (times the posterior variance)")
+    H.add_guide_step_arguments(parser)
     parser.add_argument("--max-rooms", type=int, default=0, help="evaluate the first N test rooms (0 = all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--results", action="store_true",
@@ -166,8 +161,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     body = H.route_body(cfg)
     sampler = P.make_room_sampler(loaded.module(), loaded.schedule, body, xmin, xmax,
                                   scale=float(getattr(args, "scale", 2.5)), weights=w,
-                                  mode=getattr(args, "guide_mode", "div_var"),
-                                  units=getattr(args, "guide_units", "normalised"))
+                                  **H.guide_step_settings(args))
     markers = P.marker_indices(body)
     per_room: list[dict] = []
     timing = {"with_guidance": 0.0, "without_guidance": 0.0}
@@ -198,8 +192,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                  "scale": float(getattr(args, "scale", 2.5)),
                  "alpha_collision": w.collision, "alpha_contact": w.contact,
                  "alpha_scene_points": w.scene_points, "near_points": w.near_points,
-                 "guide_units": getattr(args, "guide_units", "normalised"),
-                 "guide_mode": getattr(args, "guide_mode", "div_var"),
+                 **{f"guide_{k}": v for k, v in H.guide_step_settings(args).items()},
                  "sdf_dim": int(getattr(d, "sdf_dim", 0)), "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "train_step": int(getattr(loaded, "step", 0))}
@@ -217,7 +210,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
 
 
 _TABLE_KEYS = ("apd_transl", "std_transl", "apd_params", "std_params", "apd_markers", "std_markers",
-               "non_collision", "non_collision_sdf", "contact", "objective_collision",
+               "non_collision", "non_collision_sdf", "contact", "contact_clean", "objective_collision",
                "objective_contact")
 
 
@@ -275,27 +268,55 @@ def render_human_md(md_path=None, *, pose_rec: dict | None = None, motion_rec: d
     return md_path
 
 
-SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "apd_transl", "apd_markers", "objective_collision",
-              "objective_contact", "sample_s")
+SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "contact_clean", "apd_transl", "apd_markers",
+              "objective_collision", "objective_contact", "sample_s")
+
+
+_PAPER_SETTING = {"guide_units": "normalised", "guide_mode": "div_var", "scale": 2.5, "collision_weight": 1.0,
+                  "contact_weight": 0.02, "scene_point_weight": 0.0}
+
+
+def sweep_setting_name(row: dict, rec: dict | None = None) -> str:
+    """A sweep row's guidance setting in words: "paper (A6 + A7)" or what differs from the paper's guidance.
+
+    Rows of older sweeps hold only ``scene_point_weight``; their lambda and alphas come from the record."""
+    rec = rec or {}
+    legacy = {"scale": rec.get("scale"), "collision_weight": rec.get("alpha_collision"),
+              "contact_weight": rec.get("alpha_contact")}
+    diffs = []
+    for key, paper in _PAPER_SETTING.items():
+        v = row.get(key, legacy.get(key))
+        if v is None or v == paper:
+            continue
+        label = {"guide_units": "units", "guide_mode": "mode", "scale": "lambda", "collision_weight": "alpha_1",
+                 "contact_weight": "alpha_2", "scene_point_weight": "scene points x"}[key]
+        diffs.append(f"{label} {v:g}" if isinstance(v, float) else f"{label} {v}")
+    return "paper (A6 + A7)" if not diffs else "A6 + A7, " + ", ".join(diffs)
 
 
 def render_sweep(rec: dict) -> str:
-    """The scene-point weight sweep (``evals/pose_guidance_sweep.py``) as a markdown section."""
-    lines = [f"## Guidance weight sweep (room SDF grid {rec.get('sdf_dim')}^3)", "",
+    """A guidance sweep (``evals/pose_guidance_sweep.py``) as a markdown section."""
+    lines = [f"## Guidance sweep (room SDF grid {rec.get('sdf_dim')}^3)", "",
              f"`{rec.get('command')}` ({rec.get('machine')}, {rec.get('date')}): checkpoint `{rec.get('checkpoint')}` "
              f"step {rec.get('train_step')}, {rec.get('samples_per_room')} samples per unseen room and setting, "
              "the same keys in every setting; sample_s is the sampling time in seconds.", "",
              "| setting | " + " | ".join(SWEEP_KEYS) + " |", "|" + "---|" * (len(SWEEP_KEYS) + 1)]
 
     def fmt(r):
-        return " | ".join(H.fmt_metric(k, r[k]) for k in SWEEP_KEYS)
+        return " | ".join("" if r.get(k) is None else H.fmt_metric(k, r[k]) for k in SWEEP_KEYS)
 
     lines.append(f"| without guidance | {fmt(rec['without_guidance'])} |")
     for r in rec["rows"]:
-        w = r["scene_point_weight"]
-        name = "A6 + A7 (paper)" if w == 0 else f"A6 + A7 + scene points x {w:g}"
-        lines.append(f"| {name} | {fmt(r)} |")
+        lines.append(f"| {sweep_setting_name(r, rec)} | {fmt(r)} |")
     return "\n".join(lines + [""])
+
+
+def _guide_text(rec: dict) -> str:
+    units, mode = rec.get("guide_units", "normalised"), rec.get("guide_mode", "div_var")
+    paper = units == "normalised" and mode == "div_var"
+    return (f"gradient clipped per {'normalised unit' if units == 'normalised' else 'metre / radian'}, "
+            f"{'no variance factor' if mode == 'div_var' else 'times the posterior variance'}"
+            + (": the paper's step" if paper else ": an sdjax setting, see below"))
 
 
 def _scene_term_text(rec: dict) -> str:
@@ -317,7 +338,7 @@ def render_markdown(rec: dict) -> str:
              f"{rec.get('rooms')} unseen {_SCENE_TEXT.get(rec.get('body'), '')} x {rec.get('samples_per_room')} "
              "samples, "
              f"guidance lambda {rec.get('scale')} (alpha collision {rec.get('alpha_collision')}, contact "
-             f"{rec.get('alpha_contact')}{_scene_term_text(rec)}), contact threshold "
+             f"{rec.get('alpha_contact')}{_scene_term_text(rec)}; {_guide_text(rec)}), contact threshold "
              f"{rec.get('contact_threshold_m')} m by true distance, "
              f"{rec.get('markers')} marker vertices, {rec.get('model_points')} model points"
              + (f", room SDF grid {rec['sdf_dim']}^3." if rec.get("sdf_dim") else "."), "",
@@ -340,14 +361,21 @@ def render_markdown(rec: dict) -> str:
                   f"(non_collision_sdf {wo.get('non_collision_sdf', float('nan')):.4f} -> "
                   f"{w.get('non_collision_sdf', float('nan')):.4f}) shows the bodies buried in furniture that "
                   "guidance removes.", ""]
-    if w.get("contact", 0.0) < wo.get("contact", 1.0):
-        lines += [f"Contact is lower with guidance ({wo['contact']:.3f} -> {w['contact']:.3f}): unguided samples "
-                  "that sink into seats count as touching them, and A6 (alpha 1.0) lifts them clear faster than A7 "
-                  "(alpha 0.02) pulls them back within 2 cm. With the room SDF on a 64^3 grid (15 cm voxels, the "
-                  "earlier CPU preset) guidance raised contact instead, by hiding body vertices inside furniture "
-                  "where the coarse grid reads positive; the presets now use 128^3. "
-                  "`python evals/pose_guidance_sweep.py` measures the trade-off against the scene-point term "
-                  "(`docs/results/pose_guidance_sweep.json`; `--contact-weight` sets alpha_2).", ""]
+    lines += ["Guidance step. The paper's step is mu <- mu + lambda clip(grad, +-0.1) on the min-max normalised "
+              "pose, the same at every denoising step. With room-wide translation bounds (+-4.45 m under the "
+              "z-rotation augmentation) that is up to 1.1 m of sideways translation per step, down to the last "
+              "one, which a 0.02 m contact threshold cannot survive; and most unguided samples that count as "
+              "touching are sunk into the furniture (contact vs contact_clean, which counts contact only when no "
+              "vertex is deeper than 0.02 m in the room SDF), so A6 lifting them out costs contact. sdjax's "
+              "`--guide-units physical --guide-mode normal` clips the gradient in metres and radians and "
+              "multiplies the step by the posterior variance, so it anneals to millimetres at the last steps "
+              "(lambda is then about 1000: beta~_t <= 0.01). `python evals/pose_guidance_sweep.py` compares the "
+              "settings on the same keys (the sweep tables below; `docs/results/pose_guidance_sweep.json`).", ""]
+    if w.get("apd_params", 0.0) > 1.5 * wo.get("apd_params", float("inf")):
+        lines += [f"Caveat: guidance spreads the joint angles (apd_params {wo['apd_params']:.3g} -> "
+                  f"{w['apd_params']:.3g}, against {rec.get('test_data', {}).get('apd_params', float('nan')):.3g} "
+                  "in the data): the guided bodies bend their joints past the data's range to get out of the "
+                  "furniture. Keeping guided joints inside their bounds is not done yet.", ""]
     if rec.get("alpha_scene_points", 0.0):
         lines += ["Guidance. The paper's A6 penalises body vertices inside the room SDF, while its non-collision "
                   "score counts room points inside the body (by the nearest body vertex's normal). The two "

@@ -11,6 +11,7 @@ from sdjax.bodies import builtin_vertices, load_builtin_body, standing_pose
 from sdjax.data.scene_sdf import SceneSDF, boxes_sdf_grid, scene_sdf_query
 from sdjax.tasks.human import (
     apd,
+    clean_contact_score,
     collision_loss,
     collision_loss_batch,
     contact_loss,
@@ -18,6 +19,7 @@ from sdjax.tasks.human import (
     diversity,
     non_collision_score,
     non_collision_sdf_score,
+    penetration_depth,
     pose_objective,
     smoothness_loss,
     std_over_samples,
@@ -191,6 +193,14 @@ def test_body_on_seat_has_contact(body):
     assert float(contact_score(up[ci], pts, squared_distance=True)) == 1.0  # the original's squared threshold
     sdf = boxes_sdf_grid([seat], floor_z=floor_z, lo=[-1.5, -1.5, -0.2], hi=[1.5, 1.5, 1.8], dim=48)
     assert float(collision_loss(v, sdf)) == 0.0
+    # resting on the seat is clean contact; sunk 10 cm into it, the paper's score still says contact, the clean one not
+    assert float(penetration_depth(v, sdf)) < 0.005
+    assert float(clean_contact_score(v[ci], v, pts, sdf)) == 1.0
+    sunk = v - jnp.array([0.0, 0.0, 0.1])
+    assert float(contact_score(sunk[ci], pts)) == 1.0
+    np.testing.assert_allclose(float(penetration_depth(sunk, sdf)), 0.1 - 0.005, atol=0.01)
+    assert float(clean_contact_score(sunk[ci], sunk, pts, sdf)) == 0.0
+    assert float(clean_contact_score(up[ci], up, pts, sdf)) == 0.0  # clean but not touching
     obj = jax.jit(pose_objective)
     low, high = float(obj(v, n, ci, sdf, pts)), float(obj(up, n, ci, sdf, pts))
     assert low < high  # sitting on the seat is better than hovering above it

@@ -65,6 +65,35 @@ def test_normalisation_bounds_and_roundtrip():
         P.fit_bounds(np.zeros((3, 26)))
 
 
+def test_physical_guide_step_is_metres_through_the_normalisation():
+    # the "physical" preconditioner maps the normalised gradient to the gradient in pose units and the clipped step
+    # back: a translation step is lambda x clip(dloss/dx) metres, whatever the normalisation range
+    from sdjax import diffusion
+
+    lo, hi = np.full(27, -1.0), np.full(27, 1.0)
+    lo[:3], hi[:3] = [-4.0, -4.0, 0.5], [4.0, 4.0, 1.3]
+    assert P.guide_precondition(lo, hi, "normalised") is None
+    pc = P.guide_precondition(lo, hi, "physical")
+    np.testing.assert_allclose(pc[0, :3], [0.25, 0.25, 2.5])
+    with pytest.raises(ValueError, match="guide units"):
+        P.guide_precondition(lo, hi, "metres")
+    target = np.array([3.0, -3.0, 0.9])  # a loss pulling the translation towards a far point, |grad| = 1 per axis
+
+    def phi(z, _c):
+        x = P.denormalize(z[0], jnp.asarray(lo), jnp.asarray(hi))
+        return -jnp.sum(jnp.abs(x[:3] - jnp.asarray(target)))
+
+    mu = jnp.asarray(P.normalize(np.zeros(27) + np.r_[0.0, 0.0, 0.5, np.zeros(24)], lo, hi))[None, None]
+    for units, want in (("physical", 2.5 * 0.1), ("normalised", None)):
+        g = diffusion.Guide(phi, scale=2.5, precondition=P.guide_precondition(lo, hi, units))
+        out = diffusion.apply_guides((g,), mu, None, 0, 1.0)
+        dx = P.denormalize(np.asarray(out[0, 0]), lo, hi)[:3] - P.denormalize(np.asarray(mu[0, 0]), lo, hi)[:3]
+        if want is not None:
+            np.testing.assert_allclose(np.abs(dx), want, rtol=1e-4)  # 0.25 m on every axis
+        else:  # the paper's step: 0.25 normalised units = 1 m in x, y and 0.1 m in z
+            np.testing.assert_allclose(np.abs(dx), [1.0, 1.0, 0.1], rtol=1e-4)
+
+
 def test_train_batch_shapes_and_rotation_consistency():
     rooms = [_room(3, 6, "room0000")]
     data = P.PoseTrainData(rooms, n_points=512, rotate=True)

@@ -8,6 +8,9 @@
   non-negative scene SDF (it also sees bodies buried inside furniture, which surface points cannot).
 - Contact: 1 if any contact-part vertex is within ``threshold`` (0.02 m) of a scene point, by TRUE distance
   (``squared_distance=True`` compares squared distances with the threshold, as the original did: about 0.141 m).
+  The paper's score also credits a body sunk into the furniture (its vertices cross the surface), so
+  :func:`clean_contact_score` (an sdjax addition) counts contact only when no body vertex is deeper than the same
+  threshold inside the scene SDF: touching, not penetrating.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from sdjax.data.scene_sdf import SceneSDF, scene_sdf_query
 from sdjax.tasks.human.objectives import nearest_distance, nearest_vertex_signed_distance
 
 __all__ = ["apd", "std_over_samples", "diversity", "body_signed_distance", "non_collision_score",
-           "non_collision_sdf_score", "contact_score"]
+           "non_collision_sdf_score", "contact_score", "penetration_depth", "clean_contact_score"]
 
 
 def apd(a) -> float:
@@ -65,3 +68,16 @@ def contact_score(contact_vertices: jax.Array, scene_points: jax.Array, *, thres
     """() 1.0 if any contact-part vertex (C, 3) is within ``threshold`` m of the scene points (N, 3), else 0.0."""
     d = nearest_distance(contact_vertices, scene_points, squared=squared_distance)
     return (jnp.min(d) < threshold).astype(jnp.float32)
+
+
+def penetration_depth(vertices: jax.Array, sdf: SceneSDF) -> jax.Array:
+    """() depth (m) of the deepest body vertex (V, 3) inside the scene SDF (0 if none is inside)."""
+    return jnp.maximum(-jnp.min(scene_sdf_query(sdf, vertices)), 0.0)
+
+
+def clean_contact_score(contact_vertices: jax.Array, vertices: jax.Array, scene_points: jax.Array, sdf: SceneSDF, *,
+                        threshold: float = 0.02) -> jax.Array:
+    """() 1.0 if a contact-part vertex (C, 3) is within ``threshold`` m of the scene points (N, 3) AND no body vertex
+    (V, 3) is deeper than ``threshold`` m inside the scene SDF, else 0.0."""
+    touching = contact_score(contact_vertices, scene_points, threshold=threshold)
+    return touching * (penetration_depth(vertices, sdf) <= threshold).astype(jnp.float32)

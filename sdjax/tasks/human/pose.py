@@ -42,7 +42,8 @@ from sdjax import diffusion
 from sdjax.bodies.builtin import POSE_DIM, BuiltinBody
 from sdjax.data.scene_sdf import SceneSDF, boxes_sdf_grid
 from sdjax.tasks.human.body import body_pose_dim, body_surface
-from sdjax.tasks.human.metrics import contact_score, diversity, non_collision_score, non_collision_sdf_score
+from sdjax.tasks.human.metrics import (clean_contact_score, contact_score, diversity, non_collision_score,
+                                      non_collision_sdf_score)
 from sdjax.tasks.human.objectives import HumanGuidanceWeights, collision_loss, contact_loss, pose_objective
 
 __all__ = ["PoseDataConfig", "PoseRoom", "RoomBox", "build_pose_dataset", "load_pose_split", "cache_root",
@@ -463,7 +464,7 @@ def _metrics_fn(body: BuiltinBody, markers: np.ndarray, weights: HumanGuidanceWe
         # the dense (N, V) scene-point test fits the built-in body; SMPL-X's is scored on the host (a KD-tree)
         nc = non_collision_score(eval_pts, v, n) if dense_non_collision else jnp.zeros((), jnp.float32)
         out = (nc, non_collision_sdf_score(v, sdf), contact_score(v[ci], eval_pts), collision_loss(v, sdf), a7,
-               v0[mk])
+               v0[mk], clean_contact_score(v[ci], v, eval_pts, sdf))
         return out + ((v, n) if not dense_non_collision else ())
 
     @jax.jit
@@ -483,7 +484,8 @@ def pose_metrics(body: BuiltinBody, poses: np.ndarray, sdf: SceneSDF, eval_point
       markers: (M,) vertex indices (default :func:`marker_indices`). weights: contact-objective settings.
     Returns:
       dict with apd_/std_ transl, params, markers; non_collision (paper, scene-point side); non_collision_sdf
-      (body-vertex side); contact (0.02 m, true distance); objective_collision (mean A6, m) and
+      (body-vertex side); contact (0.02 m, true distance); contact_clean (contact with no vertex deeper than
+      0.02 m in the SDF, :func:`~sdjax.tasks.human.metrics.clean_contact_score`); objective_collision (mean A6, m) and
       objective_contact (mean A7 against eval_points, m); objective (alpha-weighted sum); finite (fraction of
       finite samples). Non-finite samples count as colliding with no contact and are left out of the means.
     """
@@ -500,18 +502,19 @@ def pose_metrics(body: BuiltinBody, poses: np.ndarray, sdf: SceneSDF, eval_point
     ok = np.all(np.isfinite(poses), axis=1)
     safe = np.where(ok[:, None], poses, 0.0).astype(np.float32)
     res = [np.asarray(a) for a in _cache[key](jnp.asarray(safe), sdf, jnp.asarray(eval_points, jnp.float32))]
-    nc, ncs, ct, coll, a7, mk = res[:6]
+    nc, ncs, ct, coll, a7, mk, cc = res[:7]
     if not dense:  # the paper's score by nearest body vertex (KD-tree), per sample
         from sdjax.tasks.human.motion import paper_non_collision
 
         pts = np.asarray(eval_points, np.float64)
-        nc = np.array([paper_non_collision(pts, res[6][k], res[7][k]) for k in range(len(poses))])
-    nc, ncs, ct = np.where(ok, nc, 0.0), np.where(ok, ncs, 0.0), np.where(ok, ct, 0.0)
+        nc = np.array([paper_non_collision(pts, res[7][k], res[8][k]) for k in range(len(poses))])
+    nc, ncs, ct, cc = (np.where(ok, a, 0.0) for a in (nc, ncs, ct, cc))
     p = poses[ok]
     out = diversity(p[:, :3], p[:, 3:], mk[ok]) if ok.sum() >= 2 else dict(
         apd_transl=0.0, std_transl=0.0, apd_params=0.0, std_params=0.0, apd_markers=0.0, std_markers=0.0)
     mean_ok = lambda a: float(a[ok].mean()) if ok.any() else float("nan")  # noqa: E731
     out.update(non_collision=float(nc.mean()), non_collision_sdf=float(ncs.mean()), contact=float(ct.mean()),
+               contact_clean=float(cc.mean()),
                objective_collision=mean_ok(coll), objective_contact=mean_ok(a7),
                objective=weights.collision * mean_ok(coll) + weights.contact * mean_ok(a7), finite=float(ok.mean()))
     return out
