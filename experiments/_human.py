@@ -192,11 +192,14 @@ def add_guide_step_arguments(parser) -> None:
     parser.add_argument("--guide-mode", choices=("div_var", "normal"), default="div_var",
                         help="'div_var' (the paper: no variance factor) or 'normal' (times the posterior variance, "
                              "so the step anneals; use a lambda near 1000)")
+    parser.add_argument("--guide-joint-bounds", action="store_true",
+                        help="keep the guided joint angles inside the training data's range (an sdjax option)")
 
 
 def guide_step_settings(args) -> dict:
-    """The ``mode`` / ``units`` sampler keywords of parsed :func:`add_guide_step_arguments` options."""
-    return {"mode": getattr(args, "guide_mode", "div_var"), "units": getattr(args, "guide_units", "normalised")}
+    """The ``mode`` / ``units`` / ``joint_bounds`` sampler keywords of :func:`add_guide_step_arguments` options."""
+    return {"mode": getattr(args, "guide_mode", "div_var"), "units": getattr(args, "guide_units", "normalised"),
+            "joint_bounds": bool(getattr(args, "guide_joint_bounds", False))}
 
 
 def fmt_metric(key: str, value: float) -> str:

@@ -316,7 +316,8 @@ def _guide_text(rec: dict) -> str:
     paper = units == "normalised" and mode == "div_var"
     return (f"gradient clipped per {'normalised unit' if units == 'normalised' else 'metre / radian'}, "
             f"{'no variance factor' if mode == 'div_var' else 'times the posterior variance'}"
-            + (": the paper's step" if paper else ": an sdjax setting, see below"))
+            + (", guided joint angles kept inside the training range" if rec.get("guide_joint_bounds") else "")
+            + (": the paper's step" if paper and not rec.get("guide_joint_bounds") else ": an sdjax setting, see below"))
 
 
 def _scene_term_text(rec: dict) -> str:
@@ -369,7 +370,10 @@ def render_markdown(rec: dict) -> str:
               "vertex is deeper than 0.02 m in the room SDF), so A6 lifting them out costs contact. sdjax's "
               "`--guide-units physical --guide-mode normal` clips the gradient in metres and radians and "
               "multiplies the step by the posterior variance, so it anneals to millimetres at the last steps "
-              "(lambda is then about 1000: beta~_t <= 0.01). `python evals/pose_guidance_sweep.py` compares the "
+              "(lambda is then about 1000: beta~_t <= 0.01); `--guide-joint-bounds` projects the guided joint "
+              "angles back into the training range after each step (without it the annealed step's early "
+              "radian-sized moves bend joints past the data's range). `python evals/pose_guidance_sweep.py` "
+              "compares the "
               "settings on the same keys (the sweep tables below; `docs/results/pose_guidance_sweep.json`).", ""]
     if w.get("apd_params", 0.0) > 1.5 * wo.get("apd_params", float("inf")):
         lines += [f"Caveat: guidance spreads the joint angles (apd_params {wo['apd_params']:.3g} -> "

@@ -90,6 +90,18 @@ def test_precondition_clips_and_scales_in_physical_units():
         Guide(phi, precondition=np.array([1.0, 0.0, 1.0]))
 
 
+def test_box_projects_the_guided_mean():
+    phi = lambda x, _c: jnp.sum(x)  # noqa: E731  (pushes every dim up by scale * 0.1 = 0.5)
+    mu = jnp.full((1, 1, 3), 0.8)
+    box = (np.array([-1.0, -1.0, -np.inf]), np.array([1.0, 1.0, np.inf]))
+    out = apply_guides((Guide(phi, scale=5.0, box=box),), mu, None, 0, 1.0)
+    np.testing.assert_allclose(np.asarray(out[0, 0]), [1.0, 1.0, 1.3], rtol=1e-6)
+    g = Guide(phi, scale=5.0, box=box)
+    assert hash(g) == hash(g)
+    with pytest.raises(ValueError, match="box"):
+        Guide(phi, box=(np.ones(3), np.zeros(3)))
+
+
 def test_guides_apply_in_sequence_at_updated_mean():
     # guide 1 moves by lam1 * W; guide 2 (phi = |x|^2 / 2, grad x) is evaluated at the moved mean
     g1 = Guide(lambda x, c: jnp.sum(W * x), scale=0.3, clip=None)

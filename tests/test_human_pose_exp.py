@@ -77,6 +77,9 @@ def test_physical_guide_step_is_metres_through_the_normalisation():
     np.testing.assert_allclose(pc[0, :3], [0.25, 0.25, 2.5])
     with pytest.raises(ValueError, match="guide units"):
         P.guide_precondition(lo, hi, "metres")
+    assert P.guide_box(27, False) is None
+    blo, bhi = P.guide_box(27, True)  # root (transl, orientation) free, joints inside the normalised range
+    assert blo.shape == (1, 27) and np.all(np.isinf(blo[0, :6])) and np.all(blo[0, 6:] == -1) and np.all(bhi == -blo)
     target = np.array([3.0, -3.0, 0.9])  # a loss pulling the translation towards a far point, |grad| = 1 per axis
 
     def phi(z, _c):

@@ -59,6 +59,8 @@ class Guide:
       inner_steps: number of gradient steps per denoising step (>= 1).
       precondition: None or a positive array broadcastable to (L, D): the gradient is multiplied by it before
         clipping and the delta after (a diagonal metric; see the module docstring). Stored as a nested tuple.
+      box: None or (lo, hi), arrays broadcastable to (L, D) (+-inf for free dims): after each step the guided mean
+        is clipped into the box (a projected gradient step, e.g. joint limits). Stored as nested tuples.
     """
 
     fn: Callable[[jax.Array, Any], jax.Array]
@@ -70,6 +72,7 @@ class Guide:
     schedule: Callable[[jax.Array], jax.Array] | None = None
     inner_steps: int = 1
     precondition: Any = None
+    box: Any = None
 
     def __post_init__(self):
         if not callable(self.fn):
@@ -97,6 +100,15 @@ class Guide:
                 raise ValueError("Guide.precondition: expected positive finite values broadcastable to (L, D), "
                                  f"got shape {m.shape}")
             object.__setattr__(self, "precondition", _to_nested_tuple(m))
+        if self.box is not None and not (isinstance(self.box, tuple) and len(self.box) == 2
+                                         and all(isinstance(b, (tuple, float)) for b in self.box)):
+            try:
+                lo, hi = (np.asarray(b, dtype=np.float64) for b in self.box)
+            except (TypeError, ValueError):
+                raise ValueError(f"Guide.box: expected (lo, hi) arrays, got {self.box!r}") from None
+            if lo.ndim > 2 or hi.ndim > 2 or np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+                raise ValueError("Guide.box: expected lo <= hi, broadcastable to (L, D)")
+            object.__setattr__(self, "box", (_to_nested_tuple(lo), _to_nested_tuple(hi)))
 
     def weight(self, t: jax.Array) -> jax.Array:
         """The step's lambda: scale(t) * schedule(t) (scalar)."""
@@ -127,10 +139,16 @@ class Guide:
         return d
 
     def apply(self, mu: jax.Array, cond: Any, t: jax.Array, var: jax.Array) -> jax.Array:
-        """mu (B, L, D) -> mu + delta, repeated ``inner_steps`` times."""
+        """mu (B, L, D) -> mu + delta (clipped into ``box``), repeated ``inner_steps`` times."""
+        def step(m):
+            m = m + self.delta(m, cond, t, var)
+            if self.box is not None:
+                m = jnp.clip(m, jnp.asarray(self.box[0], m.dtype), jnp.asarray(self.box[1], m.dtype))
+            return m
+
         if self.inner_steps == 1:
-            return mu + self.delta(mu, cond, t, var)
-        return jax.lax.fori_loop(0, self.inner_steps, lambda _, m: m + self.delta(m, cond, t, var), mu)
+            return step(mu)
+        return jax.lax.fori_loop(0, self.inner_steps, lambda _, m: step(m), mu)
 
 
 def apply_guides(guides: tuple[Guide, ...], mu: jax.Array, cond: Any, t: jax.Array, var: jax.Array) -> jax.Array:

@@ -228,12 +228,12 @@ def make_motion_loss(body: BuiltinBody, xmin, xmax, weights: HumanGuidanceWeight
 def make_motion_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, frames: int = FRAMES,
                         scale: float = 2.5, clip: float = 0.1,
                         weights: HumanGuidanceWeights = HumanGuidanceWeights(), mode: str = "div_var",
-                        units: str = "normalised"):
+                        units: str = "normalised", joint_bounds: bool = False):
     """A jitted ``sample(points (1, N, C), sdf, guide_points (M, 3), key, batch, guided, start=None) -> x``.
 
     x is (batch, frames, D) normalised (D = 27 built-in, 79 SMPL-X). ``start`` (D,) normalised, if given, is the
     observed first frame (inpainted at init and after every step). The room is encoded once and its tokens
-    broadcast to the batch. ``mode`` and ``units`` as in :func:`sdjax.tasks.human.pose.make_room_sampler`
+    broadcast to the batch. ``mode``, ``units`` and ``joint_bounds`` as in :func:`sdjax.tasks.human.pose.make_room_sampler`
     (defaults: the paper's step).
     """
     from flax import nnx
@@ -241,7 +241,7 @@ def make_motion_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, fram
     graphdef, state = nnx.split(module)
     loss = make_motion_loss(body, xmin, xmax, weights)
     dim = body_pose_dim(body)
-    precond = P.guide_precondition(xmin, xmax, units)
+    precond, box = P.guide_precondition(xmin, xmax, units), P.guide_box(dim, joint_bounds)
 
     def eps_fn(st, x_t, t, cond):
         return nnx.merge(graphdef, st)(x_t, t, cond["context"])
@@ -252,7 +252,7 @@ def make_motion_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, fram
         guides = ()
         if guided:
             guides = (diffusion.Guide(lambda x, _c: -loss(x, sdf, gpts), scale=scale, mode=mode, clip=clip,
-                                      clip_order="before_scale", precondition=precond),)
+                                      clip_order="before_scale", precondition=precond, box=box),)
         obs = None
         if observed:
             obs = diffusion.Observation.from_prefix(jnp.broadcast_to(start, (batch, 1, dim)), frames)

@@ -406,9 +406,18 @@ def guide_precondition(xmin, xmax, units: str):
     return (2.0 / (np.asarray(xmax, np.float64) - np.asarray(xmin, np.float64)))[None, :]
 
 
+def guide_box(dim: int, joint_bounds: bool):
+    """The guide's ``box`` for a D-dim pose: None, or every dim after the root (translation 3, orientation 3) kept
+    inside the normalisation bounds [-1, 1] (the training data's range plus its margin), root dims free."""
+    if not joint_bounds:
+        return None
+    lo = np.r_[np.full(6, -np.inf), np.full(dim - 6, -1.0)][None, :]
+    return (lo, -lo)
+
+
 def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale: float = 2.5, clip: float = 0.1,
                       weights: HumanGuidanceWeights = HumanGuidanceWeights(), mode: str = "div_var",
-                      units: str = "normalised"):
+                      units: str = "normalised", joint_bounds: bool = False):
     """A jitted ``sample(points (1, N, C), sdf, guide_points (M, 3), key, batch, guided, room_points=None)
     -> x (batch, 1, D)`` (D = 27 for the built-in body, 79 for SMPL-X).
 
@@ -416,14 +425,15 @@ def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale:
     takes the pose-optimizer step of SceneDiffuser (clip 0.1 before scaling by lambda = ``scale``, ``div_var``)
     on phi = -(alpha_1 A6 + alpha_2 A7 [+ the scene-point term over ``room_points``, see
     :func:`make_pose_loss`]). ``batch`` is static. ``mode`` and ``units`` (:func:`guide_precondition`) default to
-    the paper's: no variance factor, the gradient clipped per normalised unit.
+    the paper's: no variance factor, the gradient clipped per normalised unit. ``joint_bounds`` keeps the guided
+    joint angles inside the training range (:func:`guide_box`; off in the paper).
     """
     from flax import nnx
 
     graphdef, state = nnx.split(module)
     loss = make_pose_loss(body, xmin, xmax, weights)
     dim = body_pose_dim(body)
-    precond = guide_precondition(xmin, xmax, units)
+    precond, box = guide_precondition(xmin, xmax, units), guide_box(dim, joint_bounds)
 
     def eps_fn(st, x_t, t, cond):
         return nnx.merge(graphdef, st)(x_t, t, cond["context"])
@@ -435,7 +445,7 @@ def make_room_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, scale:
         if guided:
             # the room arrays are closed over (unbatched under the guide's vmap), so one program serves every room
             guides = (diffusion.Guide(lambda x, _c: -loss(x[0], sdf, gpts, rpts), scale=scale, mode=mode,
-                                      clip=clip, clip_order="before_scale", precondition=precond),)
+                                      clip=clip, clip_order="before_scale", precondition=precond, box=box),)
         return diffusion.sample_ddpm(eps_fn, st, schedule, {"context": ctx}, key, (batch, 1, dim),
                                      guides=guides)
 
