@@ -7,6 +7,7 @@ Each ``--setting`` is one guided row: comma-separated ``key=value`` over
   scale      lambda (the paper: 2.5)
   collision  alpha_1 of A6 (1.0)        contact  alpha_2 of A7 (0.02)
   scene      weight of the sdjax scene-point term (0; see sdjax.tasks.human.scene_penetration_loss)
+  joints     bounded (guided joint angles kept inside the training range) | free (the paper)
 
 ``paper`` is the paper's guidance (every default). The unguided row is sampled once. The table gives the paper's
 non-collision (scene points outside the body), the vertex-side score, the paper's contact at 0.02 m, and
@@ -39,14 +40,16 @@ SETTING_KEYS = {
     "collision": ("collision_weight", float, 1.0),
     "contact": ("contact_weight", float, 0.02),
     "scene": ("scene_point_weight", float, 0.0),
+    "joints": ("guide_joint_bounds", str, "free"),
 }
 RUN_KEY = ("checkpoint", "train_step", "sdf_dim", "guide_points", "samples_per_room", "settings")
-CHOICES = {"units": ("normalised", "physical"), "mode": ("div_var", "normal")}
+CHOICES = {"units": ("normalised", "physical"), "mode": ("div_var", "normal"), "joints": ("free", "bounded")}
 
 
 def parse_setting(text: str) -> dict:
     """``"units=physical,scale=1000"`` (or ``"paper"``) -> the full setting {evaluate() argument: value}."""
     out = {arg: default for arg, _, default in SETTING_KEYS.values()}
+    out["guide_joint_bounds"] = False
     text = text.strip()
     if text in ("", "paper"):
         return out
@@ -65,7 +68,7 @@ def parse_setting(text: str) -> dict:
             raise ValueError(f"setting {text!r}: {key} must be one of {CHOICES[key]}, got {v!r}")
         if typ is float and v < 0:
             raise ValueError(f"setting {text!r}: {key} must be >= 0, got {v}")
-        out[arg] = v
+        out[arg] = (v == "bounded") if key == "joints" else v
     return out
 
 

@@ -273,7 +273,7 @@ SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "contact_clean", 
 
 
 _PAPER_SETTING = {"guide_units": "normalised", "guide_mode": "div_var", "scale": 2.5, "collision_weight": 1.0,
-                  "contact_weight": 0.02, "scene_point_weight": 0.0}
+                  "contact_weight": 0.02, "scene_point_weight": 0.0, "guide_joint_bounds": False}
 
 
 def sweep_setting_name(row: dict, rec: dict | None = None) -> str:
@@ -289,8 +289,12 @@ def sweep_setting_name(row: dict, rec: dict | None = None) -> str:
         if v is None or v == paper:
             continue
         label = {"guide_units": "units", "guide_mode": "mode", "scale": "lambda", "collision_weight": "alpha_1",
-                 "contact_weight": "alpha_2", "scene_point_weight": "scene points x"}[key]
-        diffs.append(f"{label} {v:g}" if isinstance(v, float) else f"{label} {v}")
+                 "contact_weight": "alpha_2", "scene_point_weight": "scene points x",
+                 "guide_joint_bounds": "joints"}[key]
+        if key == "guide_joint_bounds":
+            diffs.append("joints bounded")
+        else:
+            diffs.append(f"{label} {v:g}" if isinstance(v, float) else f"{label} {v}")
     return "paper (A6 + A7)" if not diffs else "A6 + A7, " + ", ".join(diffs)
 
 
