@@ -19,7 +19,8 @@ sunk into furniture), so a setting's trade-off is measured, not guessed.
         --setting paper --setting units=physical,mode=normal,scale=1000,contact=0.1
 
 Appends to ``docs/results/pose_guidance_sweep.json`` (``--out``; a list of runs; a rerun of the same checkpoint,
-step, SDF grid, guide points, samples and settings replaces its own run) and prints a markdown table.
+step, SDF grid, guide points, samples and settings replaces its own run), prints a markdown table and, for the
+default ``--out``, re-renders docs/results_human.md.
 """
 
 from __future__ import annotations
@@ -126,6 +127,8 @@ def main(argv=None) -> int:
     append_runs(Path(a.out), [rec], key=RUN_KEY)
     print(render_sweep(rec))
     print(f"wrote {a.out}")
+    if Path(a.out).resolve() == (RESULTS_DIR / "pose_guidance_sweep.json").resolve():
+        print(f"wrote {pose_scenes.render_human_md()}")  # docs/results_human.md shows the sweeps
     return 0
 
 
