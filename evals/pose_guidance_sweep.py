@@ -31,17 +31,17 @@ from pathlib import Path
 from sdjax.results import RESULTS_DIR, append_runs, command_line, machine_name, today
 
 from experiments.pose_scenes import SWEEP_KEYS as KEYS
-from experiments.pose_scenes import render_sweep, sweep_setting_name
+from experiments.pose_scenes import PAPER_SETTING, render_sweep, sweep_setting_name
 
-# setting key -> (evaluate() argument, type, the paper's value)
+# setting key -> (evaluate() argument, type of the value as written); the paper's values are PAPER_SETTING
 SETTING_KEYS = {
-    "units": ("guide_units", str, "normalised"),
-    "mode": ("guide_mode", str, "div_var"),
-    "scale": ("scale", float, 2.5),
-    "collision": ("collision_weight", float, 1.0),
-    "contact": ("contact_weight", float, 0.02),
-    "scene": ("scene_point_weight", float, 0.0),
-    "joints": ("guide_joint_bounds", str, "free"),
+    "units": ("guide_units", str),
+    "mode": ("guide_mode", str),
+    "scale": ("scale", float),
+    "collision": ("collision_weight", float),
+    "contact": ("contact_weight", float),
+    "scene": ("scene_point_weight", float),
+    "joints": ("guide_joint_bounds", str),
 }
 RUN_KEY = ("checkpoint", "train_step", "sdf_dim", "guide_points", "samples_per_room", "settings")
 CHOICES = {"units": ("normalised", "physical"), "mode": ("div_var", "normal"), "joints": ("free", "bounded")}
@@ -49,8 +49,7 @@ CHOICES = {"units": ("normalised", "physical"), "mode": ("div_var", "normal"), "
 
 def parse_setting(text: str) -> dict:
     """``"units=physical,scale=1000"`` (or ``"paper"``) -> the full setting {evaluate() argument: value}."""
-    out = {arg: default for arg, _, default in SETTING_KEYS.values()}
-    out["guide_joint_bounds"] = False
+    out = dict(PAPER_SETTING)
     text = text.strip()
     if text in ("", "paper"):
         return out
@@ -60,7 +59,7 @@ def parse_setting(text: str) -> dict:
         if not sep or key not in SETTING_KEYS:
             raise ValueError(f"setting {text!r}: expected key=value pairs with keys {sorted(SETTING_KEYS)}, "
                              f"got {part!r}")
-        arg, typ, _ = SETTING_KEYS[key]
+        arg, typ = SETTING_KEYS[key]
         try:
             v = typ(val.strip())
         except ValueError:

@@ -202,6 +202,11 @@ def guide_step_settings(args) -> dict:
             "joint_bounds": bool(getattr(args, "guide_joint_bounds", False))}
 
 
+def guide_step_record(args) -> dict:
+    """The results-record fields ``guide_mode``, ``guide_units``, ``guide_joint_bounds`` of the same options."""
+    return {f"guide_{k}": v for k, v in guide_step_settings(args).items()}
+
+
 def fmt_metric(key: str, value: float) -> str:
     """A metric for a table: the saturated non-collision scores to 6 decimals (0.9999 hides their changes)."""
     return f"{value:.6f}" if key.startswith("non_collision") else f"{value:.4g}"

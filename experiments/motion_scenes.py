@@ -212,7 +212,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                   flush=True)
     out: dict = {"body": body_name(body), "rooms": len(rooms), "cases": len(per_case), "samples_per_case": K,
                  "frames": T, "observation": bool(d.observation), "scale": scale,
-                 **{f"guide_{k}": v for k, v in H.guide_step_settings(args).items()}, "alpha_collision": w.collision,
+                 **H.guide_step_record(args), "alpha_collision": w.collision,
                  "alpha_contact": w.contact, "alpha_smoothness": w.smoothness, "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "guide_points": int(getattr(args, "guide_points", 0)) or d.guide_points,

@@ -192,7 +192,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                  "scale": float(getattr(args, "scale", 2.5)),
                  "alpha_collision": w.collision, "alpha_contact": w.contact,
                  "alpha_scene_points": w.scene_points, "near_points": w.near_points,
-                 **{f"guide_{k}": v for k, v in H.guide_step_settings(args).items()},
+                 **H.guide_step_record(args),
                  "sdf_dim": int(getattr(d, "sdf_dim", 0)), "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
                  "train_step": int(getattr(loaded, "step", 0))}
@@ -272,7 +272,8 @@ SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "contact_clean", 
               "objective_collision", "objective_contact", "sample_s")
 
 
-_PAPER_SETTING = {"guide_units": "normalised", "guide_mode": "div_var", "scale": 2.5, "collision_weight": 1.0,
+# the paper's guidance as evaluate() arguments (the defaults of the pose CLI)
+PAPER_SETTING = {"guide_units": "normalised", "guide_mode": "div_var", "scale": 2.5, "collision_weight": 1.0,
                   "contact_weight": 0.02, "scene_point_weight": 0.0, "guide_joint_bounds": False}
 
 
@@ -284,7 +285,7 @@ def sweep_setting_name(row: dict, rec: dict | None = None) -> str:
     legacy = {"scale": rec.get("scale"), "collision_weight": rec.get("alpha_collision"),
               "contact_weight": rec.get("alpha_contact")}
     diffs = []
-    for key, paper in _PAPER_SETTING.items():
+    for key, paper in PAPER_SETTING.items():
         v = row.get(key, legacy.get(key))
         if v is None or v == paper:
             continue
@@ -321,7 +322,8 @@ def _guide_text(rec: dict) -> str:
     return (f"gradient clipped per {'normalised unit' if units == 'normalised' else 'metre / radian'}, "
             f"{'no variance factor' if mode == 'div_var' else 'times the posterior variance'}"
             + (", guided joint angles kept inside the training range" if rec.get("guide_joint_bounds") else "")
-            + (": the paper's step" if paper and not rec.get("guide_joint_bounds") else ": an sdjax setting, see below"))
+            + (": the paper's step" if paper and not rec.get("guide_joint_bounds")
+               else ": an sdjax setting, see below"))
 
 
 def _scene_term_text(rec: dict) -> str:
@@ -383,7 +385,7 @@ def render_markdown(rec: dict) -> str:
         lines += [f"Caveat: guidance spreads the joint angles (apd_params {wo['apd_params']:.3g} -> "
                   f"{w['apd_params']:.3g}, against {rec.get('test_data', {}).get('apd_params', float('nan')):.3g} "
                   "in the data): the guided bodies bend their joints past the data's range to get out of the "
-                  "furniture. Keeping guided joints inside their bounds is not done yet.", ""]
+                  "furniture; `--guide-joint-bounds` keeps them inside the training range.", ""]
     if rec.get("alpha_scene_points", 0.0):
         lines += ["Guidance. The paper's A6 penalises body vertices inside the room SDF, while its non-collision "
                   "score counts room points inside the body (by the nearest body vertex's normal). The two "

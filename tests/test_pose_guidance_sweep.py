@@ -19,7 +19,8 @@ def test_parse_setting_defaults_overrides_and_errors():
     s = parse_setting("units=physical, mode=normal,scale=1000,contact=0.1")
     assert s == {**paper, "guide_units": "physical", "guide_mode": "normal", "scale": 1000.0, "contact_weight": 0.1}
     assert parse_setting("joints=bounded")["guide_joint_bounds"] is True
-    for bad, msg in (("units=metres", "units must be"), ("joints=yes", "joints must be"), ("scale=-1", ">= 0"), ("lambda=2", "keys"),
+    for bad, msg in (("units=metres", "units must be"), ("joints=yes", "joints must be"), ("scale=-1", ">= 0"),
+                     ("lambda=2", "keys"),
                      ("contact=x", "needs a float"), ("scale", "key=value")):
         with pytest.raises(ValueError, match=msg):
             parse_setting(bad)

@@ -18,8 +18,8 @@ clip(v) = clip(v, -clip, clip) per element (no clipping when ``clip=None``); the
 ``dim_mask`` (zeros freeze dims, e.g. the grasp translation and wrist joints). A diagonal ``precondition`` P
 replaces g by P g before the table and multiplies the delta by P after it: with x = z / P the normalised
 coordinates z of physical units x (P = 1 / half-range), P g_z = g_x, so the step is clipped and scaled in
-physical units (metres, radians) and mapped back to z, instead of being clipped per normalised unit. With ``inner_steps = n`` the guide
-takes n such steps, each at its own updated mean.
+physical units (metres, radians) and mapped back to z, instead of being clipped per normalised unit. With
+``inner_steps = n`` the guide takes n such steps, each at its own updated mean.
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ from sdjax.tasks.human.objectives import (
     smoothness_loss,
 )
 
-__all__ = ["HumanGuidanceWeights", "apd", "body_signed_distance", "clean_contact_score", "collision_loss", "collision_loss_batch",
-           "contact_loss", "contact_score", "diversity", "motion_objective", "nearest_distance",
-           "nearest_vertex_signed_distance", "non_collision_score", "non_collision_sdf_score", "penetration_depth", "pose_objective",
-           "scene_penetration_loss", "smoothness_loss", "std_over_samples"]
+__all__ = ["HumanGuidanceWeights", "apd", "body_signed_distance", "clean_contact_score", "collision_loss",
+           "collision_loss_batch", "contact_loss", "contact_score", "diversity", "motion_objective",
+           "nearest_distance", "nearest_vertex_signed_distance", "non_collision_score", "non_collision_sdf_score",
+           "penetration_depth", "pose_objective", "scene_penetration_loss", "smoothness_loss", "std_over_samples"]

@@ -233,8 +233,8 @@ def make_motion_sampler(module, schedule, body: BuiltinBody, xmin, xmax, *, fram
 
     x is (batch, frames, D) normalised (D = 27 built-in, 79 SMPL-X). ``start`` (D,) normalised, if given, is the
     observed first frame (inpainted at init and after every step). The room is encoded once and its tokens
-    broadcast to the batch. ``mode``, ``units`` and ``joint_bounds`` as in :func:`sdjax.tasks.human.pose.make_room_sampler`
-    (defaults: the paper's step).
+    broadcast to the batch. ``mode``, ``units`` and ``joint_bounds`` as in
+    :func:`sdjax.tasks.human.pose.make_room_sampler` (defaults: the paper's step).
     """
     from flax import nnx
 

@@ -495,8 +495,8 @@ def pose_metrics(body: BuiltinBody, poses: np.ndarray, sdf: SceneSDF, eval_point
     Returns:
       dict with apd_/std_ transl, params, markers; non_collision (paper, scene-point side); non_collision_sdf
       (body-vertex side); contact (0.02 m, true distance); contact_clean (contact with no vertex deeper than
-      0.02 m in the SDF, :func:`~sdjax.tasks.human.metrics.clean_contact_score`); objective_collision (mean A6, m) and
-      objective_contact (mean A7 against eval_points, m); objective (alpha-weighted sum); finite (fraction of
+      0.02 m in the SDF, :func:`~sdjax.tasks.human.metrics.clean_contact_score`); objective_collision (mean A6,
+      m) and objective_contact (mean A7 against eval_points, m); objective (alpha-weighted sum); finite (fraction of
       finite samples). Non-finite samples count as colliding with no contact and are left out of the means.
     """
     poses = np.asarray(poses, np.float32)
