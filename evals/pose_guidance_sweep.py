@@ -8,6 +8,7 @@ Each ``--setting`` is one guided row: comma-separated ``key=value`` over
   collision  alpha_1 of A6 (1.0)        contact  alpha_2 of A7 (0.02)
   scene      weight of the sdjax scene-point term (0; see sdjax.tasks.human.scene_penetration_loss)
   joints     bounded (guided joint angles kept inside the training range) | free (the paper)
+  near       A7 over this many room points nearest each body (0, the paper: over the fixed guide subset)
 
 ``paper`` is the paper's guidance (every default). The unguided row is sampled once. The table gives the paper's
 non-collision (scene points outside the body), the vertex-side score, the paper's contact at 0.02 m, and
@@ -42,6 +43,7 @@ SETTING_KEYS = {
     "contact": ("contact_weight", float),
     "scene": ("scene_point_weight", float),
     "joints": ("guide_joint_bounds", str),
+    "near": ("contact_near", int),
 }
 RUN_KEY = ("checkpoint", "train_step", "sdf_dim", "guide_points", "samples_per_room", "settings")
 CHOICES = {"units": ("normalised", "physical"), "mode": ("div_var", "normal"), "joints": ("free", "bounded")}
@@ -63,10 +65,11 @@ def parse_setting(text: str) -> dict:
         try:
             v = typ(val.strip())
         except ValueError:
-            raise ValueError(f"setting {text!r}: {key} needs a {typ.__name__}, got {val!r}") from None
+            kind = {float: "a number", int: "an integer", str: "a word"}[typ]
+            raise ValueError(f"setting {text!r}: {key} needs {kind}, got {val!r}") from None
         if key in CHOICES and v not in CHOICES[key]:
             raise ValueError(f"setting {text!r}: {key} must be one of {CHOICES[key]}, got {v!r}")
-        if typ is float and v < 0:
+        if typ in (float, int) and v < 0:
             raise ValueError(f"setting {text!r}: {key} must be >= 0, got {v}")
         out[arg] = (v == "bounded") if key == "joints" else v
     return out

@@ -124,6 +124,10 @@ def add_eval_arguments(parser) -> None:
                              "paper's non-collision test puts inside the body); 0 = the paper's A6 + A7 guidance")
     parser.add_argument("--near-points", type=int, default=2048,
                         help="room points nearest the body that the scene-point term looks at")
+    parser.add_argument("--contact-near", type=int, default=0,
+                        help="A7 over this many room points nearest each body (an sdjax option: the full room cloud's "
+                             "nearest distances near the body); 0 = over the fixed random guide subset "
+                             "(data.guide_points), the paper's")
     H.add_guide_step_arguments(parser)
     parser.add_argument("--max-rooms", type=int, default=0, help="evaluate the first N test rooms (0 = all)")
     parser.add_argument("--seed", type=int, default=0)
@@ -157,7 +161,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     w = HumanGuidanceWeights(collision=float(getattr(args, "collision_weight", 1.0)),
                              contact=float(getattr(args, "contact_weight", 0.02)),
                              scene_points=float(getattr(args, "scene_point_weight", 0.0)),
-                             near_points=int(getattr(args, "near_points", 2048)))
+                             near_points=int(getattr(args, "near_points", 2048)),
+                             contact_near=int(getattr(args, "contact_near", 0)))
     body = H.route_body(cfg)
     sampler = P.make_room_sampler(loaded.module(), loaded.schedule, body, xmin, xmax,
                                   scale=float(getattr(args, "scale", 2.5)), weights=w,
@@ -191,7 +196,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
     out: dict = {"body": body_name(body), "rooms": len(rooms), "samples_per_room": K,
                  "scale": float(getattr(args, "scale", 2.5)),
                  "alpha_collision": w.collision, "alpha_contact": w.contact,
-                 "alpha_scene_points": w.scene_points, "near_points": w.near_points,
+                 "alpha_scene_points": w.scene_points, "near_points": w.near_points, "contact_near": w.contact_near,
                  **H.guide_step_record(args),
                  "sdf_dim": int(getattr(d, "sdf_dim", 0)), "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
@@ -274,7 +279,7 @@ SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "contact_clean", 
 
 # the paper's guidance as evaluate() arguments (the defaults of the pose CLI)
 PAPER_SETTING = {"guide_units": "normalised", "guide_mode": "div_var", "scale": 2.5, "collision_weight": 1.0,
-                  "contact_weight": 0.02, "scene_point_weight": 0.0, "guide_joint_bounds": False}
+                  "contact_weight": 0.02, "scene_point_weight": 0.0, "guide_joint_bounds": False, "contact_near": 0}
 
 
 def sweep_setting_name(row: dict, rec: dict | None = None) -> str:
@@ -291,7 +296,7 @@ def sweep_setting_name(row: dict, rec: dict | None = None) -> str:
             continue
         label = {"guide_units": "units", "guide_mode": "mode", "scale": "lambda", "collision_weight": "alpha_1",
                  "contact_weight": "alpha_2", "scene_point_weight": "scene points x",
-                 "guide_joint_bounds": "joints"}[key]
+                 "guide_joint_bounds": "joints", "contact_near": "A7 near points"}[key]
         if key == "guide_joint_bounds":
             diffs.append("joints bounded")
         else:

@@ -269,3 +269,33 @@ def test_pose_objective_scene_point_term_is_off_by_default_and_adds_when_weighte
     # room_points replaces the points of the scene-point term only (A7 keeps pts): room points far away add nothing
     far = pts + jnp.array([5.0, 0.0, 0.0])
     np.testing.assert_allclose(pose_objective(v, n, ci, sdf, pts, w, room_points=far), base, rtol=1e-6)
+
+
+def test_contact_near_takes_a7_over_the_room_points_nearest_the_body():
+    from sdjax.tasks.human import HumanGuidanceWeights
+    from sdjax.tasks.human.objectives import nearest_scene_points
+
+    body = load_builtin_body()
+    v, n = builtin_vertices(body, jnp.asarray(standing_pose()))
+    ci = jnp.asarray(np.nonzero(np.asarray(body.contact_mask))[0])
+    sdf = _floor_sdf(16, align=True)
+    # a dense floor grid of room points (2 cm spacing) under the body, and a sparse "guide subset" of it
+    g = np.arange(-0.5, 0.5, 0.02)
+    floor_z = float(np.asarray(v)[:, 2].min()) - 0.05
+    room = np.stack(np.meshgrid(g, g, [floor_z], indexing="ij"), -1).reshape(-1, 3)
+    room = jnp.asarray(np.concatenate([room, [[4.0, 4.0, 4.0]]]), jnp.float32)  # + one far point
+    sparse = room[::97]
+    # the k nearest the centroid: the far point is left out, and the choice matches a brute-force sort
+    c = np.asarray(v).mean(0)
+    near = np.asarray(nearest_scene_points(v, room, 300))
+    want = np.asarray(room)[np.argsort(((np.asarray(room) - c) ** 2).sum(1))[:300]]
+    assert {tuple(p) for p in near} == {tuple(p) for p in want} and not np.any(near[:, 0] > 3)
+    w0, wn = HumanGuidanceWeights(contact=1.0, collision=0.0), HumanGuidanceWeights(contact=1.0, collision=0.0,
+                                                                                     contact_near=2000)
+    a7_dense = contact_loss(v[ci], n[ci], room)
+    # off (the default): A7 over the given (sparse) guide points; on: over the room points nearest the body, the
+    # dense cloud's A7, which the sparse subset overestimates
+    np.testing.assert_allclose(pose_objective(v, n, ci, sdf, sparse, w0, room_points=room),
+                               contact_loss(v[ci], n[ci], sparse), rtol=1e-6)
+    np.testing.assert_allclose(pose_objective(v, n, ci, sdf, sparse, wn, room_points=room), a7_dense, rtol=1e-6)
+    assert float(a7_dense) < 0.8 * float(contact_loss(v[ci], n[ci], sparse))

@@ -31,8 +31,8 @@ import numpy as np
 from sdjax.data.scene_sdf import SceneSDF, scene_sdf_query
 
 __all__ = ["HumanGuidanceWeights", "collision_loss", "collision_loss_batch", "contact_loss", "nearest_distance",
-           "nearest_vertex_signed_distance", "scene_penetration_loss", "smoothness_loss", "pose_objective",
-           "motion_objective"]
+           "nearest_vertex_signed_distance", "nearest_scene_points", "scene_penetration_loss", "smoothness_loss",
+           "pose_objective", "motion_objective"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,7 +40,9 @@ class HumanGuidanceWeights:
     """alpha_1..3 of eqs. A6-A8 and the contact settings (the original's defaults).
 
     ``scene_points`` weights :func:`scene_penetration_loss` (an sdjax addition; 0, the paper's guidance, by
-    default here) over the ``near_points`` scene points nearest the body.
+    default here) over the ``near_points`` scene points nearest the body. ``contact_near`` > 0 (an sdjax option)
+    takes A7 over the ``contact_near`` room points nearest the body instead of the fixed guide subset: the same
+    nearest distances as the full room cloud near the body, at the cost of the subset (0: the guide points).
     """
 
     collision: float = 1.0
@@ -50,6 +52,16 @@ class HumanGuidanceWeights:
     squared_distance: bool = False
     scene_points: float = 0.0
     near_points: int = 2048
+    contact_near: int = 0
+
+
+def nearest_scene_points(vertices: jax.Array, scene_points: jax.Array, k: int) -> jax.Array:
+    """The k scene points (N, 3) nearest the centroid of a body's vertices (V, 3) -> (min(k, N), 3), chosen
+    without gradient (a local window of the room cloud, so per-vertex searches cost k instead of N)."""
+    c = jax.lax.stop_gradient(jnp.mean(vertices, 0))
+    k = min(int(k), scene_points.shape[0])
+    _, idx = jax.lax.top_k(-jnp.sum((jax.lax.stop_gradient(scene_points) - c) ** 2, -1), k)
+    return scene_points[idx]
 
 
 def collision_loss(vertices: jax.Array, sdf: SceneSDF) -> jax.Array:
@@ -108,10 +120,7 @@ def scene_penetration_loss(vertices: jax.Array, normals: jax.Array, scene_points
                            near_points: int = 2048) -> jax.Array:
     """Scene points inside one body: mean depth (m) of the penetrating ones among the ``near_points`` scene points
     (N, 3) nearest the body's centroid (0 if none). vertices / normals: (V, 3) posed surface, outward normals."""
-    c = jax.lax.stop_gradient(jnp.mean(vertices, 0))
-    k = min(int(near_points), scene_points.shape[0])
-    _, idx = jax.lax.top_k(-jnp.sum((jax.lax.stop_gradient(scene_points) - c) ** 2, -1), k)
-    s = nearest_vertex_signed_distance(scene_points[idx], vertices, normals)
+    s = nearest_vertex_signed_distance(nearest_scene_points(vertices, scene_points, near_points), vertices, normals)
     inside = (s > 0).astype(s.dtype)
     return jnp.sum(s * inside) / jnp.maximum(jnp.sum(inside), 1.0)
 
@@ -152,14 +161,16 @@ def pose_objective(vertices: jax.Array, normals: jax.Array, contact_idx: jax.Arr
     Args:
       vertices / normals: (V, 3) posed surface. contact_idx: (C,) int indices of the contact-part vertices.
       sdf: scene SDF. scene_points: (N, 3), for A7 and, unless ``room_points`` (N', 3) is given, the scene-point
-      term (which looks at the ``weights.near_points`` of them nearest the body).
+      term (which looks at the ``weights.near_points`` of them nearest the body). With ``weights.contact_near``
+      A7 looks at that many points of ``room_points`` (default ``scene_points``) nearest the body.
     """
+    pts = scene_points if room_points is None else room_points
     coll = collision_loss(vertices, sdf)
-    cont = contact_loss(vertices[contact_idx], normals[contact_idx], scene_points,
+    a7_pts = nearest_scene_points(vertices, pts, weights.contact_near) if weights.contact_near else scene_points
+    cont = contact_loss(vertices[contact_idx], normals[contact_idx], a7_pts,
                         degree_threshold=weights.degree_threshold, squared_distance=weights.squared_distance)
     out = weights.collision * coll + weights.contact * cont
     if weights.scene_points:
-        pts = scene_points if room_points is None else room_points
         out = out + weights.scene_points * scene_penetration_loss(vertices, normals, pts,
                                                                   near_points=weights.near_points)
     return out
