@@ -9,6 +9,7 @@ Each ``--setting`` is one guided row: comma-separated ``key=value`` over
   scene      weight of the sdjax scene-point term (0; see sdjax.tasks.human.scene_penetration_loss)
   joints     bounded (guided joint angles kept inside the training range) | free (the paper)
   near       A7 over this many room points nearest each body (0, the paper: over the fixed guide subset)
+  margin     A7 dead zone in metres (0, the paper): contact vertices that close are not pulled further
 
 ``paper`` is the paper's guidance (every default). The unguided row is sampled once. The table gives the paper's
 non-collision (scene points outside the body), the vertex-side score, the paper's contact at 0.02 m, and
@@ -44,6 +45,7 @@ SETTING_KEYS = {
     "scene": ("scene_point_weight", float),
     "joints": ("guide_joint_bounds", str),
     "near": ("contact_near", int),
+    "margin": ("contact_margin", float),
 }
 RUN_KEY = ("checkpoint", "train_step", "sdf_dim", "guide_points", "samples_per_room", "settings")
 CHOICES = {"units": ("normalised", "physical"), "mode": ("div_var", "normal"), "joints": ("free", "bounded")}

@@ -128,6 +128,9 @@ def add_eval_arguments(parser) -> None:
                         help="A7 over this many room points nearest each body (an sdjax option: the full room cloud's "
                              "nearest distances near the body); 0 = over the fixed random guide subset "
                              "(data.guide_points), the paper's")
+    parser.add_argument("--contact-margin", type=float, default=0.0,
+                        help="A7 dead zone in metres (an sdjax option): contact vertices within it of the scene are "
+                             "not pulled further; 0 = the paper's A7")
     H.add_guide_step_arguments(parser)
     parser.add_argument("--max-rooms", type=int, default=0, help="evaluate the first N test rooms (0 = all)")
     parser.add_argument("--seed", type=int, default=0)
@@ -162,7 +165,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                              contact=float(getattr(args, "contact_weight", 0.02)),
                              scene_points=float(getattr(args, "scene_point_weight", 0.0)),
                              near_points=int(getattr(args, "near_points", 2048)),
-                             contact_near=int(getattr(args, "contact_near", 0)))
+                             contact_near=int(getattr(args, "contact_near", 0)),
+                             contact_margin=float(getattr(args, "contact_margin", 0.0)))
     body = H.route_body(cfg)
     sampler = P.make_room_sampler(loaded.module(), loaded.schedule, body, xmin, xmax,
                                   scale=float(getattr(args, "scale", 2.5)), weights=w,
@@ -197,6 +201,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
                  "scale": float(getattr(args, "scale", 2.5)),
                  "alpha_collision": w.collision, "alpha_contact": w.contact,
                  "alpha_scene_points": w.scene_points, "near_points": w.near_points, "contact_near": w.contact_near,
+                 "contact_margin": w.contact_margin,
                  **H.guide_step_record(args),
                  "sdf_dim": int(getattr(d, "sdf_dim", 0)), "contact_threshold_m": 0.02,
                  "contact_distance": "true", "markers": int(len(markers)), "model_points": cfg.model.n_points,
@@ -279,7 +284,8 @@ SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "contact_clean", 
 
 # the paper's guidance as evaluate() arguments (the defaults of the pose CLI)
 PAPER_SETTING = {"guide_units": "normalised", "guide_mode": "div_var", "scale": 2.5, "collision_weight": 1.0,
-                  "contact_weight": 0.02, "scene_point_weight": 0.0, "guide_joint_bounds": False, "contact_near": 0}
+                  "contact_weight": 0.02, "scene_point_weight": 0.0, "guide_joint_bounds": False, "contact_near": 0,
+                  "contact_margin": 0.0}
 
 
 def sweep_setting_name(row: dict, rec: dict | None = None) -> str:
@@ -296,7 +302,8 @@ def sweep_setting_name(row: dict, rec: dict | None = None) -> str:
             continue
         label = {"guide_units": "units", "guide_mode": "mode", "scale": "lambda", "collision_weight": "alpha_1",
                  "contact_weight": "alpha_2", "scene_point_weight": "scene points x",
-                 "guide_joint_bounds": "joints", "contact_near": "A7 near points"}[key]
+                 "guide_joint_bounds": "joints", "contact_near": "A7 near points",
+                 "contact_margin": "A7 margin"}[key]
         if key == "guide_joint_bounds":
             diffs.append("joints bounded")
         else:

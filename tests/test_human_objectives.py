@@ -100,6 +100,12 @@ def test_contact_loss_true_vs_squared_and_mask():
     np.testing.assert_allclose(g[:, 2], [0.5, 0.5, 0.0], atol=1e-3)
     gn = jax.grad(contact_loss, argnums=1)(v, down, floor)
     assert float(jnp.abs(gn).max()) == 0.0  # normals are detached
+    # dead zone: distances 0.1 and 0.1 less a 0.04 margin; a vertex inside the margin adds 0 and pulls no further
+    np.testing.assert_allclose(contact_loss(v, down, floor, margin=0.04), 0.06, atol=1e-5)
+    near = v.at[0, 2].set(0.03)
+    np.testing.assert_allclose(contact_loss(near, down, floor, margin=0.04), 0.03, atol=1e-5)
+    gm = jax.grad(lambda x: contact_loss(x, down, floor, margin=0.04))(near)
+    np.testing.assert_allclose(gm[:, 2], [0.0, 0.5, 0.0], atol=1e-3)
 
 
 def test_smoothness_closed_form_and_gradient():

@@ -15,11 +15,13 @@ def test_parse_setting_defaults_overrides_and_errors():
 
     paper = parse_setting("paper")
     assert paper == {"guide_units": "normalised", "guide_mode": "div_var", "scale": 2.5, "collision_weight": 1.0,
-                     "contact_weight": 0.02, "scene_point_weight": 0.0, "guide_joint_bounds": False, "contact_near": 0}
+                     "contact_weight": 0.02, "scene_point_weight": 0.0, "guide_joint_bounds": False, "contact_near": 0,
+                     "contact_margin": 0.0}
     s = parse_setting("units=physical, mode=normal,scale=1000,contact=0.1")
     assert s == {**paper, "guide_units": "physical", "guide_mode": "normal", "scale": 1000.0, "contact_weight": 0.1}
     assert parse_setting("joints=bounded")["guide_joint_bounds"] is True
     assert parse_setting("near=2048")["contact_near"] == 2048
+    assert parse_setting("margin=0.01")["contact_margin"] == 0.01
     for bad, msg in (("units=metres", "units must be"), ("joints=yes", "joints must be"), ("scale=-1", ">= 0"),
                      ("lambda=2", "keys"),
                      ("contact=x", "needs a number"), ("near=1.5", "needs an integer"), ("near=-1", ">= 0"), ("scale", "key=value")):

@@ -43,6 +43,9 @@ class HumanGuidanceWeights:
     default here) over the ``near_points`` scene points nearest the body. ``contact_near`` > 0 (an sdjax option)
     takes A7 over the ``contact_near`` room points nearest the body instead of the fixed guide subset: the same
     nearest distances as the full room cloud near the body, at the cost of the subset (0: the guide points).
+    ``contact_margin`` > 0 (an sdjax option) gives A7 a dead zone: a vertex within the margin of the scene adds
+    nothing and pulls no further, so A7 brings the contact parts within reach instead of pressing them into the
+    surface against A6 (0: the paper's A7).
     """
 
     collision: float = 1.0
@@ -53,6 +56,7 @@ class HumanGuidanceWeights:
     scene_points: float = 0.0
     near_points: int = 2048
     contact_near: int = 0
+    contact_margin: float = 0.0
 
 
 def nearest_scene_points(vertices: jax.Array, scene_points: jax.Array, k: int) -> jax.Array:
@@ -126,7 +130,7 @@ def scene_penetration_loss(vertices: jax.Array, normals: jax.Array, scene_points
 
 
 def contact_loss(vertices: jax.Array, normals: jax.Array, scene_points: jax.Array, *,
-                 degree_threshold: float = 15.0, squared_distance: bool = False) -> jax.Array:
+                 degree_threshold: float = 15.0, squared_distance: bool = False, margin: float = 0.0) -> jax.Array:
     """A7 for one body's contact-part vertices.
 
     Args:
@@ -134,6 +138,7 @@ def contact_loss(vertices: jax.Array, normals: jax.Array, scene_points: jax.Arra
       scene_points: (N, 3) scene surface samples, m.
       degree_threshold: keep vertices whose normal is within this many degrees of straight down (-z).
       squared_distance: use squared nearest distances (the original) instead of true distances.
+      margin: dead zone, m (an sdjax option; 0 = the paper's): each distance becomes max(dist - margin, 0).
     Returns:
       () sum(dist * mask) / (sum(mask) + 1e-6).
     """
@@ -141,6 +146,8 @@ def contact_loss(vertices: jax.Array, normals: jax.Array, scene_points: jax.Arra
     n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
     mask = (-n[:, 2] > np.cos(np.deg2rad(degree_threshold))).astype(vertices.dtype)
     dist = nearest_distance(vertices, scene_points, squared=squared_distance)
+    if margin:
+        dist = jnp.maximum(dist - margin, 0.0)
     return jnp.sum(dist * mask) / (jnp.sum(mask) + 1e-6)
 
 
@@ -168,7 +175,8 @@ def pose_objective(vertices: jax.Array, normals: jax.Array, contact_idx: jax.Arr
     coll = collision_loss(vertices, sdf)
     a7_pts = nearest_scene_points(vertices, pts, weights.contact_near) if weights.contact_near else scene_points
     cont = contact_loss(vertices[contact_idx], normals[contact_idx], a7_pts,
-                        degree_threshold=weights.degree_threshold, squared_distance=weights.squared_distance)
+                        degree_threshold=weights.degree_threshold, squared_distance=weights.squared_distance,
+                        margin=weights.contact_margin)
     out = weights.collision * coll + weights.contact * cont
     if weights.scene_points:
         out = out + weights.scene_points * scene_penetration_loss(vertices, normals, pts,
