@@ -18,7 +18,7 @@ sunk into furniture), so a setting's trade-off is measured, not guessed.
 
     sdjax-train --exp pose_scenes --preset cpu --out runs/pose_cpu --train.steps 900
     python evals/pose_guidance_sweep.py --ckpt runs/pose_cpu --samples 250 \\
-        --setting paper --setting units=physical,mode=normal,scale=1000,contact=0.1
+        --setting paper --setting units=physical,scale=0.5,contact=0.15,joints=bounded
 
 Appends to ``docs/results/pose_guidance_sweep.json`` (``--out``; a list of runs; a rerun of the same checkpoint,
 step, SDF grid, guide points, samples and settings replaces its own run), prints a markdown table and, for the
