@@ -188,10 +188,13 @@ def add_guide_step_arguments(parser) -> None:
     parser.add_argument("--guide-units", choices=("normalised", "physical"), default="normalised",
                         help="where the guidance gradient is clipped and scaled: 'normalised' (the paper: per "
                              "min-max unit, up to ~1.1 m of translation per step with room-wide bounds) or "
-                             "'physical' (metres and radians, mapped back; an sdjax option)")
+                             "'physical' (metres and radians, mapped back; an sdjax option: with div_var, --scale 0.5 "
+                             "and --contact-weight 0.15 each step moves at most 5 cm / 0.05 rad, the setting of "
+                             "docs/results/pose_scenes.json)")
     parser.add_argument("--guide-mode", choices=("div_var", "normal"), default="div_var",
                         help="'div_var' (the paper: no variance factor) or 'normal' (times the posterior variance, "
-                             "so the step anneals; use a lambda near 1000)")
+                             "so the step anneals; use a lambda near 1000; it vanishes at the last steps, where "
+                             "beta~_t is about 0)")
     parser.add_argument("--guide-joint-bounds", action="store_true",
                         help="keep the guided joint angles inside the training data's range (an sdjax option)")
 
