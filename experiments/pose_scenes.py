@@ -220,7 +220,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args, rooms=None) -> dict:
 
 
 _TABLE_KEYS = ("apd_transl", "std_transl", "apd_params", "std_params", "apd_markers", "std_markers",
-               "non_collision", "non_collision_sdf", "contact", "contact_clean", "objective_collision",
+               "non_collision", "non_collision_sdf", "contact", "contact_clean", "contact_gap", "objective_collision",
                "objective_contact")
 
 
@@ -278,7 +278,7 @@ def render_human_md(md_path=None, *, pose_rec: dict | None = None, motion_rec: d
     return md_path
 
 
-SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "contact_clean", "apd_transl", "apd_markers",
+SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "contact_clean", "contact_gap", "apd_transl", "apd_markers",
               "objective_collision", "objective_contact", "sample_s")
 
 
@@ -394,7 +394,8 @@ def render_markdown(rec: dict) -> str:
               "still there at the last steps: beta~_t is 0 at t = 0 and about 1e-4 just before, so a "
               "variance-scaled step shrinks to millimetres while the sampler's own noise at those steps is a few "
               "centimetres of translation under room-wide bounds, so the guided bodies stop short of the "
-              "furniture. `python evals/pose_guidance_sweep.py` compares the "
+              "furniture (contact_gap, the median distance from the contact parts to the room, in the last "
+              "sweep below). `python evals/pose_guidance_sweep.py` compares the "
               "settings on the same keys (the sweep tables below; `docs/results/pose_guidance_sweep.json`).", ""]
     if w.get("apd_params", 0.0) > 1.5 * wo.get("apd_params", float("inf")):
         lines += [f"Caveat: guidance spreads the joint angles (apd_params {wo['apd_params']:.3g} -> "

@@ -174,3 +174,9 @@ def test_pose_metrics_hand_made(body):
     # closed forms: transl pair distances 0, 0.4, 0.4 -> APD 0.8 / 3; markers ignore translation
     assert ms["apd_transl"] == pytest.approx(0.8 / 3, rel=1e-5)
     assert mk["apd_markers"] == pytest.approx(ms["apd_markers"], rel=1e-4) and ms["apd_markers"] > 0
+    # contact_gap: the soles 5 mm above the floor points touch; lifted 0.3 m, the gap is about 0.3 m (the floor
+    # points are ~1 cm apart) and contact is lost
+    lifted = stand.copy()
+    lifted[:, 2] += 0.3
+    ml = P.pose_metrics(body, lifted, sdf, sc.points)
+    assert ms["contact_gap"] < 0.02 and ml["contact"] == 0.0 and 0.29 < ml["contact_gap"] < 0.32

@@ -44,7 +44,8 @@ from sdjax.data.scene_sdf import SceneSDF, boxes_sdf_grid
 from sdjax.tasks.human.body import body_pose_dim, body_surface
 from sdjax.tasks.human.metrics import (clean_contact_score, contact_score, diversity, non_collision_score,
                                       non_collision_sdf_score)
-from sdjax.tasks.human.objectives import HumanGuidanceWeights, collision_loss, contact_loss, pose_objective
+from sdjax.tasks.human.objectives import (HumanGuidanceWeights, collision_loss, contact_loss, nearest_distance,
+                                         pose_objective)
 
 __all__ = ["PoseDataConfig", "PoseRoom", "RoomBox", "build_pose_dataset", "load_pose_split", "cache_root",
            "fit_bounds", "normalize", "denormalize", "rotate_poses_z", "PoseTrainData", "room_sdf",
@@ -473,8 +474,9 @@ def _metrics_fn(body: BuiltinBody, markers: np.ndarray, weights: HumanGuidanceWe
                           squared_distance=weights.squared_distance)
         # the dense (N, V) scene-point test fits the built-in body; SMPL-X's is scored on the host (a KD-tree)
         nc = non_collision_score(eval_pts, v, n) if dense_non_collision else jnp.zeros((), jnp.float32)
+        gap = jnp.min(nearest_distance(v[ci], eval_pts))
         out = (nc, non_collision_sdf_score(v, sdf), contact_score(v[ci], eval_pts), collision_loss(v, sdf), a7,
-               v0[mk], clean_contact_score(v[ci], v, eval_pts, sdf))
+               v0[mk], clean_contact_score(v[ci], v, eval_pts, sdf), gap)
         return out + ((v, n) if not dense_non_collision else ())
 
     @jax.jit
@@ -495,7 +497,9 @@ def pose_metrics(body: BuiltinBody, poses: np.ndarray, sdf: SceneSDF, eval_point
     Returns:
       dict with apd_/std_ transl, params, markers; non_collision (paper, scene-point side); non_collision_sdf
       (body-vertex side); contact (0.02 m, true distance); contact_clean (contact with no vertex deeper than
-      0.02 m in the SDF, :func:`~sdjax.tasks.human.metrics.clean_contact_score`); objective_collision (mean A6,
+      0.02 m in the SDF, :func:`~sdjax.tasks.human.metrics.clean_contact_score`); contact_gap (median over the
+      samples of the nearest distance, m, from a contact-part vertex to eval_points: below 0.02 the median body
+      touches; above it, how far the bodies stop short); objective_collision (mean A6,
       m) and objective_contact (mean A7 against eval_points, m); objective (alpha-weighted sum); finite (fraction of
       finite samples). Non-finite samples count as colliding with no contact and are left out of the means.
     """
@@ -512,12 +516,12 @@ def pose_metrics(body: BuiltinBody, poses: np.ndarray, sdf: SceneSDF, eval_point
     ok = np.all(np.isfinite(poses), axis=1)
     safe = np.where(ok[:, None], poses, 0.0).astype(np.float32)
     res = [np.asarray(a) for a in _cache[key](jnp.asarray(safe), sdf, jnp.asarray(eval_points, jnp.float32))]
-    nc, ncs, ct, coll, a7, mk, cc = res[:7]
+    nc, ncs, ct, coll, a7, mk, cc, gap = res[:8]
     if not dense:  # the paper's score by nearest body vertex (KD-tree), per sample
         from sdjax.tasks.human.motion import paper_non_collision
 
         pts = np.asarray(eval_points, np.float64)
-        nc = np.array([paper_non_collision(pts, res[7][k], res[8][k]) for k in range(len(poses))])
+        nc = np.array([paper_non_collision(pts, res[8][k], res[9][k]) for k in range(len(poses))])
     nc, ncs, ct, cc = (np.where(ok, a, 0.0) for a in (nc, ncs, ct, cc))
     p = poses[ok]
     out = diversity(p[:, :3], p[:, 3:], mk[ok]) if ok.sum() >= 2 else dict(
@@ -525,6 +529,7 @@ def pose_metrics(body: BuiltinBody, poses: np.ndarray, sdf: SceneSDF, eval_point
     mean_ok = lambda a: float(a[ok].mean()) if ok.any() else float("nan")  # noqa: E731
     out.update(non_collision=float(nc.mean()), non_collision_sdf=float(ncs.mean()), contact=float(ct.mean()),
                contact_clean=float(cc.mean()),
+               contact_gap=float(np.median(gap[ok])) if ok.any() else float("nan"),
                objective_collision=mean_ok(coll), objective_contact=mean_ok(a7),
                objective=weights.collision * mean_ok(coll) + weights.contact * mean_ok(a7), finite=float(ok.mean()))
     return out
