@@ -278,8 +278,8 @@ def render_human_md(md_path=None, *, pose_rec: dict | None = None, motion_rec: d
     return md_path
 
 
-SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "contact_clean", "contact_gap", "apd_transl", "apd_markers",
-              "objective_collision", "objective_contact", "sample_s")
+SWEEP_KEYS = ("non_collision", "non_collision_sdf", "contact", "contact_clean", "contact_gap", "apd_transl",
+              "apd_markers", "objective_collision", "objective_contact", "sample_s")
 
 
 # the paper's guidance as evaluate() arguments (the defaults of the pose CLI)

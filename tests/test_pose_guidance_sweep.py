@@ -24,7 +24,8 @@ def test_parse_setting_defaults_overrides_and_errors():
     assert parse_setting("margin=0.01")["contact_margin"] == 0.01
     for bad, msg in (("units=metres", "units must be"), ("joints=yes", "joints must be"), ("scale=-1", ">= 0"),
                      ("lambda=2", "keys"),
-                     ("contact=x", "needs a number"), ("near=1.5", "needs an integer"), ("near=-1", ">= 0"), ("scale", "key=value")):
+                     ("contact=x", "needs a number"), ("near=1.5", "needs an integer"), ("near=-1", ">= 0"),
+                     ("scale", "key=value")):
         with pytest.raises(ValueError, match=msg):
             parse_setting(bad)
 

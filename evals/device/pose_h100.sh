@@ -1,8 +1,9 @@
 # One device call: synthesise the pose_scenes rooms (built-in body, default 24 rooms = 20 train + 4 unseen test),
 # train pose_scenes for a wall-clock budget, evaluate K samples per test room with and without guidance, and
 # write docs/results/pose_scenes.json + docs/results_human.md (copied to $OUT); GUIDE selects the guidance step
-# ("sdjax": the physical-unit step, 5 cm / 0.05 rad at most, with joint bounds, the default; "paper": the paper's step). With
-# SWEEP_SAMPLES > 0 the paper's and sdjax's steps are then compared on the same keys (pose_guidance_sweep.json).
+# ("sdjax": the physical-unit step, 5 cm / 0.05 rad at most, with joint bounds, the default; "paper": the paper's
+# step). With SWEEP_SAMPLES > 0 the paper's and sdjax's steps are then compared on the same keys
+# (pose_guidance_sweep.json).
 # Usage (device tool): bash evals/device/pose_h100.sh   with carry [".whl"]; TRAIN_S / SAMPLES override the budget.
 set -x
 source evals/device/setup.sh || exit 1

@@ -23,7 +23,8 @@ from sdjax.data.scene_sdf import SceneSDF, scene_sdf_query
 from sdjax.tasks.human.objectives import nearest_distance, nearest_vertex_signed_distance
 
 __all__ = ["apd", "std_over_samples", "diversity", "body_signed_distance", "non_collision_score",
-           "non_collision_sdf_score", "contact_score", "penetration_depth", "clean_contact_score"]
+           "non_collision_sdf_score", "contact_gap", "contact_score", "penetration_depth", "contact_scores",
+           "clean_contact_score"]
 
 
 def apd(a) -> float:
@@ -63,11 +64,16 @@ def non_collision_sdf_score(vertices: jax.Array, sdf: SceneSDF) -> jax.Array:
     return jnp.mean((scene_sdf_query(sdf, vertices) >= 0).astype(jnp.float32))
 
 
+def contact_gap(contact_vertices: jax.Array, scene_points: jax.Array, *, squared_distance: bool = False) -> jax.Array:
+    """() nearest distance (m; m^2 if squared) from any contact-part vertex (C, 3) to the scene points (N, 3)."""
+    return jnp.min(nearest_distance(contact_vertices, scene_points, squared=squared_distance))
+
+
 def contact_score(contact_vertices: jax.Array, scene_points: jax.Array, *, threshold: float = 0.02,
                   squared_distance: bool = False) -> jax.Array:
     """() 1.0 if any contact-part vertex (C, 3) is within ``threshold`` m of the scene points (N, 3), else 0.0."""
-    d = nearest_distance(contact_vertices, scene_points, squared=squared_distance)
-    return (jnp.min(d) < threshold).astype(jnp.float32)
+    gap = contact_gap(contact_vertices, scene_points, squared_distance=squared_distance)
+    return (gap < threshold).astype(jnp.float32)
 
 
 def penetration_depth(vertices: jax.Array, sdf: SceneSDF) -> jax.Array:
@@ -75,9 +81,17 @@ def penetration_depth(vertices: jax.Array, sdf: SceneSDF) -> jax.Array:
     return jnp.maximum(-jnp.min(scene_sdf_query(sdf, vertices)), 0.0)
 
 
+def contact_scores(contact_vertices: jax.Array, vertices: jax.Array, scene_points: jax.Array, sdf: SceneSDF, *,
+                   threshold: float = 0.02) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(gap, contact, clean contact) of one body from a single nearest-point search: :func:`contact_gap`,
+    :func:`contact_score` and :func:`clean_contact_score` (true distances)."""
+    gap = contact_gap(contact_vertices, scene_points)
+    touching = (gap < threshold).astype(jnp.float32)
+    return gap, touching, touching * (penetration_depth(vertices, sdf) <= threshold).astype(jnp.float32)
+
+
 def clean_contact_score(contact_vertices: jax.Array, vertices: jax.Array, scene_points: jax.Array, sdf: SceneSDF, *,
                         threshold: float = 0.02) -> jax.Array:
     """() 1.0 if a contact-part vertex (C, 3) is within ``threshold`` m of the scene points (N, 3) AND no body vertex
     (V, 3) is deeper than ``threshold`` m inside the scene SDF, else 0.0."""
-    touching = contact_score(contact_vertices, scene_points, threshold=threshold)
-    return touching * (penetration_depth(vertices, sdf) <= threshold).astype(jnp.float32)
+    return contact_scores(contact_vertices, vertices, scene_points, sdf, threshold=threshold)[2]

@@ -42,10 +42,8 @@ from sdjax import diffusion
 from sdjax.bodies.builtin import POSE_DIM, BuiltinBody
 from sdjax.data.scene_sdf import SceneSDF, boxes_sdf_grid
 from sdjax.tasks.human.body import body_pose_dim, body_surface
-from sdjax.tasks.human.metrics import (clean_contact_score, contact_score, diversity, non_collision_score,
-                                      non_collision_sdf_score)
-from sdjax.tasks.human.objectives import (HumanGuidanceWeights, collision_loss, contact_loss, nearest_distance,
-                                         pose_objective)
+from sdjax.tasks.human.metrics import contact_scores, diversity, non_collision_score, non_collision_sdf_score
+from sdjax.tasks.human.objectives import HumanGuidanceWeights, collision_loss, contact_loss, pose_objective
 
 __all__ = ["PoseDataConfig", "PoseRoom", "RoomBox", "build_pose_dataset", "load_pose_split", "cache_root",
            "fit_bounds", "normalize", "denormalize", "rotate_poses_z", "PoseTrainData", "room_sdf",
@@ -474,9 +472,8 @@ def _metrics_fn(body: BuiltinBody, markers: np.ndarray, weights: HumanGuidanceWe
                           squared_distance=weights.squared_distance)
         # the dense (N, V) scene-point test fits the built-in body; SMPL-X's is scored on the host (a KD-tree)
         nc = non_collision_score(eval_pts, v, n) if dense_non_collision else jnp.zeros((), jnp.float32)
-        gap = jnp.min(nearest_distance(v[ci], eval_pts))
-        out = (nc, non_collision_sdf_score(v, sdf), contact_score(v[ci], eval_pts), collision_loss(v, sdf), a7,
-               v0[mk], clean_contact_score(v[ci], v, eval_pts, sdf), gap)
+        gap, ct, cc = contact_scores(v[ci], v, eval_pts, sdf)
+        out = (nc, non_collision_sdf_score(v, sdf), ct, collision_loss(v, sdf), a7, v0[mk], cc, gap)
         return out + ((v, n) if not dense_non_collision else ())
 
     @jax.jit
