@@ -127,3 +127,62 @@ def test_synthesize_rows_matches_per_object_synthesis(setup):
         np.testing.assert_allclose(float(r.energy[row]), float(ref[o].energy[b]), rtol=1e-4, atol=1e-6)
     with pytest.raises(ValueError, match="equal point counts"):
         stack_objects([so, synth_object(build_sim_object(make_primitive("cylinder_small"), "c"), n_points=64)])
+
+
+def test_force_closure_weighted_thumb_balances_a_one_against_four_pinch():
+    """A thumb on +x against four finger contacts on -x: unit forces leave |sum n| = 3; a thumb force of K - 1 = 4
+    balances it (and the symmetric finger contacts leave no torque)."""
+    c = jnp.zeros(3)
+    p = jnp.array([[0.03, 0.0, 0.0], [-0.03, 0.01, 0.01], [-0.03, -0.01, 0.01], [-0.03, 0.01, -0.01],
+                   [-0.03, -0.01, -0.01]])
+    n = jnp.array([[1.0, 0, 0]] + [[-1.0, 0, 0]] * 4)
+    np.testing.assert_allclose(float(force_closure_energy(p, n, c)), 3.0, atol=1e-5)
+    np.testing.assert_allclose(float(force_closure_energy(p, n, c, jnp.array([4.0, 1, 1, 1, 1]))), 0.0, atol=1e-5)
+    np.testing.assert_allclose(float(force_closure_energy(p, n, c, jnp.ones(5))), 3.0, atol=1e-6)
+
+
+def _box_object(size):
+    import trimesh
+
+    return synth_object(build_sim_object(trimesh.creation.box(extents=size), f"box_{size}"), n_points=512)
+
+
+def test_init_support_distance_and_aligned_roll(setup):
+    """``init_distance="support"`` puts the palm centre its distance beyond the supporting plane of the object's
+    points (the bounding radius is larger for a long box); ``init_roll="aligned"`` points the fingers along the box's
+    thinnest extent across the approach."""
+    from sdjax.robots import qpos33_to_pose
+
+    sh, _ = setup
+    box = _box_object((0.20, 0.06, 0.03))  # long along x, thinnest along z
+    keys = jax.random.split(jax.random.key(11), 64)
+    for mode in ("radius", "support"):
+        cfg = SynthConfig(init_distance=mode, init_roll="aligned", roll_jitter=0.0, tilt_jitter=0.0, dist_min=0.01,
+                          dist_max=0.01)
+        q = jax.vmap(lambda k: init_grasp(sh, box, k, cfg))(keys)
+        t, R, _ = jax.vmap(qpos33_to_pose)(q)
+        palm = np.asarray(t + jnp.einsum("bij,j->bi", R, sh.palm_centre)) - np.asarray(box.centre)
+        approach = np.asarray(jnp.einsum("bij,j->bi", R, sh.palm_normal))  # palm normal in the object frame
+        u = -approach
+        along = np.sum(palm * u, -1)
+        np.testing.assert_allclose(np.linalg.norm(palm - along[:, None] * u, axis=-1), 0, atol=1e-5)
+        pts = np.asarray(box.points - box.centre)
+        h = np.max(pts @ u.T, axis=0)
+        want = (h if mode == "support" else float(box.radius)) + 0.01
+        np.testing.assert_allclose(along, want, atol=1e-5)
+        # Fingers curl along the minor axis of the points across the approach: least spread along them.
+        fingers = np.asarray(jnp.einsum("bij,j->bi", R, sh.finger_axis))
+        np.testing.assert_allclose(np.sum(fingers * approach, -1), 0, atol=1e-5)
+        across = np.cross(approach, fingers)
+        pts = pts - pts.mean(0)
+        assert np.all(np.var(pts @ fingers.T, axis=0) <= np.var(pts @ across.T, axis=0) + 1e-7)
+    # Approaches along the box axes: the fingers go along the thinner of the two other axes.
+    from sdjax.synth._optimize import _aligned_rotation
+
+    for approach, thin in (((0, 0, -1.0), 1), ((-1.0, 0, 0), 2), ((0, -1.0, 0), 2)):
+        R = _aligned_rotation(sh, jnp.asarray(approach), box)
+        np.testing.assert_allclose(np.asarray(R @ sh.palm_normal), approach, atol=1e-5)
+        np.testing.assert_allclose(np.abs(np.asarray(R @ sh.finger_axis))[thin], 1.0, atol=1e-3)
+        np.testing.assert_allclose(np.linalg.det(np.asarray(R)), 1.0, atol=1e-5)
+    with pytest.raises(ValueError, match="init_roll"):
+        init_grasp(sh, box, keys[0], SynthConfig(init_roll="spiral"))

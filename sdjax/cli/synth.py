@@ -34,6 +34,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--per-object", type=int, default=None, help="validated grasps wanted per object")
     p.add_argument("--batch", type=int, default=None, help="candidates per synthesis batch")
     p.add_argument("--steps", type=int, default=None, help="optimisation steps per candidate")
+    p.add_argument("--init-distance", choices=("radius", "support"), default=None,
+                   help="initial palm distance measured from the object's bounding sphere or from its supporting "
+                        "plane in the approach direction (default: the preset's)")
+    p.add_argument("--init-roll", choices=("uniform", "aligned"), default=None,
+                   help="initial roll of the hand about the approach: uniform, or fingers curling along the object's "
+                        "thinnest extent across the approach (default: the preset's)")
     p.add_argument("--max-candidates", type=int, default=None, help="candidate budget per object")
     p.add_argument("--seed", type=int, default=None, help="base seed")
     p.add_argument("--sim", choices=("mujoco", "mjx"), default=None, help="physics backend of the filter")
@@ -69,8 +75,15 @@ def config_from_args(args: argparse.Namespace):
         v = getattr(args, flag)
         if v is not None:
             kw[field] = tuple(v) if field == "objects" else v
+    synth = {}
     if args.steps is not None:
-        kw["synth"] = dataclasses.replace(cfg.synth, num_steps=int(args.steps))
+        synth["num_steps"] = int(args.steps)
+    if args.init_distance is not None:
+        synth["init_distance"] = args.init_distance
+    if args.init_roll is not None:
+        synth["init_roll"] = args.init_roll
+    if synth:
+        kw["synth"] = dataclasses.replace(cfg.synth, **synth)
     if args.no_mjx_stream:
         kw["mjx_stream"] = False
     return cfg.replace(**kw)

@@ -6,7 +6,8 @@ with x = qpos33 (translation, 6-D rotation = first two columns of R, 24 MultiDex
 contact points among the hand's contact candidates.
 
   * E_fc: relaxed force closure. With contact positions p_k (m) and the object's outward unit normals n_k at them
-    (SDF gradient), E_fc = |sum_k n_k| + |sum_k (p_k - centre) x n_k| (net wrench of unit normal forces).
+    (SDF gradient), E_fc = |sum_k f_k n_k| + |sum_k f_k (p_k - centre) x n_k| (net wrench of normal forces f_k: all
+    1 as DexGraspNet, or contact 0 at ``EnergyWeights.fc_first_force``).
   * E_dis: sum_k |sdf(p_k)|, contact distance to the object surface, m.
   * E_pen_hand: sum over hand surface points of max(-sdf, 0) (hand into object), m.
   * E_pen_obj: sum over object points and hand sphere proxies of max(r - |o - s|, 0) (object into hand), m.
@@ -46,6 +47,8 @@ class SynthHand:
       palm_centre: (3,) palm centre in the root frame at the open pose, m.
       palm_normal: (3,) unit palmar direction in the root frame.
       contact_thumb: (C,) float 1 for candidates on thumb links (names starting with "th"), else 0.
+      finger_axis: (3,) unit direction from the palm centre towards the non-thumb fingertips at the open pose, in
+        the root frame, orthogonal to ``palm_normal`` (the axis the fingers curl along).
     """
 
     kin: Kinematics
@@ -58,6 +61,7 @@ class SynthHand:
     palm_centre: jax.Array
     palm_normal: jax.Array
     contact_thumb: jax.Array
+    finger_axis: jax.Array
 
     @property
     def num_candidates(self) -> int:
@@ -83,12 +87,20 @@ class SynthObject:
 
 @struct.dataclass
 class EnergyWeights:
-    """Term weights (DexGraspNet's defaults: w_dis 100, w_pen 100, w_spen 10, w_joint 1)."""
+    """Term weights (DexGraspNet's defaults: w_dis 100, w_pen 100, w_spen 10, w_joint 1).
+
+    ``fc_first_force`` is the normal-force magnitude of contact 0 in E_fc relative to the others (1: unit forces
+    everywhere, as DexGraspNet). With ``SynthConfig.thumb_opposition`` contact 0 is the thumb's, and with unit forces
+    a thumb pinching against K - 1 finger contacts on the opposite face leaves |sum_k n_k| = K - 2, so E_fc then
+    rewards spreading the finger contacts over several faces, which only small objects allow; K - 1 balances the
+    thumb against the other contacts (E_fc = 0 for that pinch through the centre).
+    """
 
     w_dis: float = 100.0
     w_pen: float = 100.0
     w_spen: float = 10.0
     w_joint: float = 1.0
+    fc_first_force: float = 1.0
 
 
 def synth_object(obj, n_points: int = 512) -> SynthObject:
@@ -164,6 +176,11 @@ def build_synth_hand(hand: HandModel, *, contacts_per_link: int = 6, palm_normal
         pair &= dist > (sr[:, None] + sr[None, :])
     palm = hand.link_names.index(next(n for n in hand.link_names if n.split(":")[-1].endswith("palm")))
     palm_pts = hand.surface_points[hand.surface_link == palm] @ rot[palm].T + pos[palm]
+    tips = [li for li, n in enumerate(hand.link_names)
+            if n.split(":")[-1].endswith("distal") and not n.split(":")[-1].startswith("th")]
+    fa = pos[tips].mean(0) - palm_pts.mean(0)
+    fa = fa - (fa @ pn) * pn
+    fa = fa / np.linalg.norm(fa)
     f = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return SynthHand(
         kin=kin,
@@ -176,6 +193,7 @@ def build_synth_hand(hand: HandModel, *, contacts_per_link: int = 6, palm_normal
         palm_centre=f(palm_pts.mean(0)),
         palm_normal=f(pn),
         contact_thumb=f([hand.link_names[li].split(":")[-1].startswith("th") for li in contact_link]),
+        finger_axis=f(fa),
     )
 
 
@@ -183,23 +201,28 @@ def _safe_norm(v, axis=-1):
     return jnp.sqrt(jnp.maximum(jnp.sum(v * v, axis=axis), 1e-12))
 
 
-def force_closure_energy(points: jax.Array, normals: jax.Array, centre: jax.Array) -> jax.Array:
-    """Relaxed force closure of K contacts: |sum_k n_k| + |sum_k (p_k - centre) x n_k|.
+def force_closure_energy(points: jax.Array, normals: jax.Array, centre: jax.Array,
+                         forces: jax.Array | None = None) -> jax.Array:
+    """Relaxed force closure of K contacts: |sum_k f_k n_k| + |sum_k f_k (p_k - centre) x n_k|.
 
     Args:
       points: (K, 3) contact positions, m.
       normals: (K, 3) unit surface normals at the contacts (outward or inward, consistently).
       centre: (3,) torque reference point, m.
+      forces: (K,) normal-force magnitudes f_k (default: all 1).
 
     Returns:
-      () net wrench magnitude of unit normal forces (0 for an antipodal pinch through the centre).
+      () net wrench magnitude of the normal forces (0 for an antipodal pinch through the centre).
     """
+    if forces is not None:
+        normals = normals * forces[:, None]
     force = jnp.sum(normals, axis=0)
     torque = jnp.sum(jnp.cross(points - centre, normals), axis=0)
     return _safe_norm(force) + _safe_norm(torque)
 
 
-def energy_terms(sh: SynthHand, obj: SynthObject, qpos: jax.Array, contact_idx: jax.Array) -> dict[str, jax.Array]:
+def energy_terms(sh: SynthHand, obj: SynthObject, qpos: jax.Array, contact_idx: jax.Array,
+                 first_force: float = 1.0) -> dict[str, jax.Array]:
     """All energy terms of one grasp (see module docstring).
 
     Args:
@@ -207,6 +230,7 @@ def energy_terms(sh: SynthHand, obj: SynthObject, qpos: jax.Array, contact_idx: 
       obj: object in its own frame.
       qpos: (33,) grasp.
       contact_idx: (K,) int indices into the contact candidates.
+      first_force: normal-force magnitude of contact 0 in E_fc (``EnergyWeights.fc_first_force``).
 
     Returns:
       dict of scalars: fc, dis, pen_hand, pen_obj, spen, joint.
@@ -221,7 +245,8 @@ def energy_terms(sh: SynthHand, obj: SynthObject, qpos: jax.Array, contact_idx: 
     cp = pos[cl] + jnp.einsum("kij,kj->ki", rot[cl], sh.contact_local[contact_idx])
     d, g = jax.vmap(jax.value_and_grad(lambda p: sdf_value(obj.sdf, p)))(cp)
     n = g / _safe_norm(g)[:, None]
-    fc = force_closure_energy(cp, n, obj.centre)
+    forces = jnp.ones(cp.shape[0], cp.dtype).at[0].set(first_force)
+    fc = force_closure_energy(cp, n, obj.centre, forces)
     dis = jnp.sum(jnp.abs(d))
     # Hand into object.
     hp, _ = link_points(sh.kin, pos, rot)
@@ -240,7 +265,7 @@ def grasp_energy(
     sh: SynthHand, obj: SynthObject, qpos: jax.Array, contact_idx: jax.Array, weights: EnergyWeights = EnergyWeights()
 ) -> jax.Array:
     """Total energy of one grasp (scalar); differentiable in ``qpos``. See `energy_terms`."""
-    e = energy_terms(sh, obj, qpos, contact_idx)
+    e = energy_terms(sh, obj, qpos, contact_idx, weights.fc_first_force)
     return (
         e["fc"]
         + weights.w_dis * e["dis"]

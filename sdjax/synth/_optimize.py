@@ -32,8 +32,17 @@ class SynthConfig:
       temperature, temp_decay, temp_period: T_i = temperature * temp_decay ** (i // temp_period).
       switch_prob: probability of re-drawing each contact index per step.
       rms_decay: RMSProp EMA factor.
-      dist_min, dist_max: initial palm distance from the object surface (beyond its bounding radius), m.
+      dist_min, dist_max: initial palm distance beyond the object (see ``init_distance``), m.
+      init_distance: what the palm's initial distance is measured from: ``"radius"``, the object's bounding sphere
+        (the palm starts ``radius + U[dist_min, dist_max]`` from the centre in every direction, so along the short
+        axes of an elongated object it starts far off the surface), or ``"support"``, the supporting plane of the
+        object's points in the approach direction (``h(u) = max_p (p - centre) . u``, the convex hull's distance).
       roll_jitter: initial random roll about the approach axis, rad (uniform in [-roll_jitter, roll_jitter]).
+      init_roll: ``"uniform"``: the roll is only the jitter above (with ``roll_jitter = pi``, uniform); or
+        ``"aligned"``: before the jitter the hand is turned so that its fingers curl along the object's thinnest
+        extent across the approach (the minor axis of the object's points projected on the plane orthogonal to the
+        approach; the hand's across-palm axis goes along the major axis, as a power grasp around a bottle), and the
+        thumb side is a coin flip.
       tilt_jitter: initial random tilt of the approach axis, rad.
       joint_open: initial joints at lower + joint_open * (upper - lower) (+- joint_jitter).
       thumb_opposition: contact 0 is always drawn from the thumb's candidates and the others from the rest, so every
@@ -58,6 +67,8 @@ class SynthConfig:
     joint_open: float = struct.field(pytree_node=False, default=0.2)
     joint_jitter: float = struct.field(pytree_node=False, default=0.1)
     thumb_opposition: bool = struct.field(pytree_node=False, default=False)
+    init_distance: str = struct.field(pytree_node=False, default="radius")
+    init_roll: str = struct.field(pytree_node=False, default="uniform")
 
 
 def _draw_contacts(sh: SynthHand, key: jax.Array, k: int, thumb_opposition: bool) -> jax.Array:
@@ -82,11 +93,26 @@ def _rotation_between(a: jax.Array, b: jax.Array) -> jax.Array:
     return axis_angle_to_matrix(axis * ang)
 
 
+def _aligned_rotation(sh: SynthHand, approach: jax.Array, obj: SynthObject) -> jax.Array:
+    """Root rotation taking the palm normal to ``approach`` (3,) and the finger axis to the minor axis of the
+    object's points projected on the plane orthogonal to ``approach``."""
+    p = obj.points - obj.centre
+    q = p - (p @ approach)[:, None] * approach
+    w, v = jnp.linalg.eigh(q.T @ q)  # ascending; the smallest (~0) is the approach direction itself
+    major = v[:, 2]
+    minor = jnp.cross(approach, major)
+    minor = minor / jnp.maximum(jnp.linalg.norm(minor), 1e-9)
+    src = jnp.stack([sh.palm_normal, sh.finger_axis, jnp.cross(sh.palm_normal, sh.finger_axis)], axis=1)
+    dst = jnp.stack([approach, minor, jnp.cross(approach, minor)], axis=1)
+    return dst @ src.T
+
+
 def init_grasp(sh: SynthHand, obj: SynthObject, key: jax.Array, cfg: SynthConfig = SynthConfig()) -> jax.Array:
     """One palm-facing initial grasp: (33,) qpos.
 
     The approach direction u is uniform on the sphere; the palm centre is placed at
-    ``centre + u * (radius + U[dist_min, dist_max])``, the palm normal is turned to -u (then tilted by up to
+    ``centre + u * (r(u) + U[dist_min, dist_max])`` with r(u) the bounding radius or the support distance
+    ``max_p (p - centre) . u`` (``cfg.init_distance``), the palm normal is turned to -u (then tilted by up to
     ``tilt_jitter`` and rolled about it by up to ``roll_jitter``), and the joints start mostly open.
     """
     k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
@@ -101,9 +127,22 @@ def init_grasp(sh: SynthHand, obj: SynthObject, key: jax.Array, cfg: SynthConfig
     tilt_axis = tilt_axis / jnp.maximum(jnp.linalg.norm(tilt_axis), 1e-9)
     tilt = jax.random.uniform(k5, (), minval=0.0, maxval=cfg.tilt_jitter)
     approach = axis_angle_to_matrix(tilt_axis * tilt) @ (-u)
-    R = _rotation_between(sh.palm_normal, approach) @ axis_angle_to_matrix(sh.palm_normal * roll)
+    if cfg.init_roll == "aligned":
+        k7 = jax.random.fold_in(key, 7)
+        roll = roll + jnp.pi * jax.random.bernoulli(k7).astype(roll.dtype)
+        R = _aligned_rotation(sh, approach, obj) @ axis_angle_to_matrix(sh.palm_normal * roll)
+    elif cfg.init_roll == "uniform":
+        R = _rotation_between(sh.palm_normal, approach) @ axis_angle_to_matrix(sh.palm_normal * roll)
+    else:
+        raise ValueError(f"init_roll: expected 'uniform' or 'aligned', got {cfg.init_roll!r}")
     dist = jax.random.uniform(k6, (), minval=cfg.dist_min, maxval=cfg.dist_max)
-    target = obj.centre + u * (obj.radius + dist)
+    if cfg.init_distance == "support":
+        reach = jnp.max((obj.points - obj.centre) @ u)
+    elif cfg.init_distance == "radius":
+        reach = obj.radius
+    else:
+        raise ValueError(f"init_distance: expected 'radius' or 'support', got {cfg.init_distance!r}")
+    target = obj.centre + u * (reach + dist)
     t = target - R @ sh.palm_centre
     return pose_to_qpos33(t, R, q)
 
