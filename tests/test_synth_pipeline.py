@@ -153,3 +153,23 @@ def test_results_keep_presets_apart(tmp_path, out_dir):
     assert rec["grasps_total"] == 11600 and rec["presets"]["small"]["command"] == "c3"
     md = markdown_table(rec)
     assert "Preset `small`" in md and "Preset `multidex_like`" in md and "**Unfinished** (1 objects short)" in md
+
+
+def test_round_size_runs_the_same_candidates_in_shorter_rounds(tmp_path):
+    """``round_size`` 3 (fixed allocation, key blocks of ``batch`` 8) gives the 8 candidates of the one-round run,
+    in 3 rounds, with the same settings hash."""
+    from sdjax.cli.synth import run
+
+    small = CFG.replace(round_size=3, per_object=100)
+    assert settings_hash(small) == settings_hash(CFG)
+    run(small, tmp_path, progress=False, command="test", preset="test")
+    s = load_shard(shard_path(tmp_path, OBJ))
+    assert len(s.qpos) == 8 and s.batches == 3
+    one = CFG.replace(per_object=100)
+    run(one, tmp_path / "one", progress=False, command="test", preset="test")
+    r = load_shard(shard_path(tmp_path / "one", OBJ))
+    assert r.batches == 1
+    np.testing.assert_allclose(s.qpos, r.qpos, atol=1e-6)
+    np.testing.assert_array_equal(s.success_scenediffuser, r.success_scenediffuser)
+    with pytest.raises(ValueError, match="round_size"):
+        CFG.replace(round_size=0)

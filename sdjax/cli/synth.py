@@ -49,6 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allocation", choices=("fixed", "adaptive"), default=None,
                    help="round sizes: BATCH new candidates per unfinished object, or one piece bucket per round with "
                         "CHUNK rows shared by need (the MJX default)")
+    p.add_argument("--round-size", type=int, default=None,
+                   help="candidates per unfinished object and round under --allocation fixed (default: BATCH); the "
+                        "candidates are those of BATCH-sized blocks either way, so a GPU preset can run on a CPU in "
+                        "short rounds, e.g. --sim mujoco --allocation fixed --round-size 16")
     p.add_argument("--chunk", type=int, default=None, help="rows per MJX physics batch (adaptive allocation)")
     p.add_argument("--no-mjx-stream", action="store_true",
                    help="MJX filter with full rollouts instead of the early-exit slot stream (same verdict rule)")
@@ -71,7 +75,7 @@ def config_from_args(args: argparse.Namespace):
     for flag, field in (("objects", "objects"), ("per_object", "per_object"), ("batch", "batch"),
                         ("max_candidates", "max_candidates"), ("seed", "seed"), ("sim", "sim_backend"),
                         ("workers", "workers"), ("strict_on", "strict_on"), ("allocation", "allocation"),
-                        ("chunk", "chunk")):
+                        ("chunk", "chunk"), ("round_size", "round_size")):
         v = getattr(args, flag)
         if v is not None:
             kw[field] = tuple(v) if field == "objects" else v

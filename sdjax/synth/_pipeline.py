@@ -51,10 +51,13 @@ class PipelineConfig:
       object_points: object surface points used by the object-into-hand term.
       synth: optimiser settings.
       weights: energy weights.
-      allocation: "fixed" (``batch`` new candidates per unfinished object and round) or "adaptive" (one piece
+      allocation: "fixed" (``round_size`` new candidates per unfinished object and round) or "adaptive" (one piece
         bucket per round gets ``chunk`` rows, shared by need; see ``sdjax.synth._rounds``).
       chunk: rows per MJX physics batch (stream slots) and per synthesis call under the adaptive allocation.
       mjx_stream: run the MJX filter as the early-exit stream (``sdjax.sim._mjx_stream``) instead of full rollouts.
+      round_size: new candidates per unfinished object and round under the fixed allocation (None: ``batch``).
+        Candidate keys are blocked by ``batch`` whatever the round size, so a small round size runs the same
+        candidates in shorter rounds (a CPU run of a GPU preset that saves, and can be stopped, every few minutes).
     """
 
     objects: tuple[str, ...] = ()
@@ -73,8 +76,11 @@ class PipelineConfig:
     allocation: str = "fixed"
     chunk: int = 1024
     mjx_stream: bool = True
+    round_size: int | None = None
 
     def __post_init__(self):
+        if self.round_size is not None and self.round_size < 1:
+            raise ValueError(f"round_size must be >= 1 or None, got {self.round_size}")
         if self.per_object < 1 or self.batch < 1 or self.max_candidates < 1 or self.chunk < 1:
             raise ValueError(f"per_object, batch, max_candidates, chunk must be >= 1, got {self.per_object}, "
                              f"{self.batch}, {self.max_candidates}, {self.chunk}")
@@ -193,7 +199,7 @@ def settings_hash(cfg: PipelineConfig) -> str:
     physics backend (MJX and C MuJoCo verdicts agree to about 0.9, see ``sdjax.sim``)."""
     d = cfg.to_dict()
     for k in ("objects", "workers", "sim_backend", "allocation", "chunk", "per_object", "max_candidates",
-              "mjx_stream"):
+              "mjx_stream", "round_size"):
         d.pop(k)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 

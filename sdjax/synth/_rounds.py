@@ -9,7 +9,7 @@ tried.
   c % batch)``: the same key as row ``c % batch`` of batch ``c // batch`` of the one-object batched scheme, so an
   object's candidate sequence does not depend on the other objects, on the round sizes or on resuming; a run only
   decides how long a prefix of that sequence each object gets.
-* **Round sizes.** ``allocation="fixed"`` gives each unfinished object ``batch`` candidates a round (the C MuJoCo
+* **Round sizes.** ``allocation="fixed"`` gives each unfinished object ``round_size`` (default ``batch``) candidates a round (the C MuJoCo
   path; the same candidates and verdicts as testing each object in turn). ``"adaptive"`` (the MJX path) gives one
   piece bucket ``chunk`` rows a round (the MJX batch), shared by what its objects still need at their observed pass
   rates: one compiled physics program per piece bucket, one synthesis program, and no padded rows.
@@ -114,7 +114,7 @@ def _allocate(states: list[_Obj], todo: list[int], buckets: dict, cfg: PipelineC
     """
     left = {i: cfg.max_candidates - states[i].n_cand for i in todo}
     if cfg.allocation == "fixed":
-        return {i: min(cfg.batch, left[i]) for i in todo}
+        return {i: min(cfg.round_size or cfg.batch, left[i]) for i in todo}
     missing = lambda i: max(0, cfg.per_object - states[i].n_val)  # noqa: E731
     members = max((m for m in buckets.values() if any(i in left for i in m)),
                   key=lambda m: sum(missing(i) for i in m if i in left))
