@@ -173,3 +173,18 @@ def test_round_size_runs_the_same_candidates_in_shorter_rounds(tmp_path):
     np.testing.assert_array_equal(s.success_scenediffuser, r.success_scenediffuser)
     with pytest.raises(ValueError, match="round_size"):
         CFG.replace(round_size=0)
+
+
+def test_settings_hash_is_stable_for_the_shipped_dataset_and_new_options():
+    """The shipped ``assets/grasps_small`` was made before the init/force-closure options existed: at their neutral
+    values the ``small`` preset still hashes to what that dataset recorded; any other value changes the hash."""
+    from pathlib import Path
+
+    shipped = gd.load_grasp_dataset(Path(__file__).resolve().parents[1] / "assets/grasps_small/grasps.npz")
+    cfg = PRESETS["small"]
+    assert settings_hash(cfg) == shipped.metadata["settings_hash"]
+    for synth, weights in (({"init_roll": "aligned"}, {}), ({"init_distance": "support"}, {}),
+                           ({}, {"fc_first_force": 4.0})):
+        other = cfg.replace(synth=dataclasses.replace(cfg.synth, **synth),
+                            weights=dataclasses.replace(cfg.weights, **weights))
+        assert settings_hash(other) != settings_hash(cfg)

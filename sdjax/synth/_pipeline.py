@@ -201,7 +201,16 @@ def settings_hash(cfg: PipelineConfig) -> str:
     for k in ("objects", "workers", "sim_backend", "allocation", "chunk", "per_object", "max_candidates",
               "mjx_stream", "round_size"):
         d.pop(k)
+    for group, fields in _NEUTRAL.items():
+        for k, v in fields.items():
+            if d[group][k] == v:
+                d[group].pop(k)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+# Settings added after datasets were made, at the values that reproduce the earlier behaviour exactly: left out of
+# the hash at these values, so shards made before the option existed stay valid (any other value is hashed).
+_NEUTRAL = {"synth": {"init_distance": "radius", "init_roll": "uniform"}, "weights": {"fc_first_force": 1.0}}
 
 
 def _safe(name: str) -> str:
