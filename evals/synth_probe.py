@@ -15,8 +15,11 @@ Variants (``--variants``, comma-separated names of ``VARIANTS``):
 * ``aligned``: ``support`` + the hand rolled so the fingers curl along the object's thinnest extent (jitter 0.3 rad).
 * ``aligned_thumb4``: ``aligned`` + the thumb contact's force 4 in the force-closure term (balances 4 fingers).
 * ``steps_1000``: the preset with 1000 optimisation steps instead of 300.
+* ``support_open_0.2``, ``support_open_0.35``, ``support_open_0.65``, ``support_open_0.8``: ``support`` with the
+  fingers starting more open or more closed (the preset starts them at half their range).
 
-Writes ``docs/results/synth_probe.json`` (``--out``): per variant and object, validated grasps, candidates, pass
+Writes ``docs/results/synth_probe.json`` (``--out``; variants already in the file are kept unless run again, when
+the objects and candidate count match): per variant and object, validated grasps, candidates, pass
 rate, plus the mean penetration and diversity of the validated grasps and the synthesis / physics seconds.
 """
 
@@ -26,7 +29,7 @@ import argparse
 import dataclasses
 import tempfile
 
-from sdjax.results import RESULTS_DIR, command_line, machine_name, today, write_json
+from sdjax.results import RESULTS_DIR, command_line, machine_name, read_json, today, write_json
 
 OBJECTS = ("ycb+cracker_box", "ycb+bleach_cleanser", "ycb+mustard_bottle", "ycb+sugar_box", "ycb+master_chef_can",
            "ycb+power_drill", "contactdb+banana", "contactdb+cube_medium")
@@ -38,6 +41,10 @@ VARIANTS = {
     "aligned_thumb4": {"synth": {"init_distance": "support", "init_roll": "aligned", "roll_jitter": 0.3},
                        "weights": {"fc_first_force": 4.0}},
     "steps_1000": {"synth": {"num_steps": 1000}},
+    "support_open_0.2": {"synth": {"init_distance": "support", "joint_open": 0.2}},
+    "support_open_0.35": {"synth": {"init_distance": "support", "joint_open": 0.35}},
+    "support_open_0.65": {"synth": {"init_distance": "support", "joint_open": 0.65}},
+    "support_open_0.8": {"synth": {"init_distance": "support", "joint_open": 0.8}},
 }
 
 
@@ -83,6 +90,14 @@ def main(argv=None) -> int:
         print(f"synth_probe: {v}: pass rate {row['candidate_pass_rate']:.3f}, "
               + ", ".join(f"{o.split('+')[-1]} {r['validated']}/{r['candidates']}" for o, r in row["per_object"].items()),
               flush=True)
+    old = read_json(args.out, {})
+    if old.get("objects") == list(args.objects) and old.get("candidates_per_object") == args.n:
+        rows = [r for r in old["variants"] if r["variant"] not in names] + rows
+        for r in rows:
+            r.setdefault("command", old.get("command"))
+            r.setdefault("date", old.get("date"))
+    for r in rows[-len(names):]:
+        r["command"], r["date"] = command_line(), today()
     write_json(args.out, {"objects": list(args.objects), "candidates_per_object": args.n, "protocol": "scenediffuser",
                           "backend": "mujoco", "variants": rows, "machine": machine_name(), "command": command_line(),
                           "date": today()})
