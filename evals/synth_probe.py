@@ -81,23 +81,20 @@ def main(argv=None) -> int:
     for v in names:
         with tempfile.TemporaryDirectory() as d:
             st = run(cfgs[v], d, progress=False)
-        row = {"variant": v, "settings": VARIANTS[v], "candidate_pass_rate": st["candidate_pass_rate"],
+        row = {"variant": v, "settings": VARIANTS[v], "command": command_line(), "date": today(),
+               "candidate_pass_rate": st["candidate_pass_rate"],
                "validated": st["grasps_total"], "penetration_mm": st["penetration_mm"],
                "diversity_rad": st["diversity_rad"], "synth_s": st["synth_s"], "sim_s": st["sim_s"],
                "per_object": {o: {"validated": st["grasps_per_object"].get(o, 0),
                                   "candidates": st["candidates_per_object"][o]} for o in args.objects}}
         rows.append(row)
-        print(f"synth_probe: {v}: pass rate {row['candidate_pass_rate']:.3f}, "
-              + ", ".join(f"{o.split('+')[-1]} {r['validated']}/{r['candidates']}" for o, r in row["per_object"].items()),
-              flush=True)
+        counts = ", ".join(f"{o.split('+')[-1]} {c['validated']}/{c['candidates']}"
+                           for o, c in row["per_object"].items())
+        print(f"synth_probe: {v}: pass rate {row['candidate_pass_rate']:.3f}, {counts}", flush=True)
     old = read_json(args.out, {})
     if old.get("objects") == list(args.objects) and old.get("candidates_per_object") == args.n:
-        rows = [r for r in old["variants"] if r["variant"] not in names] + rows
-        for r in rows:
-            r.setdefault("command", old.get("command"))
-            r.setdefault("date", old.get("date"))
-    for r in rows[-len(names):]:
-        r["command"], r["date"] = command_line(), today()
+        kept = [r for r in old["variants"] if r["variant"] not in names]
+        rows = [{"command": old.get("command"), "date": old.get("date"), **r} for r in kept] + rows
     write_json(args.out, {"objects": list(args.objects), "candidates_per_object": args.n, "protocol": "scenediffuser",
                           "backend": "mujoco", "variants": rows, "machine": machine_name(), "command": command_line(),
                           "date": today()})

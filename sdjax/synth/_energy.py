@@ -176,9 +176,10 @@ def build_synth_hand(hand: HandModel, *, contacts_per_link: int = 6, palm_normal
         pair &= dist > (sr[:, None] + sr[None, :])
     palm = hand.link_names.index(next(n for n in hand.link_names if n.split(":")[-1].endswith("palm")))
     palm_pts = hand.surface_points[hand.surface_link == palm] @ rot[palm].T + pos[palm]
+    palm_centre = palm_pts.mean(0)
     tips = [li for li, n in enumerate(hand.link_names)
             if n.split(":")[-1].endswith("distal") and not n.split(":")[-1].startswith("th")]
-    fa = pos[tips].mean(0) - palm_pts.mean(0)
+    fa = pos[tips].mean(0) - palm_centre
     fa = fa - (fa @ pn) * pn
     fa = fa / np.linalg.norm(fa)
     f = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
@@ -190,7 +191,7 @@ def build_synth_hand(hand: HandModel, *, contacts_per_link: int = 6, palm_normal
         sphere_radius=f(sr),
         sphere_link=jnp.asarray(sl),
         self_pairs=f(np.triu(pair, 1)),
-        palm_centre=f(palm_pts.mean(0)),
+        palm_centre=f(palm_centre),
         palm_normal=f(pn),
         contact_thumb=f([hand.link_names[li].split(":")[-1].startswith("th") for li in contact_link]),
         finger_axis=f(fa),

@@ -98,7 +98,7 @@ def _aligned_rotation(sh: SynthHand, approach: jax.Array, obj: SynthObject) -> j
     object's points projected on the plane orthogonal to ``approach``."""
     p = obj.points - obj.centre
     q = p - (p @ approach)[:, None] * approach
-    w, v = jnp.linalg.eigh(q.T @ q)  # ascending; the smallest (~0) is the approach direction itself
+    _, v = jnp.linalg.eigh(q.T @ q)  # ascending; the smallest (~0) is the approach direction itself
     major = v[:, 2]
     minor = jnp.cross(approach, major)
     minor = minor / jnp.maximum(jnp.linalg.norm(minor), 1e-9)

@@ -58,6 +58,8 @@ class PipelineConfig:
       round_size: new candidates per unfinished object and round under the fixed allocation (None: ``batch``).
         Candidate keys are blocked by ``batch`` whatever the round size, so a small round size runs the same
         candidates in shorter rounds (a CPU run of a GPU preset that saves, and can be stopped, every few minutes).
+        Synthesis calls stay ``batch`` rows (padded) so the candidates are the same bits whatever the round size;
+        a round of ``round_size`` x objects well below ``batch`` pays for the padding.
     """
 
     objects: tuple[str, ...] = ()
@@ -192,6 +194,11 @@ def object_key(seed: int, name: str) -> jax.Array:
     return jax.random.fold_in(jax.random.key(int(seed)), zlib.crc32(name.encode()) & 0x7FFFFFFF)
 
 
+# Settings added after datasets were made, at the values that reproduce the earlier behaviour exactly: left out of
+# the hash at these values, so shards made before the option existed stay valid (any other value is hashed).
+_NEUTRAL = {"synth": {"init_distance": "radius", "init_roll": "uniform"}, "weights": {"fc_first_force": 1.0}}
+
+
 def settings_hash(cfg: PipelineConfig) -> str:
     """Hash of everything that changes an object's candidate sequence or its verdicts: not the object list, the
     worker count, the round sizes or the stopping rule (per_object, max_candidates), which only decide how long a
@@ -206,11 +213,6 @@ def settings_hash(cfg: PipelineConfig) -> str:
             if d[group][k] == v:
                 d[group].pop(k)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
-
-
-# Settings added after datasets were made, at the values that reproduce the earlier behaviour exactly: left out of
-# the hash at these values, so shards made before the option existed stay valid (any other value is hashed).
-_NEUTRAL = {"synth": {"init_distance": "radius", "init_roll": "uniform"}, "weights": {"fc_first_force": 1.0}}
 
 
 def _safe(name: str) -> str:

@@ -9,10 +9,11 @@ tried.
   c % batch)``: the same key as row ``c % batch`` of batch ``c // batch`` of the one-object batched scheme, so an
   object's candidate sequence does not depend on the other objects, on the round sizes or on resuming; a run only
   decides how long a prefix of that sequence each object gets.
-* **Round sizes.** ``allocation="fixed"`` gives each unfinished object ``round_size`` (default ``batch``) candidates a round (the C MuJoCo
-  path; the same candidates and verdicts as testing each object in turn). ``"adaptive"`` (the MJX path) gives one
-  piece bucket ``chunk`` rows a round (the MJX batch), shared by what its objects still need at their observed pass
-  rates: one compiled physics program per piece bucket, one synthesis program, and no padded rows.
+* **Round sizes.** ``allocation="fixed"`` gives each unfinished object ``round_size`` (default ``batch``)
+  candidates a round (the C MuJoCo path; the same candidates and verdicts as testing each object in turn).
+  ``"adaptive"`` (the MJX path) gives one piece bucket ``chunk`` rows a round (the MJX batch), shared by what its
+  objects still need at their observed pass rates: one compiled physics program per piece bucket, one synthesis
+  program, and no padded rows.
 * **Physics.** ``sim_backend="mjx"``: every object is padded to its piece bucket (``sdjax.sim.shared_padding``) and
   each bucket's objects share one program; with ``mjx_stream`` (default) the test runs as a slot-refilling stream
   that stops each grasp at its first failed load phase (``sdjax.sim._mjx_stream``; same verdict rule, about 1.5x
