@@ -17,6 +17,8 @@ Variants (``--variants``, comma-separated names of ``VARIANTS``):
 * ``steps_1000``: the preset with 1000 optimisation steps instead of 300.
 * ``support_open_0.2``, ``support_open_0.35``, ``support_open_0.65``, ``support_open_0.8``: ``support`` with the
   fingers starting more open or more closed (the preset starts them at half their range).
+* ``close``: the preset + 80 iterations of kinematic finger closing (``SynthConfig.close_steps``, 0.02 rad each).
+* ``support_close``: ``support`` + the same closing.  ``close_steps_1000``: ``steps_1000`` + the same closing.
 
 Writes ``docs/results/synth_probe.json`` (``--out``; variants already in the file are kept unless run again, when
 the objects and candidate count match): per variant and object, validated grasps, candidates, pass
@@ -45,6 +47,9 @@ VARIANTS = {
     "support_open_0.35": {"synth": {"init_distance": "support", "joint_open": 0.35}},
     "support_open_0.65": {"synth": {"init_distance": "support", "joint_open": 0.65}},
     "support_open_0.8": {"synth": {"init_distance": "support", "joint_open": 0.8}},
+    "close": {"synth": {"close_steps": 80}},
+    "support_close": {"synth": {"init_distance": "support", "close_steps": 80}},
+    "close_steps_1000": {"synth": {"num_steps": 1000, "close_steps": 80}},
 }
 
 

@@ -184,7 +184,7 @@ def test_settings_hash_is_stable_for_the_shipped_dataset_and_new_options():
     cfg = PRESETS["small"]
     assert settings_hash(cfg) == shipped.metadata["settings_hash"]
     for synth, weights in (({"init_roll": "aligned"}, {}), ({"init_distance": "support"}, {}),
-                           ({}, {"fc_first_force": 4.0})):
+                           ({"close_steps": 80}, {}), ({}, {"fc_first_force": 4.0})):
         other = cfg.replace(synth=dataclasses.replace(cfg.synth, **synth),
                             weights=dataclasses.replace(cfg.weights, **weights))
         assert settings_hash(other) != settings_hash(cfg)

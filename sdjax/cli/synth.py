@@ -40,6 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-roll", choices=("uniform", "aligned"), default=None,
                    help="initial roll of the hand about the approach: uniform, or fingers curling along the object's "
                         "thinnest extent across the approach (default: the preset's)")
+    p.add_argument("--close-steps", type=int, default=None, metavar="N",
+                   help="iterations of kinematic finger closing after the optimisation, 0.02 rad each: every "
+                        "flexion joint curls until a link it moves touches the object (0: off; default: the "
+                        "preset's)")
     p.add_argument("--max-candidates", type=int, default=None, help="candidate budget per object")
     p.add_argument("--seed", type=int, default=None, help="base seed")
     p.add_argument("--sim", choices=("mujoco", "mjx"), default=None, help="physics backend of the filter")
@@ -86,6 +90,10 @@ def config_from_args(args: argparse.Namespace):
         synth["init_distance"] = args.init_distance
     if args.init_roll is not None:
         synth["init_roll"] = args.init_roll
+    if args.close_steps is not None:
+        if args.close_steps < 0:
+            raise SystemExit(f"sdjax-synth: --close-steps must be >= 0, got {args.close_steps}")
+        synth["close_steps"] = int(args.close_steps)
     if synth:
         kw["synth"] = dataclasses.replace(cfg.synth, **synth)
     if args.no_mjx_stream:

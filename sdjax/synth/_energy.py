@@ -26,6 +26,7 @@ from flax import struct
 
 from sdjax.data.sdf import SDFGrid, sdf_value
 from sdjax.robots import HandModel, Kinematics, build_kinematics, fk, link_points, link_spheres, qpos33_to_pose
+from sdjax.synth._closing import closing_masks
 
 # Links whose surface points may serve as contacts (name suffixes; finger phalanges and the palm).
 _CONTACT_LINK_SUFFIXES = ("distal", "middle", "proximal", "palm")
@@ -49,6 +50,8 @@ class SynthHand:
       contact_thumb: (C,) float 1 for candidates on thumb links (names starting with "th"), else 0.
       finger_axis: (3,) unit direction from the palm centre towards the non-thumb fingertips at the open pose, in
         the root frame, orthogonal to ``palm_normal`` (the axis the fingers curl along).
+      close_joint: (Q,) float 1 for the joints finger closing advances (``sdjax.synth._closing``), else 0.
+      carried: (Q, L) float 1 where link l is moved by joint q (its own link or a descendant).
     """
 
     kin: Kinematics
@@ -62,6 +65,8 @@ class SynthHand:
     palm_normal: jax.Array
     contact_thumb: jax.Array
     finger_axis: jax.Array
+    close_joint: jax.Array
+    carried: jax.Array
 
     @property
     def num_candidates(self) -> int:
@@ -182,6 +187,7 @@ def build_synth_hand(hand: HandModel, *, contacts_per_link: int = 6, palm_normal
     fa = pos[tips].mean(0) - palm_centre
     fa = fa - (fa @ pn) * pn
     fa = fa / np.linalg.norm(fa)
+    close_joint, carried = closing_masks(kin, hand.joint_names)
     f = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return SynthHand(
         kin=kin,
@@ -195,6 +201,8 @@ def build_synth_hand(hand: HandModel, *, contacts_per_link: int = 6, palm_normal
         palm_normal=f(pn),
         contact_thumb=f([hand.link_names[li].split(":")[-1].startswith("th") for li in contact_link]),
         finger_axis=f(fa),
+        close_joint=f(close_joint),
+        carried=f(carried),
     )
 
 

@@ -17,6 +17,7 @@ from flax import struct
 
 from sdjax.geometry.rotations import axis_angle_to_matrix
 from sdjax.robots import pose_to_qpos33, qpos33_to_pose
+from sdjax.synth._closing import close_fingers
 from sdjax.synth._energy import EnergyWeights, SynthHand, SynthObject, grasp_energy
 
 
@@ -48,6 +49,10 @@ class SynthConfig:
       thumb_opposition: contact 0 is always drawn from the thumb's candidates and the others from the rest, so every
         contact set opposes the thumb to the fingers/palm (False: all contacts uniform over all candidates, as
         DexGraspNet). In short runs this is what makes force closure reachable (see docs/data.md).
+      close_steps: iterations of kinematic finger closing after the optimisation (``sdjax.synth._closing``; 0: off,
+        the grasp is the optimiser's). Each iteration advances every unblocked closing joint by ``close_step`` rad.
+      close_step: rad per closing iteration.
+      close_margin: m, a link this close to the object surface blocks the joints that carry it.
     """
 
     num_steps: int = struct.field(pytree_node=False, default=300)
@@ -69,6 +74,9 @@ class SynthConfig:
     thumb_opposition: bool = struct.field(pytree_node=False, default=False)
     init_distance: str = struct.field(pytree_node=False, default="radius")
     init_roll: str = struct.field(pytree_node=False, default="uniform")
+    close_steps: int = struct.field(pytree_node=False, default=0)
+    close_step: float = struct.field(pytree_node=False, default=0.02)
+    close_margin: float = struct.field(pytree_node=False, default=0.002)
 
 
 def _draw_contacts(sh: SynthHand, key: jax.Array, k: int, thumb_opposition: bool) -> jax.Array:
@@ -226,9 +234,15 @@ def synthesize(
 
 
 def _grasp_from_key(sh, obj, k, cfg, weights) -> SynthResult:
-    """One grasp from its key: palm-facing initialisation, then the annealed optimisation."""
+    """One grasp from its key: palm-facing initialisation, the annealed optimisation, then (``cfg.close_steps``)
+    finger closing, after which ``energy`` is that of the closed grasp with the final contacts."""
     ki, ko = jax.random.split(k)
-    return optimize_grasp(sh, obj, init_grasp(sh, obj, ki, cfg), ko, cfg, weights)
+    res = optimize_grasp(sh, obj, init_grasp(sh, obj, ki, cfg), ko, cfg, weights)
+    if cfg.close_steps <= 0:
+        return res
+    q = close_fingers(sh.kin, sh.close_joint, sh.carried, obj.sdf, res.qpos, steps=cfg.close_steps,
+                      step=cfg.close_step, margin=cfg.close_margin)
+    return res.replace(qpos=q, energy=grasp_energy(sh, obj, q, res.contact_idx, weights))
 
 
 @jax.jit

@@ -196,7 +196,8 @@ def object_key(seed: int, name: str) -> jax.Array:
 
 # Settings added after datasets were made, at the values that reproduce the earlier behaviour exactly: left out of
 # the hash at these values, so shards made before the option existed stay valid (any other value is hashed).
-_NEUTRAL = {"synth": {"init_distance": "radius", "init_roll": "uniform"}, "weights": {"fc_first_force": 1.0}}
+_NEUTRAL = {"synth": {"init_distance": "radius", "init_roll": "uniform", "close_steps": 0, "close_step": 0.02,
+                     "close_margin": 0.002}, "weights": {"fc_first_force": 1.0}}
 
 
 def settings_hash(cfg: PipelineConfig) -> str:
