@@ -33,7 +33,7 @@ from sdjax.data.sim_object import build_sim_object
 from sdjax.results import RESULTS_DIR, command_line, machine_name, read_json, today, write_json
 from sdjax.robots import load_hand
 from sdjax.sim import build_grasp_scene, evaluate_grasps
-from sdjax.synth import PRESETS, build_synth_hand, object_key, synth_object, synthesize
+from sdjax.synth import PRESETS, object_key, pipeline_synth_hand, synth_object, synthesize
 
 
 def main(argv=None) -> int:
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     cfg = PRESETS[args.preset]
     scfg = cfg.synth if args.steps is None else dataclasses.replace(cfg.synth, num_steps=args.steps)
     hand = load_hand(cfg.hand)
-    sh = build_synth_hand(load_hand(cfg.hand, points_per_link=cfg.contact_points_per_link))
+    sh = pipeline_synth_hand(cfg)
     cache = args.cache_dir or tempfile.mkdtemp(prefix="sdjax_bench_synth_")
     tot = dict(candidates=0, validated=0, synth_s=0.0, sim_s=0.0, compile_s=0.0)
     per = {}

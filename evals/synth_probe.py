@@ -19,6 +19,12 @@ Variants (``--variants``, comma-separated names of ``VARIANTS``):
   fingers starting more open or more closed (the preset starts them at half their range).
 * ``close``: the preset + 80 iterations of kinematic finger closing (``SynthConfig.close_steps``, 0.02 rad each).
 * ``support_close``: ``support`` + the same closing.  ``close_steps_1000``: ``steps_1000`` + the same closing.
+* ``collision_close``, ``support_collision_close``: ``close``, ``support_close`` with the energy's hand points and
+  contact candidates sampled from the collision geoms (``PipelineConfig.surface_source``), which the physics test
+  touches with.
+* ``support_collision_close_open_0.35``, ``support_collision_close_open_0.2``: ``support_collision_close`` with the
+  fingers starting more open (0.35, 0.2).
+* ``support_collision_close_pen300``: ``support_collision_close`` with penetration weight 300 instead of 100.
 
 Writes ``docs/results/synth_probe.json`` (``--out``; variants already in the file are kept unless run again, when
 the objects and candidate count match): per variant and object, validated grasps, candidates, pass
@@ -50,6 +56,16 @@ VARIANTS = {
     "close": {"synth": {"close_steps": 80}},
     "support_close": {"synth": {"init_distance": "support", "close_steps": 80}},
     "close_steps_1000": {"synth": {"num_steps": 1000, "close_steps": 80}},
+    "collision_close": {"pipeline": {"surface_source": "collision"}, "synth": {"close_steps": 80}},
+    "support_collision_close": {"pipeline": {"surface_source": "collision"},
+                                "synth": {"init_distance": "support", "close_steps": 80}},
+    "support_collision_close_open_0.35": {"pipeline": {"surface_source": "collision"},
+                                          "synth": {"init_distance": "support", "close_steps": 80, "joint_open": 0.35}},
+    "support_collision_close_open_0.2": {"pipeline": {"surface_source": "collision"},
+                                         "synth": {"init_distance": "support", "close_steps": 80, "joint_open": 0.2}},
+    "support_collision_close_pen300": {"pipeline": {"surface_source": "collision"},
+                                       "synth": {"init_distance": "support", "close_steps": 80},
+                                       "weights": {"w_pen": 300.0}},
 }
 
 
@@ -63,7 +79,7 @@ def variant_config(name: str, objects, n: int, workers: int | None):
     cfg = PRESETS["multidex_like"]
     v = VARIANTS[name]
     return cfg.replace(objects=tuple(objects), batch=n, max_candidates=n, per_object=10 * n, sim_backend="mujoco",
-                       allocation="fixed", workers=workers,
+                       allocation="fixed", workers=workers, **v.get("pipeline", {}),
                        synth=dataclasses.replace(cfg.synth, **v.get("synth", {})),
                        weights=dataclasses.replace(cfg.weights, **v.get("weights", {})))
 

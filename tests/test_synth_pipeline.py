@@ -188,3 +188,6 @@ def test_settings_hash_is_stable_for_the_shipped_dataset_and_new_options():
         other = cfg.replace(synth=dataclasses.replace(cfg.synth, **synth),
                             weights=dataclasses.replace(cfg.weights, **weights))
         assert settings_hash(other) != settings_hash(cfg)
+    assert settings_hash(cfg.replace(surface_source="collision")) != settings_hash(cfg)
+    with pytest.raises(ValueError, match="surface_source"):
+        cfg.replace(surface_source="mesh")

@@ -31,7 +31,7 @@ from sdjax.synth._pipeline import (
     settings_hash,
     shard_path,
 )
-from sdjax.synth._rounds import candidate_keys, shard_complete, synthesize_objects
+from sdjax.synth._rounds import candidate_keys, pipeline_synth_hand, shard_complete, synthesize_objects
 from sdjax.synth._stats import dataset_statistics, grasp_penetration
 
 __all__ = [
@@ -48,6 +48,7 @@ __all__ = [
     "settings_hash",
     "shard_path",
     "candidate_keys",
+    "pipeline_synth_hand",
     "shard_complete",
     "synthesize_objects",
     "SynthConfig",

@@ -48,6 +48,9 @@ class PipelineConfig:
         the others get False, which then means "not tested", and the metadata says so).
       hand: hand model name (``sdjax.robots.load_hand``).
       contact_points_per_link: surface points per link used by the energy's hand-into-object term.
+      surface_source: which hand geoms those points (and the contact candidates) are sampled from: ``"visual"``
+        (the visual meshes) or ``"collision"`` (the collision geoms the physics test touches with, which are
+        fatter on the Adroit hand, so the energy sees the penetration the simulator will resolve).
       object_points: object surface points used by the object-into-hand term.
       synth: optimiser settings.
       weights: energy weights.
@@ -73,6 +76,7 @@ class PipelineConfig:
     hand: str = "shadowhand"
     contact_points_per_link: int = 16
     object_points: int = 256
+    surface_source: str = "visual"
     synth: SynthConfig = SynthConfig()
     weights: EnergyWeights = EnergyWeights()
     allocation: str = "fixed"
@@ -92,6 +96,8 @@ class PipelineConfig:
             raise ValueError(f"sim_backend: expected 'mujoco' or 'mjx', got {self.sim_backend!r}")
         if self.strict_on not in ("all", "validated"):
             raise ValueError(f"strict_on: expected 'all' or 'validated', got {self.strict_on!r}")
+        if self.surface_source not in ("visual", "collision"):
+            raise ValueError(f"surface_source: expected 'visual' or 'collision', got {self.surface_source!r}")
 
     def replace(self, **kw) -> "PipelineConfig":
         return dataclasses.replace(self, **kw)
@@ -196,7 +202,7 @@ def object_key(seed: int, name: str) -> jax.Array:
 
 # Settings added after datasets were made, at the values that reproduce the earlier behaviour exactly: left out of
 # the hash at these values, so shards made before the option existed stay valid (any other value is hashed).
-_NEUTRAL = {"synth": {"init_distance": "radius", "init_roll": "uniform", "close_steps": 0, "close_step": 0.02,
+_NEUTRAL = {"": {"surface_source": "visual"}, "synth": {"init_distance": "radius", "init_roll": "uniform", "close_steps": 0, "close_step": 0.02,
                      "close_margin": 0.002}, "weights": {"fc_first_force": 1.0}}
 
 
@@ -210,9 +216,10 @@ def settings_hash(cfg: PipelineConfig) -> str:
               "mjx_stream", "round_size"):
         d.pop(k)
     for group, fields in _NEUTRAL.items():
+        sub = d[group] if group else d
         for k, v in fields.items():
-            if d[group][k] == v:
-                d[group].pop(k)
+            if sub[k] == v:
+                sub.pop(k)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

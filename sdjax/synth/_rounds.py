@@ -136,6 +136,15 @@ def _allocate(states: list[_Obj], todo: list[int], buckets: dict, cfg: PipelineC
     return {i: w for i, w in want.items() if w > 0}
 
 
+def pipeline_synth_hand(cfg: PipelineConfig) -> SynthHand:
+    """The synthesizer's hand for ``cfg``: ``cfg.hand`` with ``cfg.contact_points_per_link`` surface points per link
+    sampled from ``cfg.surface_source``."""
+    from sdjax.robots import load_hand
+
+    return build_synth_hand(load_hand(cfg.hand, points_per_link=cfg.contact_points_per_link,
+                                      surface_source=cfg.surface_source))
+
+
 def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, ObjectShard] | None = None,
                        save: Callable[[ObjectShard], None] | None = None, time_budget: float | None = None,
                        on_round: Callable[[dict], None] | None = None, get_object=None,
@@ -158,7 +167,6 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     Returns:
       {name: ObjectShard} for every name (unfinished ones when the budget ran out).
     """
-    from sdjax.robots import load_hand
     from sdjax.sim import MujocoTestPool, build_grasp_scene, shared_padding
 
     if get_object is None:
@@ -177,7 +185,7 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
         return {s.name: s.shard(settings) for s in states}  # nothing to do, or (budget 0) assemble only
 
     objs = [get_object(n) for n in names]
-    sh = synth_hand or build_synth_hand(load_hand(cfg.hand, points_per_link=cfg.contact_points_per_link))
+    sh = synth_hand or pipeline_synth_hand(cfg)
     stack = stack_objects([synth_object(o, n_points=cfg.object_points) for o in objs])
     mjx = cfg.sim_backend == "mjx"
     pads = [shared_padding(o) if mjx else None for o in objs]
