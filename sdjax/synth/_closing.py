@@ -9,8 +9,8 @@ and every link below it in the tree) comes within ``margin`` m of the object sur
 points); a joint that is blocked stays where it is. This is a fixed number of iterations inside the same jit as
 the optimisation (a ``lax.scan``), per grasp.
 
-Measured on the stored ``multidex_like`` CPU candidates (48 per object, C MuJoCo, protocol ``scenediffuser``; see
-``evals/synth_probe.py`` variants ``close*`` and docs/data.md for the recorded numbers).
+Its effect on the physics pass rate is measured by ``evals/synth_probe.py`` (variants ``*close*``, 48 candidates per
+object, C MuJoCo, protocol ``scenediffuser``); the numbers are in docs/results/synth_probe.json and docs/data.md.
 """
 
 from __future__ import annotations

@@ -118,6 +118,9 @@ SHORT_SCHEDULE = SynthConfig(num_steps=120, num_contacts=5, step_size=0.005, ste
                              temperature=2.0, temp_decay=0.9, temp_period=10, switch_prob=0.1, joint_open=0.5,
                              thumb_opposition=True)
 
+# multidex_like adds, from evals/synth_probe.py (docs/data.md, "Large objects are the hard part"): the palm starts at
+# the object's supporting plane, the fingers start more open (0.35 of their range) and are closed onto the object
+# after the optimisation, and the energy's hand points are those of the collision geoms the physics test uses.
 _SMALL_OBJECTS = ("contactdb+cube_medium", "contactdb+cube_small", "contactdb+cylinder_small",
                   "contactdb+pyramid_medium", "ycb+rubiks_cube", "ycb+tuna_fish_can", "ycb+gelatin_box",
                   "ycb+foam_brick")
@@ -132,8 +135,10 @@ def _presets() -> dict[str, PipelineConfig]:
                                 synth=SHORT_SCHEDULE),
         "multidex_like": PipelineConfig(objects=tuple(list_objects("all")), per_object=200, batch=1024,
                                         max_candidates=16384, sim_backend="mjx", allocation="adaptive",
-                                        chunk=2048, strict_on="validated",
-                                        synth=dataclasses.replace(SHORT_SCHEDULE, num_steps=300)),
+                                        chunk=2048, strict_on="validated", surface_source="collision",
+                                        synth=dataclasses.replace(SHORT_SCHEDULE, num_steps=300,
+                                                                  init_distance="support", joint_open=0.35,
+                                                                  close_steps=80)),
     }
 
 
