@@ -1,6 +1,8 @@
 """Kinematic finger closing (``sdjax.synth._closing``): masks from the kinematic tree, closing in free space
 against the closed form, and stopping at contact on a cube."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -88,3 +90,21 @@ def test_cli_close_steps_option():
     assert cfg.synth.close_steps == 80
     with pytest.raises(SystemExit, match="close-steps"):
         config_from_args(p.parse_args(["--preset", "small", "--out", "x", "--close-steps", "-1"]))
+
+
+def test_synthesize_with_closing_only_advances_closing_joints(setup):
+    from sdjax.synth import SynthConfig, grasp_energy, synthesize
+
+    _, sh, so = setup
+    key = jax.random.PRNGKey(3)
+    base = SynthConfig(num_steps=4, num_contacts=4)
+    a = synthesize(sh, so, key, 3, base)
+    b = synthesize(sh, so, key, 3, dataclasses.replace(base, close_steps=10))
+    qa, qb = np.asarray(a.qpos), np.asarray(b.qpos)
+    cj = np.asarray(sh.close_joint) > 0
+    np.testing.assert_allclose(qb[:, :9], qa[:, :9], atol=1e-6)  # root pose untouched
+    np.testing.assert_allclose(qb[:, 9:][:, ~cj], qa[:, 9:][:, ~cj], atol=1e-6)
+    d = qb[:, 9:][:, cj] - qa[:, 9:][:, cj]
+    assert np.all(d >= -1e-6) and np.all(d <= 10 * STEP + 1e-6) and d.max() > 0
+    want = jax.vmap(lambda q, c: grasp_energy(sh, so, q, c))(b.qpos, b.contact_idx)
+    np.testing.assert_allclose(np.asarray(b.energy), np.asarray(want), rtol=1e-5)  # energy of the closed grasp
