@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget", type=float, default=None, metavar="S",
                    help="start no synthesis round that would end after S seconds; --resume continues later")
     p.add_argument("--results", default=None, help="merge the statistics into this results JSON")
+    p.add_argument("--figure", metavar="PNG", default=None,
+                   help="also draw validated grasps of the assembled dataset, one per object for up to 8 objects "
+                        "spread over the object list, into this PNG (matplotlib, offscreen)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--markdown", metavar="RESULTS_JSON", default=None,
                    help="only print the markdown statistics table of a results JSON and exit")
@@ -315,6 +318,29 @@ def merge_results(path: str | Path, stats: dict, *, preset: str, command: str) -
     return rec
 
 
+def dataset_figure(dataset: str | Path, out_path: str | Path, *, n: int = 8, title: str | None = None) -> bool:
+    """Draw the first validated (``scenediffuser``) grasp of up to ``n`` objects of a synthesized dataset, spread evenly over its
+    (sorted) object names, as a ``sdjax.viz.figures.grasp_grid`` PNG. Returns False when it holds no grasp."""
+    import numpy as np
+
+    from sdjax.data import grasp_dataset as gd
+    from sdjax.viz.figures import grasp_grid
+
+    ds = gd.load_grasp_dataset(dataset)
+    ok = np.ones(len(ds.qpos), bool) if ds.success_scenediffuser is None else np.asarray(ds.success_scenediffuser)
+    if not ok.any():
+        return False
+    if not np.allclose(ds.object_rot_mat, np.eye(3), atol=1e-6):
+        raise ValueError(f"{dataset}: dataset_figure expects grasps in the object frame (identity object_rot_mat)")
+    names = sorted(set(ds.object_name[ok].tolist()))
+    pick = [names[int(i)] for i in np.unique(np.linspace(0, len(names) - 1, min(n, len(names))).round())]
+    idx = np.array([int(np.flatnonzero((ds.object_name == o) & ok)[0]) for o in pick])
+    res = {"kind": "grasps", "qpos": ds.qpos[idx], "object_name": ds.object_name[idx],
+           "success": np.ones(len(idx), bool), "hand": str(ds.metadata.get("hand", "shadowhand"))}
+    grasp_grid(res, out_path, indices=np.arange(len(idx)), n=len(idx), cols=4, title=title)
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     from sdjax.results import command_line
 
@@ -343,6 +369,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.results:
         merge_results(args.results, stats, preset=args.preset, command=command)
         print(f"merged statistics into {args.results}")
+    if args.figure:
+        if dataset_figure(Path(args.out) / "grasps.npz", args.figure, title=f"sdjax-synth --preset {args.preset}"):
+            print(f"wrote {args.figure}")
+        else:
+            print("no validated grasps yet: no figure written")
     return 0
 
 
