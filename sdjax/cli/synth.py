@@ -319,8 +319,9 @@ def merge_results(path: str | Path, stats: dict, *, preset: str, command: str) -
 
 
 def dataset_figure(dataset: str | Path, out_path: str | Path, *, n: int = 8, title: str | None = None) -> bool:
-    """Draw the first validated (``scenediffuser``) grasp of up to ``n`` objects of a synthesized dataset, spread evenly over its
-    (sorted) object names, as a ``sdjax.viz.figures.grasp_grid`` PNG. Returns False when it holds no grasp."""
+    """Draw the first validated (``scenediffuser``) grasp of up to ``n`` objects of a synthesized dataset, spread
+    evenly over its (sorted) object names, as a ``sdjax.viz.figures.grasp_grid`` PNG. Returns False when it holds no
+    validated grasp."""
     import numpy as np
 
     from sdjax.data import grasp_dataset as gd

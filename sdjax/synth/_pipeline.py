@@ -118,9 +118,6 @@ SHORT_SCHEDULE = SynthConfig(num_steps=120, num_contacts=5, step_size=0.005, ste
                              temperature=2.0, temp_decay=0.9, temp_period=10, switch_prob=0.1, joint_open=0.5,
                              thumb_opposition=True)
 
-# multidex_like adds, from evals/synth_probe.py (docs/data.md, "Large objects are the hard part"): the palm starts at
-# the object's supporting plane, the fingers start more open (0.35 of their range) and are closed onto the object
-# after the optimisation, and the energy's hand points are those of the collision geoms the physics test uses.
 _SMALL_OBJECTS = ("contactdb+cube_medium", "contactdb+cube_small", "contactdb+cylinder_small",
                   "contactdb+pyramid_medium", "ycb+rubiks_cube", "ycb+tuna_fish_can", "ycb+gelatin_box",
                   "ycb+foam_brick")
@@ -133,6 +130,10 @@ def _presets() -> dict[str, PipelineConfig]:
         "small": PipelineConfig(objects=_SMALL_OBJECTS, per_object=20, batch=32, max_candidates=256,
                                 strict_on="validated", contact_points_per_link=8, object_points=128,
                                 synth=SHORT_SCHEDULE),
+        # On top of SHORT_SCHEDULE, from evals/synth_probe.py (docs/data.md, "Large objects are the hard part"):
+        # the palm starts at the object's supporting plane, the fingers start more open (0.35 of their range) and
+        # are closed onto the object after the optimisation, and the energy's hand points are those of the
+        # collision geoms the physics test touches with.
         "multidex_like": PipelineConfig(objects=tuple(list_objects("all")), per_object=200, batch=1024,
                                         max_candidates=16384, sim_backend="mjx", allocation="adaptive",
                                         chunk=2048, strict_on="validated", surface_source="collision",
@@ -207,8 +208,13 @@ def object_key(seed: int, name: str) -> jax.Array:
 
 # Settings added after datasets were made, at the values that reproduce the earlier behaviour exactly: left out of
 # the hash at these values, so shards made before the option existed stay valid (any other value is hashed).
-_NEUTRAL = {"": {"surface_source": "visual"}, "synth": {"init_distance": "radius", "init_roll": "uniform", "close_steps": 0, "close_step": 0.02,
-                     "close_margin": 0.002}, "weights": {"fc_first_force": 1.0}}
+# Group "" holds top-level PipelineConfig fields.
+_NEUTRAL = {
+    "": {"surface_source": "visual"},
+    "synth": {"init_distance": "radius", "init_roll": "uniform", "close_steps": 0, "close_step": 0.02,
+              "close_margin": 0.002},
+    "weights": {"fc_first_force": 1.0},
+}
 
 
 def settings_hash(cfg: PipelineConfig) -> str:
