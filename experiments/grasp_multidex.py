@@ -55,6 +55,12 @@ PRESETS = {
              "model.num_heads": 4, "model.dim_head": 64, "model.encoder": "pointnet", "model.encoder_width": 0.25,
              "model.num_tokens": 4, "model.n_points": 512, "data.num_points": 512, "train.log_every": 20,
              "train.ckpt_every": 200, "train.lr": 3e-4},
+    # about an hour on a 2-core CPU (bound it with --train.time_limit_s): the demo network, twice as wide a
+    # PointNet over 1024 points, a larger batch
+    "cpu": {"train.steps": 8000, "train.batch_size": 64, "model.d_model": 256, "model.nblocks": 1,
+            "model.num_heads": 4, "model.dim_head": 64, "model.encoder": "pointnet", "model.encoder_width": 0.5,
+            "model.num_tokens": 8, "model.n_points": 1024, "data.num_points": 1024, "train.log_every": 100,
+            "train.ckpt_every": 500, "train.lr": 3e-4},
     # one 10-minute H100 run
     "h100": {"train.steps": 12000, "train.batch_size": 128, "train.ckpt_every": 3000},
 }
