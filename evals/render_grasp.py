@@ -13,6 +13,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# appendix Table A3, T = 100: (lambda, success "all" %, penetration mm), the grey reference of the sweep figure
+PAPER_SWEEP = [(0.0, 58.91, 19.07), (0.1, 59.53, 17.55), (0.5, 53.75, 14.63), (1.0, 48.91, 14.53)]
+SWEEP_FIG = "docs/img/grasp_guidance_sweep.png"
+
 PAPER = [  # appendix Table A3, PointNet++ / cross-attention, T = 100 (the released configuration)
     ("SceneDiffuser T=100 w/o opt", 0.00, 66.62, 60.12, 58.91, 0.2865, 19.07),
     ("SceneDiffuser T=100 lambda=0.1", 0.00, 66.54, 60.60, 59.53, 0.2836, 17.55),
@@ -43,6 +47,7 @@ def main() -> None:
                      f"{_pct(m['success_3sigma'])} | {_pct(m['success_all'])} | {m['diversity_rad']:.4f} | "
                      f"{m['penetration_mm']:.2f} | {m['grasps']} |")
         L.append("")
+    L += sweep_markdown(rec)
     L += ["## Timing", "", "| run | sample (s) | simulate (s) | grasps |", "|---|---|---|---|"]
     for k, v in rec["timing"].items():
         L.append(f"| {k} | {v['sample_s']:.3f} | {v['simulate_s']:.1f} | {v['grasps']} |")
@@ -127,6 +132,37 @@ def ablation_markdown(rec: dict) -> list[str]:
         L.append(f"| {c['encoder']} | {c['attention']} | {c['T']} | {c['step']} | {_num(c['final_loss'], digits=4)} | "
                  f"{c['train_s']:.0f} | {'yes' if c['reused'] else 'no'} | `runs/{c['dir'].split('runs/')[-1]}` |")
     return L + [""]
+
+
+def sweep_markdown(rec: dict) -> list[str]:
+    """The guidance-scale sweep: a table per protocol over every evaluated lambda (same rotations and noise) and
+    the success-against-penetration figure, drawn here from the record into docs/img."""
+    sweep = rec.get("sweep")
+    if not sweep or len(sweep) < 3:
+        return []
+    from sdjax.viz.figures import guidance_sweep
+
+    guidance_sweep(rec, ROOT / SWEEP_FIG, reference=PAPER_SWEEP,
+                   title=f"grasp_multidex ({rec['machine']}, {rec['backend']}): success against penetration")
+    L = ["## Guidance scale sweep", "",
+         "Every lambda samples the same rotations from the same noise; 'mean depth, all grasps' is the mean "
+         "penetration depth over every grasp (clipped at 0), which shows the guidance's effect even when few grasps "
+         "pass. The figure's grey line is SceneDiffuser's Table A3 (T = 100, IsaacGym, MultiDex).", "",
+         f"![success against penetration]({Path(SWEEP_FIG).relative_to('docs')})", ""]
+    for proto in ("scenediffuser", "strict"):
+        if proto not in rec:
+            continue
+        L += [f"Protocol `{proto}`:", "",
+              "| lambda | success all % | penetration (mm) | mean depth, all grasps (mm) | diversity (rad) | grasps |",
+              "|---|---|---|---|---|---|"]
+        for row in sweep:
+            m = rec[proto].get(row["label"])
+            if m is None:
+                continue
+            L.append(f"| {row['lambda']:g} | {_pct(m['success_all'])} | {m['penetration_mm']:.2f} | "
+                     f"{m['mean_penetration_all_mm']:.2f} | {m['diversity_rad']:.4f} | {m['grasps']} |")
+        L.append("")
+    return L
 
 
 def lambda_fit_markdown(rec: dict) -> list[str]:

@@ -303,6 +303,34 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--protocol", nargs="+", default=["scenediffuser"], choices=("scenediffuser", "strict"),
                         help="grasp test protocol(s)")
     parser.add_argument("--workers", type=int, default=None, help="processes for --sim mujoco (default: all cores)")
+    parser.add_argument("--guidance-sweep", type=_scales, default=(0.5, 1.0), metavar="L1,L2,...",
+                        help="further guidance scales evaluated beside 0 and --guidance-scale, with the same rotations "
+                             "and noise, for the success-against-penetration figure (appendix Table A3's grid with "
+                             "the defaults); '' = none")
+
+
+def _scales(text: str) -> tuple[float, ...]:
+    """``"0.5,1"`` -> (0.5, 1.0): the --guidance-sweep values (non-negative)."""
+    import argparse
+
+    try:
+        vals = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers such as 0.5,1.0, got {text!r}") from None
+    if any(v < 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"guidance scales must be >= 0, got {text!r}")
+    return vals
+
+
+def sweep_labels(guidance_scale: float, sweep=()) -> list[tuple[str, float]]:
+    """The (label, lambda) settings one evaluation runs, lambda ascending: ``without_guidance`` (0),
+    ``with_guidance`` (``guidance_scale``, both kept when it is 0) and ``lambda_<v>`` for each further sweep value
+    not already among them."""
+    rows = [("without_guidance", 0.0), ("with_guidance", float(guidance_scale))]
+    for v in dict.fromkeys(float(v) for v in sweep):
+        if v not in (lam for _, lam in rows):
+            rows.append((f"lambda_{v:g}", v))
+    return sorted(rows, key=lambda r: r[1])  # stable: without_guidance stays first when --guidance-scale is 0
 
 
 def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None, timings: dict | None = None):
@@ -373,7 +401,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     sd = np.asarray(loaded.meta.get("joint_std", np.ones(24)))
     out: dict = {"guidance_scale": args.guidance_scale, "objects": list(names), "per_object": args.per_object,
                  "backend": args.sim, "timing": {}}
-    for label, lam in (("without_guidance", 0.0), ("with_guidance", args.guidance_scale)):
+    settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
+    out["sweep"] = [{"label": label, "lambda": lam} for label, lam in settings]
+    for label, lam in settings:
         timing: dict = {}
         g = sample_grasps(cfg, loaded, names, args.per_object, guidance_scale=lam, seed=args.seed,
                           euler_rotations=args.euler_rotations, clip=args.guidance_clip,
@@ -393,7 +423,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                                                  # MJX: run time of the compiled programs (compilation apart)
                                                  "simulate_s": st.get("run_s", sim_s), "simulate_wall_s": sim_s,
                                                  **({"compile_s": st["compile_s"]} if "compile_s" in st else {})}
-        out.setdefault("_grasps", {})[label] = g
+        if label in ("without_guidance", "with_guidance"):  # the grasp-grid figures show these two
+            out.setdefault("_grasps", {})[label] = g
     return out
 
 
@@ -418,7 +449,8 @@ def print_table(rec: dict) -> None:
 
 def figures(cfg: ExperimentConfig, res: dict, out_dir, *, n: int = 8, max_faces: int = 2500) -> list[Path]:
     """``grasps_<setting>.png``: a grid of sampled grasps on the unseen objects (one per object first), green where
-    the physics test passed, red where it failed, with the penetration depth; one figure per sampling setting."""
+    the physics test passed, red where it failed, with the penetration depth; one figure per sampling setting (with
+    and without guidance). ``guidance_sweep.png``: success against penetration over every evaluated lambda."""
     import matplotlib.pyplot as plt
 
     from sdjax.viz import figures as F
@@ -431,5 +463,9 @@ def figures(cfg: ExperimentConfig, res: dict, out_dir, *, n: int = 8, max_faces:
         fig = F.grasp_grid(r, path, n=n, max_faces=max_faces, title=f"grasp_multidex, {label.replace('_', ' ')}: "
                            "green = passes the physics test")
         plt.close(fig)
+        paths.append(path)
+    if any(p in res for p in ("scenediffuser", "strict")):
+        path = Path(out_dir) / "guidance_sweep.png"
+        plt.close(F.guidance_sweep(res, path, title="grasp_multidex: success against penetration across lambda"))
         paths.append(path)
     return paths

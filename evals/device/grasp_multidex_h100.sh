@@ -1,19 +1,21 @@
 # One device call (issue 4): train grasp_multidex on the default dataset for TRAIN_S seconds, then sample PER_OBJECT
-# grasps per unseen object (64 x 10 = 640) with and without guidance (lambda LAMBDA) and physics-test them in MJX,
-# protocols scenediffuser and strict; writes docs/results/grasp_multidex.json + docs/results_grasp.md into $OUT.
+# grasps per unseen object (64 x 10 = 640) with and without guidance (lambda LAMBDA, plus the lambdas of SWEEP for the
+# success-against-penetration figure; SWEEP="" for none) and physics-test them in MJX, protocols scenediffuser and
+# strict; writes docs/results/grasp_multidex.json + docs/results_grasp.md into $OUT (at home, `python
+# evals/render_grasp.py` redraws docs/img/grasp_guidance_sweep.png from the json).
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/grasps.npz"] (the dataset: `sdjax-synth --preset
 # multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle).
 set -x
 source evals/device/setup.sh || exit 1
 [ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (python evals/device/make_carry.py)"; exit 1; }
-TRAIN_S=${TRAIN_S:-300}; PER_OBJECT=${PER_OBJECT:-64}; LAMBDA=${LAMBDA:-0.1}
+TRAIN_S=${TRAIN_S:-300}; PER_OBJECT=${PER_OBJECT:-64}; LAMBDA=${LAMBDA:-0.1}; SWEEP=${SWEEP-0.5,1.0}
 DATA=${DATA:-runs/data/multidex_like/grasps.npz}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
 python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out runs/grasp_h100 \
   --train.time_limit_s $TRAIN_S --train.steps 200000 --train.log_every 200 --no-progress --resume 2>&1 | grep -v -i warn
 cp runs/grasp_h100/metrics.jsonl $OUT/grasp_metrics.jsonl
 python3 -m sdjax.cli.eval --exp grasp_multidex --ckpt runs/grasp_h100 --sim mjx --protocol scenediffuser strict \
-  --per-object $PER_OBJECT --guidance-scale $LAMBDA --out docs/results/grasp_multidex.json 2>&1 | grep -v -i warn
+  --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" --out docs/results/grasp_multidex.json 2>&1 | grep -v -i warn
 python3 evals/render_grasp.py
 cp docs/results/grasp_multidex.json docs/results_grasp.md $OUT/
 true

@@ -5,6 +5,7 @@
 * :func:`arm_strip`: a planned Franka motion as a strip of frames (arm geometry of `sdjax.robots.franka`).
 * :func:`path_topview`: 2-D paths over the scene's top view (point cloud by colour, or a height map).
 * :func:`body_poses`: body meshes (poses) in their scene.
+* :func:`guidance_sweep`: grasp success against penetration across guidance scales (a 2-D plot).
 
 Every function takes arrays (or a result dict from `sdjax.viz.files.load_result`), returns the matplotlib
 ``Figure`` and writes ``out_path`` (PNG/PDF by suffix) when given. Units: metres.
@@ -23,7 +24,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from sdjax.viz import assets, mjmesh  # noqa: E402
 
-__all__ = ["grasp_grid", "arm_strip", "path_topview", "body_poses", "PASS_COLOR", "FAIL_COLOR"]
+__all__ = ["grasp_grid", "arm_strip", "path_topview", "body_poses", "guidance_sweep", "PASS_COLOR", "FAIL_COLOR"]
 
 PASS_COLOR = (0.24, 0.75, 0.35)
 FAIL_COLOR = (0.85, 0.24, 0.2)
@@ -287,5 +288,59 @@ def body_poses(
         ax.view_init(elev=elev, azim=azim)
         if titles is not None:
             ax.set_title(titles[e], fontsize=8)
+    _finish(fig, title)
+    return _save(fig, out_path)
+
+
+def guidance_sweep(
+    record: dict,
+    out_path: str | os.PathLike | None = None,
+    *,
+    reference: list[tuple[float, float, float]] | None = None,
+    reference_label: str = "SceneDiffuser (Table A3)",
+    title: str | None = None,
+):
+    """Success against penetration across guidance scales, one line per physics protocol, each point labelled by
+    its lambda.
+
+    Args:
+      record: a ``sdjax-eval --exp grasp_multidex`` results record: ``sweep`` = [{"label", "lambda"}] and, per
+        protocol, ``record[protocol][label]`` with ``success_all`` (fraction), ``penetration_mm`` (mean over
+        successful grasps, the paper's metric) and ``mean_penetration_all_mm`` (mean depth over all grasps).
+      reference: optional (lambda, success %, penetration mm) points drawn in grey on the left panel.
+    Left panel: the paper's penetration (successful grasps only); right: the mean depth over every grasp, which
+    shows the guidance's effect even when few grasps pass. Units: %, mm.
+    """
+    sweep = record.get("sweep") or [{"label": "without_guidance", "lambda": 0.0},
+                                    {"label": "with_guidance", "lambda": record.get("guidance_scale", 0.0)}]
+    protos = [p for p in ("scenediffuser", "strict") if p in record]
+    if not protos:
+        raise ValueError("guidance_sweep: the record has no protocol results (scenediffuser / strict)")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    keys = (("penetration_mm", "penetration of successful grasps (mm)"),
+            ("mean_penetration_all_mm", "mean penetration depth, all grasps (mm)"))
+    for ax, (key, xlabel) in zip(axes, keys):
+        for proto, marker in zip(protos, "os"):
+            pts = []
+            for row in sweep:
+                m = record[proto].get(row["label"])
+                if m is not None and np.isfinite(m.get(key, np.nan)):
+                    pts.append((row["lambda"], m[key], 100.0 * m["success_all"]))
+            if not pts:
+                continue
+            lam, x, y = map(np.asarray, zip(*pts))
+            ax.plot(x, y, marker=marker, label=f"sdjax, protocol {proto}")
+            for li, xi, yi in zip(lam, x, y):
+                ax.annotate(f"\u03bb={li:g}", (xi, yi), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        if reference and key == "penetration_mm":
+            lam, y, x = map(np.asarray, zip(*reference))
+            ax.plot(x, y, marker="^", color="0.55", ls="--", label=reference_label)
+            for li, xi, yi in zip(lam, x, y):
+                ax.annotate(f"\u03bb={li:g}", (xi, yi), textcoords="offset points", xytext=(4, -10), fontsize=7,
+                            color="0.45")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("success, all grasps (%)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
     _finish(fig, title)
     return _save(fig, out_path)

@@ -1,0 +1,60 @@
+"""The guidance-scale sweep of ``sdjax-eval --exp grasp_multidex``: which settings run, option parsing, and the
+success-against-penetration figure drawn from a results record."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from experiments import grasp_multidex as gm
+from sdjax.viz.figures import guidance_sweep
+
+
+def test_sweep_labels_order_dedupe_and_keep_both_main_rows():
+    assert gm.sweep_labels(0.1, (0.5, 1.0)) == [("without_guidance", 0.0), ("with_guidance", 0.1),
+                                                ("lambda_0.5", 0.5), ("lambda_1", 1.0)]
+    # values already present are not run twice; the order is by lambda
+    assert gm.sweep_labels(0.5, (1.0, 0.5, 0.0, 0.25)) == [("without_guidance", 0.0), ("lambda_0.25", 0.25),
+                                                          ("with_guidance", 0.5), ("lambda_1", 1.0)]
+    # --guidance-scale 0 still yields both rows the tables read
+    assert [lab for lab, _ in gm.sweep_labels(0.0, ())] == ["without_guidance", "with_guidance"]
+
+
+def test_scales_option_parsing():
+    assert gm._scales("0.5,1") == (0.5, 1.0)
+    assert gm._scales("") == ()
+    with pytest.raises(argparse.ArgumentTypeError, match="comma-separated"):
+        gm._scales("0.5;1")
+    with pytest.raises(argparse.ArgumentTypeError, match=">= 0"):
+        gm._scales("-1")
+    p = argparse.ArgumentParser()
+    gm.add_eval_arguments(p)
+    assert p.parse_args([]).guidance_sweep == (0.5, 1.0)
+    assert p.parse_args(["--guidance-sweep", ""]).guidance_sweep == ()
+
+
+def _metrics(success, pen, pen_all):
+    return {"success_all": success, "penetration_mm": pen, "mean_penetration_all_mm": pen_all,
+            "diversity_rad": 0.1, "grasps": 10}
+
+
+def test_figure_plots_each_lambda_at_its_penetration_and_success(tmp_path):
+    rows = gm.sweep_labels(0.1, (1.0,))
+    rec = {"sweep": [{"label": lab, "lambda": lam} for lab, lam in rows],
+           "scenediffuser": {"without_guidance": _metrics(0.5, 20.0, 9.0), "with_guidance": _metrics(0.45, 15.0, 6.0),
+                             "lambda_1": _metrics(0.3, float("nan"), 2.0)},  # nan: no successful grasp
+           "strict": {"without_guidance": _metrics(0.2, 18.0, 9.0), "with_guidance": _metrics(0.1, 12.0, 6.0)}}
+    ref = [(0.0, 58.91, 19.07), (1.0, 48.91, 14.53)]
+    out = tmp_path / "sweep.png"
+    fig = guidance_sweep(rec, out, reference=ref)
+    assert out.stat().st_size > 1000
+    left, right = fig.axes
+    sd, strict, paper = left.lines
+    np.testing.assert_allclose(sd.get_xydata(), [[20.0, 50.0], [15.0, 45.0]])  # the nan point is left out
+    np.testing.assert_allclose(strict.get_xydata(), [[18.0, 20.0], [12.0, 10.0]])
+    np.testing.assert_allclose(paper.get_xydata(), [[19.07, 58.91], [14.53, 48.91]])
+    np.testing.assert_allclose(right.lines[0].get_xydata(), [[9.0, 50.0], [6.0, 45.0], [2.0, 30.0]])
+    with pytest.raises(ValueError, match="no protocol results"):
+        guidance_sweep({"sweep": rec["sweep"]})
