@@ -390,6 +390,14 @@ def summarize(kin, qpos, object_name, success, names, mu, sd, pen=None) -> dict:
             "mean_penetration_all_mm": float(1000 * pen.mean()), "per_object": m["per_object"]}
 
 
+def training_summary(cfg: ExperimentConfig) -> dict:
+    """What the evaluated checkpoint was trained with (network, data, schedule), for the results record."""
+    m, t = cfg.model, cfg.train
+    return {"encoder": m.encoder, "attention": m.attention, "d_model": m.d_model, "nblocks": m.nblocks,
+            "n_points": m.n_points, "T": cfg.diffusion.steps, "batch_size": t.batch_size, "lr": t.lr,
+            "max_steps": t.steps, "time_limit_s": t.time_limit_s, "dataset": cfg.data.data_dir or cfg.data.dataset}
+
+
 def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     from sdjax.robots import build_kinematics, load_hand
 
@@ -400,7 +408,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     mu = np.asarray(loaded.meta.get("joint_mean", np.zeros(24)))
     sd = np.asarray(loaded.meta.get("joint_std", np.ones(24)))
     out: dict = {"guidance_scale": args.guidance_scale, "objects": list(names), "per_object": args.per_object,
-                 "backend": args.sim, "timing": {}}
+                 "backend": args.sim, "training": training_summary(cfg), "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
     out["sweep"] = [{"label": label, "lambda": lam} for label, lam in settings]
     for label, lam in settings:

@@ -58,3 +58,34 @@ def test_figure_plots_each_lambda_at_its_penetration_and_success(tmp_path):
     np.testing.assert_allclose(right.lines[0].get_xydata(), [[9.0, 50.0], [6.0, 45.0], [2.0, 30.0]])
     with pytest.raises(ValueError, match="no protocol results"):
         guidance_sweep({"sweep": rec["sweep"]})
+
+
+def _render_module():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "evals" / "render_grasp.py"
+    spec = importlib.util.spec_from_file_location("render_grasp", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_render_merges_only_runs_of_the_same_setting_with_equal_unguided_rows():
+    rg = _render_module()
+    base = {"checkpoint": "runs/c", "step": 10, "objects": ["a"], "per_object": 4, "backend": "mujoco"}
+
+    def rec(rows, cmd, succ0=0.5, **kw):
+        r = {**base, **kw, "command": cmd, "sweep": [{"label": lab, "lambda": lam} for lab, lam in rows],
+             "scenediffuser": {lab: _metrics(succ0 if lam == 0 else 0.1 + lam, 5.0, 5.0) for lab, lam in rows}}
+        return r
+
+    main = rec(gm.sweep_labels(0.1, (1.0,)), "main")
+    small = rec(gm.sweep_labels(0.01, (0.1,)), "small")  # 0.1 is already in main: not duplicated
+    other_step = rec(gm.sweep_labels(0.02, ()), "other", step=11)
+    other_noise = rec(gm.sweep_labels(0.03, ()), "noise", succ0=0.25)
+    merged = rg.merge_sweeps(main, [("s", small), ("o", other_step), ("n", other_noise)])
+    assert merged == ["small"]
+    assert [r["lambda"] for r in main["sweep"]] == [0.0, 0.01, 0.1, 1.0]
+    assert main["scenediffuser"]["lambda_0.01"]["success_all"] == pytest.approx(0.11)
+    assert main["scenediffuser"]["with_guidance"]["success_all"] == pytest.approx(0.2)  # main's own row kept
