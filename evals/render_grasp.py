@@ -83,6 +83,7 @@ def main() -> None:
                      f"{_pct(m['success_3sigma'])} | {_pct(m['success_all'])} | {m['diversity_rad']:.4f} | "
                      f"{m['penetration_mm']:.2f} | {m['grasps']} |")
         L.append("")
+    L += goals_markdown(rec)
     L += sweep_markdown(rec)
     L += ["## Timing", "", "| run | sample (s) | simulate (s) | grasps |", "|---|---|---|---|"]
     for k, v in rec["timing"].items():
@@ -167,6 +168,40 @@ def ablation_markdown(rec: dict) -> list[str]:
     for c in rec["checkpoints"]:
         L.append(f"| {c['encoder']} | {c['attention']} | {c['T']} | {c['step']} | {_num(c['final_loss'], digits=4)} | "
                  f"{c['train_s']:.0f} | {'yes' if c['reused'] else 'no'} | `runs/{c['dir'].split('runs/')[-1]}` |")
+    return L + [""]
+
+
+def goals_markdown(rec: dict) -> list[str]:
+    """Issue 4's goals (unseen objects, protocol scenediffuser, with guidance: success >= 75 %, penetration < 10 mm,
+    diversity >= 0.15 rad; guidance lowers penetration at success within 3 points of lambda = 0), checked on
+    this record. The goals are for the H100 run; a CPU record is checked all the same."""
+    if "scenediffuser" not in rec:
+        return []
+    w, wo = rec["scenediffuser"]["with_guidance"], rec["scenediffuser"]["without_guidance"]
+
+    def mark(ok):
+        return "meets" if ok else "misses"
+
+    d_succ = 100 * (w["success_all"] - wo["success_all"])
+    L = [f"## Against the issue's goals ({rec['machine']}, lambda = {rec['guidance_scale']:g})", "",
+         f"- success (all) {100 * w['success_all']:.2f} % with guidance: {mark(w['success_all'] >= 0.75)} >= 75 %",
+         f"- penetration {w['penetration_mm']:.2f} mm: {mark(w['penetration_mm'] < 10)} < 10 mm",
+         f"- diversity {w['diversity_rad']:.4f} rad: {mark(w['diversity_rad'] >= 0.15)} >= 0.15 rad",
+         f"- guidance against lambda = 0: penetration {wo['penetration_mm']:.2f} -> {w['penetration_mm']:.2f} mm, "
+         f"success {d_succ:+.2f} points: {mark(w['penetration_mm'] < wo['penetration_mm'] and d_succ >= -3)} "
+         "lower penetration at success within 3 points"]
+    ok = [(row["lambda"], rec["scenediffuser"][row["label"]]) for row in rec.get("sweep", [])
+          if row["lambda"] > 0 and row["label"] in rec["scenediffuser"]]
+    ok = [(lam, m) for lam, m in ok if 100 * (m["success_all"] - wo["success_all"]) >= -3
+          and m["penetration_mm"] < wo["penetration_mm"]]
+    if ok:
+        L.append("- in the sweep, lower penetration at success within 3 points: " + ", ".join(
+            f"lambda {lam:g} ({100 * m['success_all']:.2f} %, {m['penetration_mm']:.2f} mm, mean depth "
+            f"{m['mean_penetration_all_mm']:.2f} mm)" for lam, m in ok))
+    elif len(rec.get("sweep", [])) > 2:
+        L.append("- in the sweep, no lambda lowers penetration at success within 3 points")
+    if rec["machine"] != "h100":
+        L.append(f"- measured on {rec['machine']}, not the H100 the goals are set for")
     return L + [""]
 
 

@@ -8,7 +8,7 @@
 set -x
 source evals/device/setup.sh || exit 1
 [ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (python evals/device/make_carry.py)"; exit 1; }
-TRAIN_S=${TRAIN_S:-300}; PER_OBJECT=${PER_OBJECT:-64}; LAMBDA=${LAMBDA:-0.1}; SWEEP=${SWEEP-0.5,1.0}
+TRAIN_S=${TRAIN_S:-300}; PER_OBJECT=${PER_OBJECT:-64}; LAMBDA=${LAMBDA:-0.1}; SWEEP=${SWEEP-0.0025,0.00625,0.02,0.5,1.0}
 DATA=${DATA:-runs/data/multidex_like/grasps.npz}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
 python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out runs/grasp_h100 \
