@@ -306,9 +306,10 @@ def guidance_sweep(
     Args:
       record: a ``sdjax-eval --exp grasp_multidex`` results record: ``sweep`` = [{"label", "lambda"}] and, per
         protocol, ``record[protocol][label]`` with ``success_all`` (fraction), ``penetration_mm`` (mean over
-        successful grasps, the paper's metric) and ``mean_penetration_all_mm`` (mean depth over all grasps).
+        successful grasps, the paper's metric) and ``mean_penetration_all_mm`` (the mean over all grasps of the max
+        signed depth).
       reference: optional (lambda, success %, penetration mm) points drawn in grey on the left panel.
-    Left panel: the paper's penetration (successful grasps only); right: the mean depth over every grasp, which
+    Left panel: the paper's penetration (successful grasps only); right: the mean signed depth over every grasp, which
     shows the guidance's effect even when few grasps pass. Units: %, mm.
     """
     sweep = record.get("sweep") or [{"label": "without_guidance", "lambda": 0.0},
@@ -318,7 +319,7 @@ def guidance_sweep(
         raise ValueError("guidance_sweep: the record has no protocol results (scenediffuser / strict)")
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     keys = (("penetration_mm", "penetration of successful grasps (mm)"),
-            ("mean_penetration_all_mm", "mean penetration depth, all grasps (mm)"))
+            ("mean_penetration_all_mm", "mean max signed depth, all grasps (mm)"))
     for ax, (key, xlabel) in zip(axes, keys):
         for proto, marker in zip(protos, "os"):
             pts = []
