@@ -86,6 +86,9 @@ def main() -> None:
         L.append("")
     L += goals_markdown(rec)
     L += sweep_markdown(rec)
+    con = ROOT / "docs/results/grasp_guidance_contacts.json"
+    if con.exists():
+        L += contacts_markdown(json.loads(con.read_text()), rec)
     L += ["## Timing", "", "| run | sample (s) | simulate (s) | grasps |", "|---|---|---|---|"]
     for k, v in rec["timing"].items():
         L.append(f"| {k} | {v['sample_s']:.3f} | {v['simulate_s']:.1f} | {v['grasps']} |")
@@ -244,6 +247,31 @@ def sweep_markdown(rec: dict) -> list[str]:
                      f"{m['mean_penetration_all_mm']:.2f} | {m['diversity_rad']:.4f} | {m['grasps']} |")
         L.append("")
     return L
+
+
+def contacts_markdown(con: dict, rec: dict) -> list[str]:
+    """The squeeze-contact diagnostic of evals/grasp_guidance_contacts.py beside the sweep's success rates."""
+    succ = {row["lambda"]: rec["scenediffuser"][row["label"]]["success_all"]
+            for row in rec.get("sweep", []) if row["label"] in rec.get("scenediffuser", {})}
+    same = con.get("checkpoint") == rec.get("checkpoint") and con.get("step") == rec.get("step")
+    L = ["## What the guidance does to the squeeze's contacts", "",
+         f"Generated from `docs/results/grasp_guidance_contacts.json`. Command: `{con['command']}` "
+         f"({con['machine']}, {con['date']}; checkpoint `{con['checkpoint']}` step {con['step']}, "
+         f"{len(con['objects'])} objects x {con['per_object']}, the evaluation's seed"
+         + (", so the same grasps as the sweep above" if same else "; another checkpoint than the sweep above")
+         + "). The `scenediffuser` test squeezes only the finger joints that move a hand point within 5 mm of the "
+         "object, so a grasp whose fingers the guidance lifted off the surface closes fewer joints on it. The mask "
+         "of the original (kept: no guidance on the translation and the two wrist joints) leaves the palm where it "
+         "is, so where the max depth stops falling with lambda, the remaining penetration is likely one that finger "
+         "motion cannot remove (an interpretation; not checked point by point).", "",
+         "| lambda | hand points within 5 mm | finger joints squeezed | grasps with none squeezed % | "
+         "mean max depth (mm) | success (sweep) % |", "|---|---|---|---|---|---|"]
+    for r in con["rows"]:
+        sv = succ.get(r["lambda"]) if same else None
+        L.append(f"| {r['lambda']:g} | {r['band_points_mean']:.1f} | {r['squeezed_joints_mean']:.2f} | "
+                 f"{100 * r['no_squeezed_joint_frac']:.1f} | {r['max_depth_mm_mean']:.2f} | "
+                 f"{'' if sv is None else f'{100 * sv:.2f}'} |")
+    return L + [""]
 
 
 def lambda_fit_markdown(rec: dict) -> list[str]:
