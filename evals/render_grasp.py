@@ -71,7 +71,7 @@ def main() -> None:
         L += [f"Model: {tr['encoder']} encoder over {tr['n_points']} points, {tr['attention']}-attention, d_model "
               f"{tr['d_model']} x {tr['nblocks']} block(s), T = {tr['T']}; trained with batch {tr['batch_size']}, lr "
               f"{tr['lr']:g}" + (f", a {tr['time_limit_s']:g} s time limit" if tr.get("time_limit_s") else "")
-              + f" on `{tr['dataset']}`.", ""]
+              + f" on `{tr['dataset']}`" + (f" (`{tr['command']}`)." if tr.get("command") else "."), ""]
     for proto in ("scenediffuser", "strict"):
         if proto not in rec:
             continue

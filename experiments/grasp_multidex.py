@@ -408,7 +408,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     mu = np.asarray(loaded.meta.get("joint_mean", np.zeros(24)))
     sd = np.asarray(loaded.meta.get("joint_std", np.ones(24)))
     out: dict = {"guidance_scale": args.guidance_scale, "objects": list(names), "per_object": args.per_object,
-                 "backend": args.sim, "training": training_summary(cfg), "timing": {}}
+                 "backend": args.sim, "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
+                 "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
     out["sweep"] = [{"label": label, "lambda": lam} for label, lam in settings]
     for label, lam in settings:

@@ -231,7 +231,9 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     model, state, tx = init_state(cfg)
     mgr = ckpt.manager(out, keep=cfg.train.keep_checkpoints) if save else None
-    cfg_dict = {"experiment": cfg.name, "config": config_lib.to_dict(cfg)}
+    from sdjax.results import command_line
+
+    cfg_dict = {"experiment": cfg.name, "config": config_lib.to_dict(cfg), "command": command_line()}
     if hasattr(data, "metadata"):  # e.g. normalisation bounds derived from the training set
         cfg_dict["data_meta"] = data.metadata()
     if resume and mgr is not None and mgr.latest_step() is not None:
@@ -296,6 +298,7 @@ class LoadedModel:
     stats: Any
     step: int
     meta: dict = dataclasses.field(default_factory=dict)  # the TrainData's metadata() saved with the checkpoint
+    command: str = ""  # the command line that trained it ("" for checkpoints written before it was saved)
 
     def module(self) -> nnx.Module:
         m = self.model.module(self.params, self.stats)
@@ -317,4 +320,4 @@ def load_checkpoint(out_dir: str | Path, step: int | None = None) -> LoadedModel
     model, state, _ = init_state(cfg)
     got_step, restored = ckpt.restore(out_dir, state, step)
     return LoadedModel(cfg=cfg, model=model, params=restored.params, stats=restored.stats, step=got_step,
-                       meta=meta.get("data_meta", {}))
+                       meta=meta.get("data_meta", {}), command=meta.get("command", ""))

@@ -66,6 +66,9 @@ def test_checkpoint_roundtrip_includes_scene_encoder(tmp_path):
     res = train_lib.train(cfg, data, out_dir=tmp_path / "a", progress=False)
     loaded = train_lib.load_checkpoint(tmp_path / "a")
     assert loaded.step == 4 and loaded.cfg == cfg
+    from sdjax.results import command_line
+
+    assert loaded.command == command_line()  # the process's command line is kept with the checkpoint
     assert _leaves_equal(res.state.params, loaded.params)
     assert _leaves_equal(res.state.stats, loaded.stats)
     enc_keys = [k for k in loaded.params if "enc" in str(k).lower() or "scene" in str(k).lower()]
