@@ -13,8 +13,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# appendix Table A3, T = 100: (lambda, success "all" %, penetration mm), the grey reference of the sweep figure
-PAPER_SWEEP = [(0.0, 58.91, 19.07), (0.1, 59.53, 17.55), (0.5, 53.75, 14.63), (1.0, 48.91, 14.53)]
 SWEEP_FIG = "docs/img/grasp_guidance_sweep.png"
 
 PAPER = [  # appendix Table A3, PointNet++ / cross-attention, T = 100 (the released configuration)
@@ -216,9 +214,13 @@ def sweep_markdown(rec: dict) -> list[str]:
     sweep = rec.get("sweep")
     if not sweep or len(sweep) < 3:
         return []
+    from grasp_ablation import PAPER_A3  # evals/ is on the path when this script (or an import of it) runs
+
     from sdjax.viz.figures import guidance_sweep
 
-    guidance_sweep(rec, ROOT / SWEEP_FIG, reference=PAPER_SWEEP,
+    # the grey reference: Table A3 at T = 100 as (lambda, success "all" %, penetration mm)
+    paper = sorted((lam, v[3], v[5]) for (T, lam), v in PAPER_A3.items() if T == 100)
+    guidance_sweep(rec, ROOT / SWEEP_FIG, reference=paper,
                    title=f"grasp_multidex ({rec['machine']}, {rec['backend']}): success against penetration")
     L = ["## Guidance scale sweep", ""]
     if rec.get("sweep_commands"):

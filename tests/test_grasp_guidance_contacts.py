@@ -3,20 +3,16 @@ has hand points in the 5 mm band and squeezes finger joints; the same hand far f
 
 from __future__ import annotations
 
-import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from tests._grasp_cases import close_grasp, cylinder_object, get_hand
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
 
-def _module():
-    path = Path(__file__).resolve().parents[1] / "evals" / "grasp_guidance_contacts.py"
-    spec = importlib.util.spec_from_file_location("grasp_guidance_contacts", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+import grasp_guidance_contacts as ggc  # noqa: E402
 
 
 def test_closed_grasp_has_band_contacts_and_a_far_hand_has_none():
@@ -27,7 +23,7 @@ def test_closed_grasp_has_band_contacts_and_a_far_hand_has_none():
     closed = close_grasp(hand, obj)
     far = closed.copy()
     far[:3] += np.array([0.0, 0.0, 0.3])  # 30 cm above: nothing within 5 mm
-    st = _module().contact_stats(scene, np.stack([closed, far]))
+    st = ggc.contact_stats(scene, np.stack([closed, far]))
     assert st["band_points"][0] >= 10 and st["squeezed_joints"][0] >= 6, st
     assert st["band_points"][1] == 0 and st["squeezed_joints"][1] == 0, st
     assert st["squeezed_joints"][0] <= 22  # only finger joints are squeezed

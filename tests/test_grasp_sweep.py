@@ -4,12 +4,16 @@ success-against-penetration figure drawn from a results record."""
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from experiments import grasp_multidex as gm
 from sdjax.viz.figures import guidance_sweep
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
 
 
 def test_sweep_labels_order_dedupe_and_keep_both_main_rows():
@@ -60,19 +64,8 @@ def test_figure_plots_each_lambda_at_its_penetration_and_success(tmp_path):
         guidance_sweep({"sweep": rec["sweep"]})
 
 
-def _render_module():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "evals" / "render_grasp.py"
-    spec = importlib.util.spec_from_file_location("render_grasp", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_render_merges_only_runs_of_the_same_setting_with_equal_unguided_rows():
-    rg = _render_module()
+    import render_grasp as rg
     base = {"checkpoint": "runs/c", "step": 10, "objects": ["a"], "per_object": 4, "backend": "mujoco"}
 
     def rec(rows, cmd, succ0=0.5, **kw):
