@@ -197,6 +197,13 @@ def render(rec: dict) -> str:
             f"{r.get('batch_size')}, compile {_fmt(r.get('compile_s'), '.1f')} s (excluded from wall s), mean "
             f"minimum clearance {_fmt(r.get('mean_min_clearance_m'), '.4f')} m",
         ]
+        col = r.get("collisions")
+        if col and col.get("collided"):
+            lines.append(
+                f"- collisions: {col['collided']} episodes; at the first contact the tracked plan frames themselves "
+                f"penetrated the scene in {col['plan']} (the plan's fault) and were clear in {col['execution']} (the "
+                f"PD motion cut into the scene); first contact at planning step {_fmt(col['first_step_median'], '.0f')}"
+                f" (median), {col['in_first_step']} within the first step")
         if o:
             lines.append(
                 f"- OMPL: {o.get('planner')}, {o.get('time_limit_s')} s limit per problem, {o.get('cases')} problems; "

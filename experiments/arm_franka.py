@@ -310,7 +310,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         mean_start_dist_rad=float(np.mean(np.linalg.norm(q0 - qg, axis=-1))),
         mean_final_dist_rad=float(np.mean(res["final_dist"])),
         per_case={"success": res["success"].astype(int).tolist(),
-                  "steps": res["steps"].tolist(), "collided": res["collided"].astype(int).tolist()},
+                  "steps": res["steps"].tolist(), "collided": res["collided"].astype(int).tolist(),
+                  "first_collision_step": res["first_collision_step"].tolist()},
         model={"encoder": cfg.model.encoder, "d_model": cfg.model.d_model, "nblocks": cfg.model.nblocks,
                "n_points": cfg.data.n_points, "train_steps": int(loaded.step), "batch_size": cfg.train.batch_size},
         data={"dir": cfg.data.data_dir, "train_scenes": len(data.split(cfg.data.n_train_scenes)[0]),
@@ -348,6 +349,11 @@ def print_table(rec: dict) -> None:
           f"guidance {rec.get('guidance')} x {rec.get('guidance_scale')}")
     print(f"  success {rec['success']:.3f}  collision rate {rec['collision_rate']:.3f}  success w/o collision "
           f"{rec['success_collision_free']:.3f}  avg steps {rec['avg_steps']:.1f}")
+    col = rec.get("collisions") or {}
+    if col.get("collided"):
+        print(f"  collisions: {col['collided']} episodes, the tracked plan in collision at first contact in "
+              f"{col['plan']}, clear in {col['execution']} (PD execution); median first-contact step "
+              f"{col['first_step_median']:.0f}")
     print(f"  wall {rec['wall_s']:.2f} s ({rec['wall_s_per_episode']:.4f} s / episode), compile {rec['compile_s']:.1f} s")
     if o:
         print(f"  OMPL RRT-Connect on {o['cases']} of the same problems: success {o['success']:.3f}, mean plan "

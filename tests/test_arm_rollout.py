@@ -63,9 +63,13 @@ def test_free_space_reaches_goal_and_blocked_case_collides():
     assert res["collided"].tolist() == [False, True]
     assert res["min_clearance"][0] > 0 and res["min_clearance"][1] < 0
     assert 1 < res["steps"][0] < 300
+    # Collision attribution: world 0 never touched; world 1's straight-line plan itself runs into the box.
+    assert res["first_collision_step"][0] == -1 and res["first_collision_step"][1] >= 1
+    assert np.isinf(res["plan_clearance_at_collision"][0]) and res["plan_clearance_at_collision"][1] < 0
     # Same protocol in C MuJoCo: same arrival step and final state.
     steps_c, q_c = _c_mujoco_rollout(model, q0.astype(np.float64), goal.astype(np.float64), 300, plan)
     assert abs(int(res["steps"][0]) - steps_c) <= 1
     np.testing.assert_allclose(res["q"][0], q_c, atol=2e-2)
     s = ar.summarize(res)
     assert s["success"] == 1.0 and s["collision_rate"] == 0.5
+    assert s["collisions"]["collided"] == 1 and s["collisions"]["plan"] == 1 and s["collisions"]["execution"] == 0

@@ -9,7 +9,9 @@ Protocol (SceneDiffuser's FK2Plan evaluation, sec. 5.3 of the reference, with it
   * success: ||q - q_goal||_2 < ``tol`` (0.2 rad); the arrival step is recorded and the world is frozen; failures
     count ``max_steps``;
   * collisions are counted (the original did not): a world is marked collided if any arm sphere penetrates its own
-    scene's geoms (sphere model, link0 excluded) after any substep.
+    scene's geoms (sphere model, link0 excluded) after any substep. Each collision is attributed: the planning step
+    of the first contact, and the clearance of the plan being tracked then (frames 1..``frame``; negative: the plan
+    itself passed through the scene, positive: the PD execution left a collision-free plan).
 Scene handling: contacts are disabled in the MJX model, so obstacles do not push the arm; every world's scene enters
 through the per-world collision arrays (``tabletop.scene_arrays``), so a batch may mix scenes freely. The loop is a
 ``lax.while_loop`` that stops when every world has arrived or at ``max_steps``.
@@ -71,7 +73,9 @@ def rollout(
       geoms: per-world scene arrays, each with a leading B axis (``tabletop.stack_scene_arrays``).
     Returns:
       dict of (B,) arrays: success (bool), steps (int32; max_steps for failures), collided (bool), min_clearance
-      (m), final_dist (rad); plus q (B, 7) final joints and n_steps (scalar) planning steps run.
+      (m), final_dist (rad), first_collision_step (int32, -1 if none), plan_clearance_at_collision (m, inf if
+      none; the tracked plan frames' clearance at the first contact); plus q (B, 7) final joints and n_steps
+      (scalar) planning steps run.
     """
     B = q0.shape[0]
     mask = model.sphere_link > 0
@@ -92,7 +96,9 @@ def rollout(
     carry0 = dict(
         j=jnp.int32(0), d=d0, target=q0, done=done0, steps=jnp.where(done0, 0, max_steps).astype(jnp.int32),
         collided=jnp.zeros(B, bool), min_clear=clear_b(geoms, q0), key=key,
+        first_coll=jnp.full(B, -1, jnp.int32), plan_clear=jnp.full(B, jnp.inf, q0.dtype),
     )
+    plan_clear_b = jax.vmap(lambda g, qs: jnp.min(jax.vmap(lambda q: clearance(g, q))(qs)))
 
     def cond(c):
         return (c["j"] < max_steps) & ~jnp.all(c["done"])
@@ -101,7 +107,8 @@ def rollout(
         key, k = jax.random.split(c["key"])
         q = c["d"].qpos
         plan = plan_fn(plan_state, franka.normalize_joints(q), goal_n, k)
-        new_target = jnp.clip(franka.denormalize_joints(plan[:, frame]), lo, hi)
+        tracked = jnp.clip(franka.denormalize_joints(plan[:, 1 : frame + 1]), lo, hi)  # (B, frame, 7)
+        new_target = tracked[:, -1]
         d, coll, mc = c["d"], c["collided"], c["min_clear"]
         for s in range(substeps):
             tgt = c["target"] if (target_lag and s == 0) else new_target
@@ -112,10 +119,12 @@ def rollout(
             mc = jnp.minimum(mc, cl)
         dist = jnp.linalg.norm(d.qpos - q_goal, axis=-1)
         arrived = (dist < tol) & ~c["done"]
+        first = coll & ~c["collided"]
+        pc = jnp.where(first, plan_clear_b(geoms, tracked), c["plan_clear"])
         return dict(
             j=c["j"] + 1, d=d, target=jnp.where(c["done"][:, None], c["target"], new_target),
             done=c["done"] | arrived, steps=jnp.where(arrived, c["j"] + 1, c["steps"]), collided=coll,
-            min_clear=mc, key=key,
+            min_clear=mc, key=key, first_coll=jnp.where(first, c["j"] + 1, c["first_coll"]), plan_clear=pc,
         )
 
     out = jax.lax.while_loop(cond, body, carry0)
@@ -123,6 +132,7 @@ def rollout(
     return dict(
         success=out["done"], steps=out["steps"], collided=out["collided"], min_clearance=out["min_clear"],
         final_dist=jnp.linalg.norm(q - q_goal, axis=-1), q=q, n_steps=out["j"],
+        first_collision_step=out["first_coll"], plan_clearance_at_collision=out["plan_clear"],
     )
 
 
@@ -144,10 +154,31 @@ def summarize(res: dict, max_steps: int = 300) -> dict:
     """Success rate, mean steps (failures = max_steps), collision rate, and success without collision."""
     s = np.asarray(res["success"])
     c = np.asarray(res["collided"])
-    return {
+    out = {
         "episodes": int(s.size),
         "success": float(s.mean()),
         "avg_steps": float(np.where(s, np.asarray(res["steps"]), max_steps).mean()),
         "collision_rate": float(c.mean()),
         "success_collision_free": float((s & ~c).mean()),
+    }
+    if "plan_clearance_at_collision" in res:
+        out["collisions"] = attribute_collisions(res)
+    return out
+
+
+def attribute_collisions(res: dict) -> dict:
+    """Where the collisions of a rollout come from: ``plan`` (the tracked plan frames themselves penetrate the
+    scene at the first contact), ``execution`` (the plan was clear and the PD motion between targets cut into
+    the scene), and the first-contact step (median; step 1 = within the first planning step)."""
+    c = np.asarray(res["collided"])
+    pc = np.asarray(res["plan_clearance_at_collision"])[c]
+    st = np.asarray(res["first_collision_step"])[c]
+    n = int(c.sum())
+    return {
+        "collided": n,
+        "plan": int((pc < 0).sum()),
+        "execution": int((pc >= 0).sum()),
+        "first_step_median": float(np.median(st)) if n else None,
+        "in_first_step": int((st == 1).sum()),
+        "plan_clearance_median_m": float(np.median(pc)) if n else None,
     }
