@@ -113,7 +113,8 @@ def render(rec: dict) -> str:
         sampler = r.get("sampler", "ddpm")
         guidance = "none" if r.get("planner") == "straight_line" else f"{r.get('guidance')} x {r.get('guidance_scale')}"
         if r.get("collision_scale"):
-            guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m)"
+            guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m" + (
+                f", chord {r['collision_chord']})" if r.get("collision_chord") else ")")
         sampler = (f"DDIM {r.get('ddim_steps')}" if sampler == "ddim" else "straight line, no model"
                    if sampler == "straight_line" else f"DDPM {r.get('diffusion_steps', 30)}")
         lines.append(
@@ -158,7 +159,9 @@ def render(rec: dict) -> str:
         "Scene-collision guidance (an sdjax addition, off by default; `--collision-scale`): a second guide on the",
         "first 16 plan frames ascends phi = -sum max(0, 0.03 m - clearance) over the arm's collision spheres, the",
         "clearance taken to the sample's own scene geoms by their exact signed distances",
-        "(`sdjax.tasks.arm.objectives.collision_objective`). Rows with it say `+ collision x lambda`.",
+        "(`sdjax.tasks.arm.objectives.collision_objective`). Rows with it say `+ collision x lambda`; `chord k`",
+        "(`--collision-chord k`) adds k points of the straight joint-space segment from the current state to the PD",
+        "target (frame 10), the path the PD motion heads along.",
     ]
     lines += ["", "## Against the issue's goals", ""]
     for r in runs:

@@ -93,6 +93,12 @@ def add_eval_arguments(parser) -> None:
                         help="clearance (m) below which an arm sphere is pushed out of its scene's geoms")
     parser.add_argument("--collision-frames", type=int, default=16,
                         help="plan frames (after the inpainted frame 0) the collision guide acts on")
+    parser.add_argument("--collision-chord", type=int, default=0,
+                        help="also guide this many points of the straight joint-space segment from the current state "
+                             "to the PD target (frame 10), the path the PD motion heads along (0: off)")
+    parser.add_argument("--collision-inner", type=int, default=1,
+                        help="clipped collision-guide steps per denoising step (each clip is +-0.1, so one step "
+                             "cannot undo a deep penetration)")
     parser.add_argument("--max-steps", type=int, default=300)
     parser.add_argument("--ompl-time", type=float, default=2.0, help="RRT-Connect time limit per problem (s)")
     parser.add_argument("--ompl-cases-per-scene", type=int, default=-1,
@@ -155,7 +161,7 @@ def make_plan_fn(loaded, guide, horizon: int, *, sampler: str = "ddpm", ddim_ste
         values = jnp.zeros((B, L, 7), x_now.dtype).at[:, 0].set(x_now)
         mask = jnp.zeros((B, L, 7), bool).at[:, 0].set(True)
         obs = diffusion.Observation(values=values, mask=mask)
-        cond = {"context": context, "goal": goal}
+        cond = {"context": context, "goal": goal, "start": x_now}
         if geoms:
             cond["geoms"] = geoms[0]
         if sampler == "ddim":
@@ -169,7 +175,9 @@ def make_plan_fn(loaded, guide, horizon: int, *, sampler: str = "ddpm", ddim_ste
 
 def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance: str = "all_frame_exp",
                  guidance_scale: float = 0.2, sampler: str = "ddpm", ddim_steps: int = 5,
-                 clip_x0: float | None = 1.0, seed: int = 0) -> dict:
+                 clip_x0: float | None = 1.0, seed: int = 0, collision_scale: float = 0.0,
+                 collision_margin: float = 0.03, collision_frames: int = 16, collision_chord: int = 0,
+                 collision_inner: int = 1, near_frames: int = 16) -> dict:
     """One open-loop plan (the model's ``horizon`` frames from the start, frame 0 inpainted) per problem, scored
     kinematically against the scene's primitives; no physics (``evaluate`` runs the closed loop in MJX).
 
@@ -179,17 +187,22 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
     Returns:
       dict with qpos (C, L, 7) planned joints (rad, clipped to the limits), scene_points (C, N, 3) the clouds the
       model saw, goal_xyz (C, 3) end-effector goal positions, min_clearance (C,) m over the plan's frames,
-      collided (C,) bool, start_dist / final_dist (C,) rad from the first / last frame to the goal.
+      min_clearance_near (C,) m over frames 1..``near_frames`` (those the closed loop tracks; frame 10 is the PD
+      target), collided (C,) bool, start_dist / final_dist (C,) rad from the first / last frame to the goal.
+      ``collision_scale`` > 0 adds the scene-collision guide (as ``--collision-scale`` of the closed loop).
     """
     from flax import nnx
 
     from sdjax.data import fk2plan
     from sdjax.data import tabletop as tt
     from sdjax.robots import franka
-    from sdjax.tasks.arm.objectives import goal_guide
+    from sdjax.tasks.arm.objectives import collision_guide, goal_guide
 
     sids, q0, qg = np.asarray(sids), np.asarray(q0, np.float32), np.asarray(qg, np.float32)
-    guide = None if guidance == "none" else goal_guide(guidance, scale=guidance_scale)
+    guide = () if guidance == "none" else (goal_guide(guidance, scale=guidance_scale),)
+    if collision_scale > 0:
+        guide += (collision_guide(collision_scale, collision_margin, collision_frames, chord=collision_chord,
+                                  inner_steps=collision_inner),)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=clip_x0)
     _, st = nnx.split(module)
@@ -198,15 +211,19 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
     pts = np.stack([data.pcds[s][rng.choice(len(data.pcds[s]), n, replace=len(data.pcds[s]) < n), :3]
                     for s in sids]).astype(np.float32)
     context = module.condition(jnp.asarray(pts))
-    x = jax.jit(plan_fn)((st, context), franka.normalize_joints(jnp.asarray(q0)),
+    geoms = {k: jnp.asarray(v) for k, v in tt.stack_scene_arrays([data.primitives[s] for s in sids]).items()}
+    state = (st, context, geoms) if collision_scale > 0 else (st, context)
+    x = jax.jit(plan_fn)(state, franka.normalize_joints(jnp.asarray(q0)),
                          franka.normalize_joints(jnp.asarray(qg)), jax.random.PRNGKey(seed))
     model = franka.load_franka()
     q = np.clip(np.asarray(franka.denormalize_joints(x)), np.asarray(model.lower), np.asarray(model.upper))
     clearance = fk2plan.make_clearance_fn(model)
-    min_cl = np.array([float(np.min(clearance({k: jnp.asarray(v) for k, v in tt.scene_arrays(data.primitives[s]).items()},
-                                              jnp.asarray(q[c], jnp.float32)))) for c, s in enumerate(sids)])
+    per_frame = np.stack([np.asarray(clearance({k: jnp.asarray(v) for k, v in tt.scene_arrays(data.primitives[s]).items()},
+                                               jnp.asarray(q[c], jnp.float32))) for c, s in enumerate(sids)])
+    min_cl = per_frame.min(axis=1)
     goal_xyz = np.stack([np.asarray(franka.ee_pose(model, jnp.asarray(g))[0]) for g in qg])
-    return {"qpos": q, "scene_points": pts, "goal_xyz": goal_xyz, "min_clearance": min_cl, "collided": min_cl < 0,
+    return {"qpos": q, "scene_points": pts, "goal_xyz": goal_xyz, "min_clearance": min_cl,
+            "min_clearance_near": per_frame[:, 1 : near_frames + 1].min(axis=1), "collided": min_cl < 0,
             "start_dist": np.linalg.norm(q[:, 0] - qg, axis=-1), "final_dist": np.linalg.norm(q[:, -1] - qg, axis=-1),
             "scene_id": sids}
 
@@ -258,7 +275,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     guide = () if kind == "none" else (goal_guide(kind, scale=opt("guidance_scale", 0.2)),)
     col_scale = opt("collision_scale", 0.0)
     if col_scale > 0:
-        guide += (collision_guide(col_scale, opt("collision_margin", 0.03), opt("collision_frames", 16)),)
+        guide += (collision_guide(col_scale, opt("collision_margin", 0.03), opt("collision_frames", 16),
+                                  chord=opt("collision_chord", 0), inner_steps=opt("collision_inner", 1)),)
     sampler, ddim_steps = opt("sampler", "ddpm"), opt("ddim_steps", 5)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=opt("clip_x0", 1.0))
@@ -304,7 +322,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         ddim_steps=ddim_steps if sampler == "ddim" else None, diffusion_steps=cfg.diffusion.steps,
         guidance=kind, guidance_scale=opt("guidance_scale", 0.2), collision_scale=col_scale,
         collision_margin=opt("collision_margin", 0.03) if col_scale > 0 else None,
-        collision_frames=opt("collision_frames", 16) if col_scale > 0 else None, clip_x0=opt("clip_x0", 1.0),
+        collision_frames=opt("collision_frames", 16) if col_scale > 0 else None,
+        collision_chord=opt("collision_chord", 0) if col_scale > 0 else None,
+        collision_inner=opt("collision_inner", 1) if col_scale > 0 else None, clip_x0=opt("clip_x0", 1.0),
         schedule=cfg.diffusion.schedule,
         mean_min_clearance_m=float(np.mean(res["min_clearance"])),
         mean_start_dist_rad=float(np.mean(np.linalg.norm(q0 - qg, axis=-1))),

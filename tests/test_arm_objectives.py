@@ -103,3 +103,34 @@ def test_collision_objective_penetration_value_and_ascent_clears_the_box():
     far = {k: jnp.asarray(v_) for k, v_ in _one_box_scene([5.0, 5.0, 0.1], [0.05, 0.05, 0.05]).items()}
     far["pos"] = far["pos"].at[0].set(jnp.array([5.0, 5.0, 5.0]))  # the table far away too
     assert float(phi(x, {"geoms": far})) == 0.0
+
+
+def test_collision_objective_chord_sees_the_segment_to_the_pd_target():
+    """Frames 0 and 1..16 clear a box that sits on the straight joint-space segment from frame 0 to frame 10 (the
+    hand swept through it by joint 1): phi is 0 without the chord term, negative with it, and its gradient acts on
+    the target frame 10 only among the plan frames."""
+    from sdjax.robots import franka
+
+    model = franka.load_franka()
+    qa = np.asarray(franka.Q_READY, np.float32).copy(); qa[0] -= 0.8
+    qb = np.asarray(franka.Q_READY, np.float32).copy(); qb[0] += 0.8
+    mid = jnp.asarray((qa + qb) / 2)
+    c = franka.sphere_centers(model, mid)
+    hand = np.asarray(c[np.asarray(model.sphere_link) == 7]).mean(0)
+    geoms = {k: jnp.asarray(v) for k, v in _one_box_scene(hand, [0.04, 0.04, 0.04]).items()}
+    x = jnp.tile(franka.normalize_joints(jnp.asarray(qb))[None], (20, 1)).at[0].set(franka.normalize_joints(jnp.asarray(qa)))
+    assert float(ob.collision_objective(model, frames=16)(x, {"geoms": geoms})) == 0.0
+    phi = ob.collision_objective(model, frames=16, chord=3)  # s = 1/4, 1/2, 3/4: the midpoint is on the chord
+    assert float(phi(x, {"geoms": geoms})) < -0.05
+    g = np.asarray(jax.grad(phi)(x, {"geoms": geoms}))
+    assert np.abs(g[10]).max() > 0 and np.abs(np.delete(g, [0, 10], axis=0)).max() == 0.0
+    # The guides see the posterior mean, whose frame 0 is re-inpainted only after the step: the chord starts at
+    # cond["start"] when given. Frame 0 moved onto qb: no chord through the box unless "start" says qa.
+    xb = x.at[0].set(x[1])
+    assert float(phi(xb, {"geoms": geoms})) == 0.0
+    v_start = float(phi(xb, {"geoms": geoms, "start": franka.normalize_joints(jnp.asarray(qa))}))
+    assert v_start == pytest.approx(float(phi(x, {"geoms": geoms})), rel=1e-5)
+    with pytest.raises(ValueError, match="chord"):
+        ob.collision_guide(1.0, chord=-1)
+    with pytest.raises(ValueError, match="inner"):
+        ob.collision_guide(1.0, inner_steps=0)

@@ -91,21 +91,35 @@ def goal_guide(kind: str = "all_frame_exp", scale: float = 0.2, clip: float = 0.
 
 COLLISION_MARGIN = 0.03  # m
 COLLISION_FRAMES = 16  # the first frames of each plan; frame 10 is the executed target
+TARGET_FRAME = 10
 
 
-def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = COLLISION_FRAMES):
+def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = COLLISION_FRAMES, chord: int = 0,
+                        target_frame: int = TARGET_FRAME):
     """phi(x (L, 7), cond) = -sum over frames 1..frames and arm spheres (link0 excluded) of
     max(0, margin - clearance) (m), the clearance of each collision sphere to the nearest geom of the sample's own
     scene (``cond["geoms"]``, one scene's :func:`sdjax.data.tabletop.scene_arrays`). x is in normalised joints.
-    Zero (with zero gradient) once every sphere clears every geom by ``margin``."""
+    Zero (with zero gradient) once every sphere clears every geom by ``margin``.
+
+    ``chord`` > 0 adds that many configurations evenly inside the straight joint-space segment from the current
+    state (``cond["start"]``, normalised (7,); frame 0 without it) to ``target_frame`` (the PD target): the executed motion heads along that chord, not along the
+    plan's frames, so a plan whose frames clear the scene can still be driven through it (measured on the CPU
+    subset: every collision of the unguided planner came with a collision-free tracked plan)."""
     from sdjax.data import tabletop as tt
     from sdjax.robots import franka
 
     mask = jnp.asarray(model.sphere_link > 0)
     radii = jnp.asarray(model.sphere_radius, jnp.float32)
+    s = jnp.arange(1, chord + 1, dtype=jnp.float32)[:, None] / (chord + 1)
 
     def phi(x, cond):
-        q = franka.denormalize_joints(x[1 : frames + 1])  # frame 0 is the inpainted current state
+        xs = x[1 : frames + 1]  # frame 0 is the inpainted current state
+        if chord:
+            # The chord starts at the current state: cond["start"] when given (the guides see the posterior mean,
+            # whose frame 0 is only re-inpainted after the step), else frame 0.
+            x0 = cond["start"] if "start" in cond else x[0]
+            xs = jnp.concatenate([xs, x0[None] + s * (x[target_frame] - x0)[None]])
+        q = franka.denormalize_joints(xs)
 
         def one(qi):
             c = franka.sphere_centers(model, qi)
@@ -118,19 +132,26 @@ def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = C
 
 
 @functools.lru_cache(maxsize=8)
-def _collision_guide_cached(model_key, scale, margin, frames, clip):
+def _collision_guide_cached(model_key, scale, margin, frames, clip, chord, inner_steps):
     from sdjax.diffusion import Guide
     from sdjax.robots import franka
 
     model = franka.load_franka()
-    return Guide(collision_objective(model, margin, frames), scale=scale, mode="div_var", clip=clip,
-                 clip_order="after_scale")
+    return Guide(collision_objective(model, margin, frames, chord), scale=scale, mode="div_var", clip=clip,
+                 clip_order="after_scale", inner_steps=inner_steps)
 
 
 def collision_guide(scale: float = 1.0, margin: float = COLLISION_MARGIN, frames: int = COLLISION_FRAMES,
-                    clip: float = 0.1):
-    """A ``Guide`` pushing the first ``frames`` frames of each plan out of its scene's geoms (needs
-    ``cond["geoms"]``). Cached per settings, so repeated calls give the same (hashable) guide and no recompile."""
+                    clip: float = 0.1, chord: int = 0, inner_steps: int = 1):
+    """A ``Guide`` pushing the first ``frames`` frames of each plan (and ``chord`` points of the segment from the
+    current state to the PD target, see :func:`collision_objective`) out of its scene's geoms (needs
+    ``cond["geoms"]``), ``inner_steps`` clipped steps per denoising step. Cached per settings, so repeated calls
+    give the same (hashable) guide and no recompile."""
     if not scale > 0:
         raise ValueError(f"collision guidance scale: expected > 0, got {scale!r}")
-    return _collision_guide_cached("panda", float(scale), float(margin), int(frames), float(clip))
+    if chord < 0:
+        raise ValueError(f"collision guidance chord points: expected >= 0, got {chord!r}")
+    if inner_steps < 1:
+        raise ValueError(f"collision guidance inner steps: expected >= 1, got {inner_steps!r}")
+    return _collision_guide_cached("panda", float(scale), float(margin), int(frames), float(clip), int(chord),
+                                   int(inner_steps))
