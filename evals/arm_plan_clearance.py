@@ -12,7 +12,8 @@ setting), so it sweeps what the closed loop cannot afford on a CPU.
 
 A setting is ``none`` (no guidance) or ``goal`` (A11, lambda 0.2) followed by ``+colS`` (collision guide, scale S)
 and ``+chordK`` (K chord points, ``--collision-chord``), ``+marginM`` (metres), ``+innerN`` (N clipped collision
-steps per denoising step, ``--collision-inner``).
+steps per denoising step, ``--collision-inner``), ``+tmaxT`` (the guide acts at denoising steps t <= T only,
+``--collision-t-max``).
 """
 
 from __future__ import annotations
@@ -35,15 +36,16 @@ def parse_setting(text: str) -> dict:
     if parts[0] not in ("none", "goal"):
         raise ValueError(f"setting {text!r}: must start with 'none' or 'goal'")
     out = {"guidance": "none" if parts[0] == "none" else "all_frame_exp", "collision_scale": 0.0,
-           "collision_chord": 0, "collision_margin": 0.03, "collision_inner": 1}
+           "collision_chord": 0, "collision_margin": 0.03, "collision_inner": 1, "collision_t_max": -1}
     keys = {"col": "collision_scale", "chord": "collision_chord", "margin": "collision_margin",
-            "inner": "collision_inner"}
+            "inner": "collision_inner", "tmax": "collision_t_max"}
     for p in parts[1:]:
-        m = re.fullmatch(r"(col|chord|margin|inner)([0-9.]+)", p)
+        m = re.fullmatch(r"(col|chord|margin|inner|tmax)([0-9.]+)", p)
         if not m:
-            raise ValueError(f"setting {text!r}: unknown part {p!r} (expected colS, chordK, marginM or innerN)")
+            raise ValueError(f"setting {text!r}: unknown part {p!r} (expected colS, chordK, marginM, innerN or "
+                             "tmaxT)")
         key = keys[m[1]]
-        out[key] = int(m[2]) if key in ("collision_chord", "collision_inner") else float(m[2])
+        out[key] = float(m[2]) if key in ("collision_scale", "collision_margin") else int(m[2])
     if out["collision_chord"] and not out["collision_scale"]:
         raise ValueError(f"setting {text!r}: chord points need a collision guide (+colS)")
     return out

@@ -99,6 +99,8 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--collision-inner", type=int, default=1,
                         help="clipped collision-guide steps per denoising step (each clip is +-0.1, so one step "
                              "cannot undo a deep penetration)")
+    parser.add_argument("--collision-t-max", type=int, default=-1,
+                        help="the collision guide acts at denoising steps t <= this only (-1: all T), to save its cost")
     parser.add_argument("--max-steps", type=int, default=300)
     parser.add_argument("--ompl-time", type=float, default=2.0, help="RRT-Connect time limit per problem (s)")
     parser.add_argument("--ompl-cases-per-scene", type=int, default=-1,
@@ -177,7 +179,7 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
                  guidance_scale: float = 0.2, sampler: str = "ddpm", ddim_steps: int = 5,
                  clip_x0: float | None = 1.0, seed: int = 0, collision_scale: float = 0.0,
                  collision_margin: float = 0.03, collision_frames: int = 16, collision_chord: int = 0,
-                 collision_inner: int = 1, near_frames: int = 16) -> dict:
+                 collision_inner: int = 1, collision_t_max: int = -1, near_frames: int = 16) -> dict:
     """One open-loop plan (the model's ``horizon`` frames from the start, frame 0 inpainted) per problem, scored
     kinematically against the scene's primitives; no physics (``evaluate`` runs the closed loop in MJX).
 
@@ -202,7 +204,7 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
     guide = () if guidance == "none" else (goal_guide(guidance, scale=guidance_scale),)
     if collision_scale > 0:
         guide += (collision_guide(collision_scale, collision_margin, collision_frames, chord=collision_chord,
-                                  inner_steps=collision_inner),)
+                                  inner_steps=collision_inner, t_max=collision_t_max),)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=clip_x0)
     _, st = nnx.split(module)
@@ -276,7 +278,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     col_scale = opt("collision_scale", 0.0)
     if col_scale > 0:
         guide += (collision_guide(col_scale, opt("collision_margin", 0.03), opt("collision_frames", 16),
-                                  chord=opt("collision_chord", 0), inner_steps=opt("collision_inner", 1)),)
+                                  chord=opt("collision_chord", 0), inner_steps=opt("collision_inner", 1),
+                                  t_max=opt("collision_t_max", -1)),)
     sampler, ddim_steps = opt("sampler", "ddpm"), opt("ddim_steps", 5)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=opt("clip_x0", 1.0))
@@ -324,7 +327,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         collision_margin=opt("collision_margin", 0.03) if col_scale > 0 else None,
         collision_frames=opt("collision_frames", 16) if col_scale > 0 else None,
         collision_chord=opt("collision_chord", 0) if col_scale > 0 else None,
-        collision_inner=opt("collision_inner", 1) if col_scale > 0 else None, clip_x0=opt("clip_x0", 1.0),
+        collision_inner=opt("collision_inner", 1) if col_scale > 0 else None,
+        collision_t_max=opt("collision_t_max", -1) if col_scale > 0 else None, clip_x0=opt("clip_x0", 1.0),
         schedule=cfg.diffusion.schedule,
         mean_min_clearance_m=float(np.mean(res["min_clearance"])),
         mean_start_dist_rad=float(np.mean(np.linalg.norm(q0 - qg, axis=-1))),

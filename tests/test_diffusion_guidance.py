@@ -130,6 +130,20 @@ def test_callable_scale_and_schedule_of_t():
     np.testing.assert_allclose(np.asarray(f(20)), 0.4, rtol=1e-6)
 
 
+def test_t_max_skips_the_guide_at_higher_timesteps():
+    # identity above t_max (the objective is not even evaluated: a NaN objective leaves mu untouched), the same
+    # step as an unrestricted guide at and below it
+    cond, mu = _cond(), _mu()
+    g = Guide(quad_phi, scale=0.1, clip=None, t_max=5)
+    free = Guide(quad_phi, scale=0.1, clip=None)
+    f = jax.jit(lambda t: apply_guides((g,), mu, cond, t, 1.0))
+    np.testing.assert_array_equal(np.asarray(f(6)), np.asarray(mu))
+    for t in (0, 5):
+        np.testing.assert_allclose(np.asarray(f(t)), np.asarray(apply_guides((free,), mu, cond, t, 1.0)), rtol=1e-6)
+    nan = Guide(lambda x, c: jnp.sum(x) * jnp.nan, scale=1.0, clip=None, t_max=0)
+    np.testing.assert_array_equal(np.asarray(apply_guides((nan,), mu, cond, 3, 1.0)), np.asarray(mu))
+
+
 def test_per_sample_gradient_does_not_couple_batch():
     # a batch-mean objective would change sample 0 when sample 2 changes; the per-sample vmap does not
     g = Guide(lambda x, c: -jnp.sum(jnp.abs(x - c["c"]) ** 3), scale=0.7, clip=None)
@@ -146,7 +160,8 @@ def test_per_sample_gradient_does_not_couple_batch():
 
 @pytest.mark.parametrize("kwargs, msg", [
     (dict(mode="var"), "mode"), (dict(clip_order="middle"), "clip_order"), (dict(clip=-1.0), "clip"),
-    (dict(inner_steps=0), "inner_steps"), (dict(schedule=3.0), "schedule"),
+    (dict(inner_steps=0), "inner_steps"), (dict(schedule=3.0), "schedule"), (dict(t_max=-1), "t_max"),
+    (dict(t_max=2.5), "t_max"),
 ])
 def test_guide_rejects_bad_options(kwargs, msg):
     with pytest.raises(ValueError, match=msg):

@@ -61,6 +61,9 @@ class Guide:
         clipping and the delta after (a diagonal metric; see the module docstring). Stored as a nested tuple.
       box: None or (lo, hi), arrays broadcastable to (L, D) (+-inf for free dims): after each step the guided mean
         is clipped into the box (a projected gradient step, e.g. joint limits). Stored as nested tuples.
+      t_max: None (every step) or the largest timestep t at which the guide acts; at t > t_max the guide is
+        skipped (``lax.cond``: its objective is not evaluated), so a costly guide can act on the last, low-noise
+        steps only.
     """
 
     fn: Callable[[jax.Array, Any], jax.Array]
@@ -73,6 +76,7 @@ class Guide:
     inner_steps: int = 1
     precondition: Any = None
     box: Any = None
+    t_max: int | None = None
 
     def __post_init__(self):
         if not callable(self.fn):
@@ -85,6 +89,10 @@ class Guide:
             raise ValueError(f"Guide.clip: expected a positive float or None, got {self.clip!r}")
         if not isinstance(self.inner_steps, (int, np.integer)) or self.inner_steps < 1:
             raise ValueError(f"Guide.inner_steps: expected an int >= 1, got {self.inner_steps!r}")
+        if self.t_max is not None:
+            if not isinstance(self.t_max, (int, np.integer)) or self.t_max < 0:
+                raise ValueError(f"Guide.t_max: expected None or an int >= 0, got {self.t_max!r}")
+            object.__setattr__(self, "t_max", int(self.t_max))
         if not callable(self.scale):
             object.__setattr__(self, "scale", float(self.scale))
         if self.schedule is not None and not callable(self.schedule):
@@ -146,9 +154,14 @@ class Guide:
                 m = jnp.clip(m, jnp.asarray(self.box[0], m.dtype), jnp.asarray(self.box[1], m.dtype))
             return m
 
-        if self.inner_steps == 1:
-            return step(mu)
-        return jax.lax.fori_loop(0, self.inner_steps, lambda _, m: step(m), mu)
+        def run(m):
+            if self.inner_steps == 1:
+                return step(m)
+            return jax.lax.fori_loop(0, self.inner_steps, lambda _, x: step(x), m)
+
+        if self.t_max is None:
+            return run(mu)
+        return jax.lax.cond(jnp.asarray(t) <= self.t_max, run, lambda m: m, mu)
 
 
 def apply_guides(guides: tuple[Guide, ...], mu: jax.Array, cond: Any, t: jax.Array, var: jax.Array) -> jax.Array:

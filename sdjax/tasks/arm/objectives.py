@@ -132,21 +132,21 @@ def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = C
 
 
 @functools.lru_cache(maxsize=8)
-def _collision_guide_cached(model_key, scale, margin, frames, clip, chord, inner_steps):
+def _collision_guide_cached(model_key, scale, margin, frames, clip, chord, inner_steps, t_max):
     from sdjax.diffusion import Guide
     from sdjax.robots import franka
 
     model = franka.load_franka()
     return Guide(collision_objective(model, margin, frames, chord), scale=scale, mode="div_var", clip=clip,
-                 clip_order="after_scale", inner_steps=inner_steps)
+                 clip_order="after_scale", inner_steps=inner_steps, t_max=t_max)
 
 
 def collision_guide(scale: float = 1.0, margin: float = COLLISION_MARGIN, frames: int = COLLISION_FRAMES,
-                    clip: float = 0.1, chord: int = 0, inner_steps: int = 1):
+                    clip: float = 0.1, chord: int = 0, inner_steps: int = 1, t_max: int | None = None):
     """A ``Guide`` pushing the first ``frames`` frames of each plan (and ``chord`` points of the segment from the
     current state to the PD target, see :func:`collision_objective`) out of its scene's geoms (needs
-    ``cond["geoms"]``), ``inner_steps`` clipped steps per denoising step. Cached per settings, so repeated calls
-    give the same (hashable) guide and no recompile."""
+    ``cond["geoms"]``), ``inner_steps`` clipped steps per denoising step, at the denoising steps t <= ``t_max``
+    only (None: all). Cached per settings, so repeated calls give the same (hashable) guide and no recompile."""
     if not scale > 0:
         raise ValueError(f"collision guidance scale: expected > 0, got {scale!r}")
     if chord < 0:
@@ -154,4 +154,4 @@ def collision_guide(scale: float = 1.0, margin: float = COLLISION_MARGIN, frames
     if inner_steps < 1:
         raise ValueError(f"collision guidance inner steps: expected >= 1, got {inner_steps!r}")
     return _collision_guide_cached("panda", float(scale), float(margin), int(frames), float(clip), int(chord),
-                                   int(inner_steps))
+                                   int(inner_steps), None if t_max is None or t_max < 0 else int(t_max))
