@@ -26,6 +26,7 @@ from sdjax import results  # noqa: E402
 
 RESULTS = ROOT / "docs" / "results" / "arm_franka.json"
 MARKDOWN = ROOT / "docs" / "results_arm.md"
+PLAN_CLEARANCE = ROOT / "docs" / "results" / "arm_plan_clearance.json"
 _PREFERENCE = {"h100": 0, "h200": 0, "a100": 1, "gpu": 2, "cpu": 3}
 # Goals of issue 5 ("must show").
 GOAL_SUCCESS, GOAL_COLLISION, GOAL_H100_S, GOAL_EPISODES = 0.90, 0.05, 60.0, 2560
@@ -62,7 +63,10 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
         o["subset"] = bool(n_o and run.get("episodes") and n_o < run["episodes"])  # first cases of every scene
         run["ompl"] = o
     old = results.read_json(path, default={}) or {}
-    key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("collision_scale") or 0.0)  # noqa: E731
+    key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("planner", "diffusion"),  # noqa: E731
+                     r.get("collision_scale") or 0.0, r.get("collision_chord") or 0, r.get("collision_inner") or 1,
+                     r.get("collision_t_max", -1) if r.get("collision_t_max") is not None else -1,
+                     r.get("checkpoint"), (r.get("data") or {}).get("dir"))
     runs = [r for r in old.get("runs", []) if key(r) != key(run)] + [run]
     # headline: the preferred machine, DDPM, the original's goal-only guidance
     runs.sort(key=lambda r: (_PREFERENCE.get(r.get("machine"), 2), r.get("sampler", "ddpm") != "ddpm",
@@ -79,6 +83,33 @@ def _fmt(v, spec=".3f"):
     return format(v, spec) if isinstance(v, (int, float)) else str(v)
 
 
+def plan_clearance_section(path: Path = PLAN_CLEARANCE) -> list[str]:
+    """Markdown lines for ``evals/arm_plan_clearance.py``'s open-loop sweep (empty if the file is missing)."""
+    pc = results.read_json(path)
+    if not pc:
+        return []
+    lines = [
+        "", "## Where the collisions come from (open-loop plans, `evals/arm_plan_clearance.py`)", "",
+        f"One guided DDPM plan per test problem from its start state, no physics: {pc.get('cases')} problems of "
+        f"{pc.get('scenes')} unseen scenes of `{pc.get('data')}`, checkpoint `{pc.get('checkpoint')}` step "
+        f"{pc.get('step')} ({pc.get('machine')}, {pc.get('date')}). *Frames 1-16*: the plan frames the closed loop "
+        "tracks (frame 10 is the PD target) come within 0 m of the scene; *chord*: the straight joint-space segment "
+        "from the start to frame 10, the path the PD motion heads along; *last frame to goal*: L2 (rad).", "",
+        "| setting | frames 1-16 in collision | chord in collision | either | median clearance (cm) | whole plan in "
+        "collision | last frame to goal (rad) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in pc.get("rows", []):
+        lines.append(
+            f"| `{r['setting']}` | {100 * r['near_collided']:.1f} % | {100 * r['chord_collided']:.1f} % | "
+            f"{100 * r['near_or_chord_collided']:.1f} % | {100 * r['near_clearance_median_m']:.1f} | "
+            f"{100 * r['plan_collided']:.1f} % | {r['final_dist_mean_rad']:.2f} |")
+    lines += ["", f"Command: `{pc.get('command')}`. Settings: `goal` = A11 x 0.2; `colS` = collision guide x S; "
+              "`chordK` = K chord points; `innerN` = N clipped guide steps per denoising step; `tmaxT` = the "
+              "collision guide acts at t <= T only."]
+    return lines
+
+
 def render(rec: dict) -> str:
     """docs/results_arm.md from the results file."""
     runs = rec.get("runs", [rec])
@@ -93,14 +124,16 @@ def render(rec: dict) -> str:
         "",
     ]
     cpu = [r for r in runs if r.get("machine") == "cpu"]
-    if cpu:
-        m, d = cpu[0].get("model", {}), cpu[0].get("data", {})
+    setups = list(dict.fromkeys((r.get("checkpoint"), (r.get("data") or {}).get("dir")) for r in cpu))
+    for ck, dd in setups:
+        r0 = next(r for r in cpu if (r.get("checkpoint"), (r.get("data") or {}).get("dir")) == (ck, dd))
+        m, d = r0.get("model", {}), r0.get("data", {})
         lines += [
-            f"**The CPU rows are a small subset with a small model**: a {m.get('encoder')} / d_model "
+            f"**CPU rows of `{ck}` on `{dd}` are a small subset with a small model**: a {m.get('encoder')} / d_model "
             f"{m.get('d_model')} model trained for {m.get('train_steps')} steps (batch {m.get('batch_size')}) on the "
-            f"shared 2-core CPU on the {d.get('train_scenes')} training scenes of `{d.get('dir')}` (the file holds "
-            f"{d.get('trajectories')} trajectories, test scenes included), evaluated on {cpu[0].get('episodes')} cases of "
-            f"{cpu[0].get('scenes')} unseen scenes, not the 40 x 64 of the issue. They show the pipeline end to end.",
+            f"shared 2-core CPU on {d.get('train_scenes')} training scenes (the file holds "
+            f"{d.get('trajectories')} trajectories), evaluated on {r0.get('episodes')} cases of "
+            f"{r0.get('scenes')} unseen scenes, not the 40 x 64 of the issue.",
             "",
         ]
     lines += [
@@ -163,6 +196,7 @@ def render(rec: dict) -> str:
         "(`--collision-chord k`) adds k points of the straight joint-space segment from the current state to the PD",
         "target (frame 10), the path the PD motion heads along.",
     ]
+    lines += plan_clearance_section()
     lines += ["", "## Against the issue's goals", ""]
     for r in runs:
         label = "straight line" if r.get("planner") == "straight_line" else (

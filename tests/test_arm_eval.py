@@ -127,6 +127,23 @@ def test_merge_prefers_gpu_run_and_renders_numbers(tmp_path):
     assert "| DDIM 5 |" in arm_eval.render(top)
     with pytest.raises(ValueError, match="same problems"):
         arm_eval.merge(_record("cpu", 0.5, episodes=3), ompl, path)
+    # Collision-guide variants (chord points, inner steps) are kept beside each other, not replaced.
+    n = len(top["runs"])
+    arm_eval.merge(_record("cpu", 0.5, collision_scale=1.0), None, path)
+    top = arm_eval.merge(_record("cpu", 0.5, collision_scale=1.0, collision_chord=8, collision_inner=8), None, path)
+    assert len(top["runs"]) == n + 2
+    assert "(margin None m, chord 8)" in arm_eval.render(top)
+
+
+def test_plan_clearance_section_renders_the_sweep(tmp_path):
+    path = tmp_path / "pc.json"
+    assert arm_eval.plan_clearance_section(path) == []
+    row = {"setting": "goal+col1+chord8", "near_collided": 0.25, "chord_collided": 0.125,
+           "near_or_chord_collided": 0.3125, "near_clearance_median_m": 0.064, "plan_collided": 0.5,
+           "final_dist_mean_rad": 0.62}
+    path.write_text('{"cases": 16, "scenes": 2, "rows": [%s]}' % __import__("json").dumps(row))
+    md = "\n".join(arm_eval.plan_clearance_section(path))
+    assert "| `goal+col1+chord8` | 25.0 % | 12.5 % | 31.2 % | 6.4 | 50.0 % | 0.62 |" in md
 
 
 @pytest.fixture(scope="module")
