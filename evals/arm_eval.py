@@ -146,8 +146,10 @@ def render(rec: dict) -> str:
         sampler = r.get("sampler", "ddpm")
         guidance = "none" if r.get("planner") == "straight_line" else f"{r.get('guidance')} x {r.get('guidance_scale')}"
         if r.get("collision_scale"):
-            guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m" + (
-                f", chord {r['collision_chord']})" if r.get("collision_chord") else ")")
+            extra = "".join([f", chord {r['collision_chord']}" if r.get("collision_chord") else "",
+                             f", inner {r['collision_inner']}" if (r.get("collision_inner") or 1) > 1 else "",
+                             f", t <= {r['collision_t_max']}" if (r.get("collision_t_max") or -1) >= 0 else ""])
+            guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m{extra})"
         sampler = (f"DDIM {r.get('ddim_steps')}" if sampler == "ddim" else "straight line, no model"
                    if sampler == "straight_line" else f"DDPM {r.get('diffusion_steps', 30)}")
         lines.append(
@@ -194,7 +196,8 @@ def render(rec: dict) -> str:
         "clearance taken to the sample's own scene geoms by their exact signed distances",
         "(`sdjax.tasks.arm.objectives.collision_objective`). Rows with it say `+ collision x lambda`; `chord k`",
         "(`--collision-chord k`) adds k points of the straight joint-space segment from the current state to the PD",
-        "target (frame 10), the path the PD motion heads along.",
+        "target (frame 10), the path the PD motion heads along; `inner n` takes n clipped guide steps per denoising",
+        "step (`--collision-inner`), `t <= k` guides the last denoising steps only (`--collision-t-max`).",
     ]
     lines += plan_clearance_section()
     lines += ["", "## Against the issue's goals", ""]
