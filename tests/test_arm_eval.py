@@ -132,7 +132,7 @@ def test_merge_prefers_gpu_run_and_renders_numbers(tmp_path):
     arm_eval.merge(_record("cpu", 0.5, collision_scale=1.0), None, path)
     top = arm_eval.merge(_record("cpu", 0.5, collision_scale=1.0, collision_chord=8, collision_inner=8), None, path)
     assert len(top["runs"]) == n + 2
-    assert "(margin None m, chord 8)" in arm_eval.render(top)
+    assert "(margin None m, chord 8, inner 8)" in arm_eval.render(top)
 
 
 def test_plan_clearance_section_renders_the_sweep(tmp_path):
