@@ -33,7 +33,10 @@ def _step_profile_section(pf) -> str:
             "switched off. Contacts (collision + contact constraints in the Newton solve) take most of a step; "
             "the iterations after the first take a large share too, so the `scenediffuser` protocol's 5000 steps "
             "of 46 contacts with up to 20 Newton iterations bound MJX's grasp tests/s far below the 500/s target "
-            "(per-step cost would have to drop about 5x).\n\n"
+            "(per-step cost would have to drop about 5x). The contact-rich route is MJX's Warp implementation "
+            "(`mjx.put_model(m, impl='warp')`; mujoco-mjx 3.17 bundles `mujoco_warp`), which needs `warp-lang`: "
+            "its 1.20.1 manylinux wheel is 150 MB (`warp/bin/warp.so` 303 MB, 81 MB under xz), beyond the 64 MiB "
+            "a device call carries, and the device image has no warp, so it is not measured here.\n\n"
             + _table(rows, ["machine", "batch", "variant", "iterations", "ls_iterations", "ms_per_step",
                             "env_steps_per_s"],
                      ["machine", "batch", "variant", "Newton its", "line-search its", "ms / step", "env steps/s"])
