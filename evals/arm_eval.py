@@ -65,8 +65,7 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
     old = results.read_json(path, default={}) or {}
     key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("planner", "diffusion"),  # noqa: E731
                      r.get("collision_scale") or 0.0, r.get("collision_chord") or 0, r.get("collision_inner") or 1,
-                     r.get("collision_t_max", -1) if r.get("collision_t_max") is not None else -1,
-                     r.get("checkpoint"), (r.get("data") or {}).get("dir"))
+                     _t_max(r), r.get("checkpoint"), (r.get("data") or {}).get("dir"))
     runs = [r for r in old.get("runs", []) if key(r) != key(run)] + [run]
     # headline: the preferred machine, DDPM, the original's goal-only guidance
     runs.sort(key=lambda r: (_PREFERENCE.get(r.get("machine"), 2), r.get("sampler", "ddpm") != "ddpm",
@@ -75,6 +74,12 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
     top["runs"] = runs
     results.write_json(path, top)
     return top
+
+
+def _t_max(r: dict) -> int:
+    """A run's ``collision_t_max`` (-1: the guide acts at every step; 0 is a real setting, so no ``or``)."""
+    v = r.get("collision_t_max")
+    return -1 if v is None else int(v)
 
 
 def _fmt(v, spec=".3f"):
@@ -148,7 +153,7 @@ def render(rec: dict) -> str:
         if r.get("collision_scale"):
             extra = "".join([f", chord {r['collision_chord']}" if r.get("collision_chord") else "",
                              f", inner {r['collision_inner']}" if (r.get("collision_inner") or 1) > 1 else "",
-                             f", t <= {r['collision_t_max']}" if (r.get("collision_t_max") or -1) >= 0 else ""])
+                             f", t <= {_t_max(r)}" if _t_max(r) >= 0 else ""])
             guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m{extra})"
         sampler = (f"DDIM {r.get('ddim_steps')}" if sampler == "ddim" else "straight line, no model"
                    if sampler == "straight_line" else f"DDPM {r.get('diffusion_steps', 30)}")

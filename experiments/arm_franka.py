@@ -134,6 +134,20 @@ def test_cases(data, n_train_scenes: int, cases_per_scene: int, max_scenes: int 
     return np.array(sids), np.asarray(q0, np.float32), np.asarray(qg, np.float32)
 
 
+def planning_guides(guidance: str = "all_frame_exp", guidance_scale: float = 0.2, collision_scale: float = 0.0,
+                    collision_margin: float = 0.03, collision_frames: int = 16, collision_chord: int = 0,
+                    collision_inner: int = 1, collision_t_max: int = -1) -> tuple:
+    """The planner's guides: the goal guide (``guidance`` "none" for none), then the scene-collision guide when
+    ``collision_scale`` > 0 (the ``--collision-*`` options of ``sdjax-eval --exp arm_franka``)."""
+    from sdjax.tasks.arm.objectives import collision_guide, goal_guide
+
+    guides = () if guidance == "none" else (goal_guide(guidance, scale=guidance_scale),)
+    if collision_scale > 0:
+        guides += (collision_guide(collision_scale, collision_margin, collision_frames, chord=collision_chord,
+                                   inner_steps=collision_inner, t_max=collision_t_max),)
+    return guides
+
+
 def make_plan_fn(loaded, guide, horizon: int, *, sampler: str = "ddpm", ddim_steps: int = 5,
                  clip_x0: float | None = 1.0):
     """plan_fn(state=(params, context[, geoms]), x_now, goal, key) -> (B, 65, 7): guided DDPM (or DDIM) with
@@ -198,13 +212,10 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
     from sdjax.data import fk2plan
     from sdjax.data import tabletop as tt
     from sdjax.robots import franka
-    from sdjax.tasks.arm.objectives import collision_guide, goal_guide
 
     sids, q0, qg = np.asarray(sids), np.asarray(q0, np.float32), np.asarray(qg, np.float32)
-    guide = () if guidance == "none" else (goal_guide(guidance, scale=guidance_scale),)
-    if collision_scale > 0:
-        guide += (collision_guide(collision_scale, collision_margin, collision_frames, chord=collision_chord,
-                                  inner_steps=collision_inner, t_max=collision_t_max),)
+    guide = planning_guides(guidance, guidance_scale, collision_scale, collision_margin, collision_frames,
+                            collision_chord, collision_inner, collision_t_max)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=clip_x0)
     _, st = nnx.split(module)
@@ -213,8 +224,9 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
     pts = np.stack([data.pcds[s][rng.choice(len(data.pcds[s]), n, replace=len(data.pcds[s]) < n), :3]
                     for s in sids]).astype(np.float32)
     context = module.condition(jnp.asarray(pts))
-    geoms = {k: jnp.asarray(v) for k, v in tt.stack_scene_arrays([data.primitives[s] for s in sids]).items()}
-    state = (st, context, geoms) if collision_scale > 0 else (st, context)
+    state = (st, context)
+    if collision_scale > 0:  # the collision guide reads each plan's own scene
+        state += ({k: jnp.asarray(v) for k, v in tt.stack_scene_arrays([data.primitives[s] for s in sids]).items()},)
     x = jax.jit(plan_fn)(state, franka.normalize_joints(jnp.asarray(q0)),
                          franka.normalize_joints(jnp.asarray(qg)), jax.random.PRNGKey(seed))
     model = franka.load_franka()
@@ -248,7 +260,6 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     from sdjax.data import tabletop as tt
     from sdjax.robots import franka
     from sdjax.sim import arm_rollout as ar
-    from sdjax.tasks.arm.objectives import collision_guide, goal_guide
 
     opt = lambda name, default: getattr(args, name, default)  # noqa: E731
     if opt("sim", "mjx") != "mjx":
@@ -274,12 +285,10 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                                                replace=len(data.pcds[s]) < cfg.data.n_points), :3]
                       for s in uniq + uniq[:1] * n_pad])
     kind = opt("guidance", "all_frame_exp")
-    guide = () if kind == "none" else (goal_guide(kind, scale=opt("guidance_scale", 0.2)),)
     col_scale = opt("collision_scale", 0.0)
-    if col_scale > 0:
-        guide += (collision_guide(col_scale, opt("collision_margin", 0.03), opt("collision_frames", 16),
-                                  chord=opt("collision_chord", 0), inner_steps=opt("collision_inner", 1),
-                                  t_max=opt("collision_t_max", -1)),)
+    guide = planning_guides(kind, opt("guidance_scale", 0.2), col_scale, opt("collision_margin", 0.03),
+                            opt("collision_frames", 16), opt("collision_chord", 0), opt("collision_inner", 1),
+                            opt("collision_t_max", -1))
     sampler, ddim_steps = opt("sampler", "ddpm"), opt("ddim_steps", 5)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=opt("clip_x0", 1.0))

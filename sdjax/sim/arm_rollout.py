@@ -120,7 +120,9 @@ def rollout(
         dist = jnp.linalg.norm(d.qpos - q_goal, axis=-1)
         arrived = (dist < tol) & ~c["done"]
         first = coll & ~c["collided"]
-        pc = jnp.where(first, plan_clear_b(geoms, tracked), c["plan_clear"])
+        # the tracked frames' clearance is needed only at a first contact: skip it on the (usual) steps without one
+        pc = jax.lax.cond(jnp.any(first), lambda: jnp.where(first, plan_clear_b(geoms, tracked), c["plan_clear"]),
+                          lambda: c["plan_clear"])
         return dict(
             j=c["j"] + 1, d=d, target=jnp.where(c["done"][:, None], c["target"], new_target),
             done=c["done"] | arrived, steps=jnp.where(arrived, c["j"] + 1, c["steps"]), collided=coll,

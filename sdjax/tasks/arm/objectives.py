@@ -102,9 +102,10 @@ def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = C
     Zero (with zero gradient) once every sphere clears every geom by ``margin``.
 
     ``chord`` > 0 adds that many configurations evenly inside the straight joint-space segment from the current
-    state (``cond["start"]``, normalised (7,); frame 0 without it) to ``target_frame`` (the PD target): the executed motion heads along that chord, not along the
-    plan's frames, so a plan whose frames clear the scene can still be driven through it (measured on the CPU
-    subset: every collision of the unguided planner came with a collision-free tracked plan)."""
+    state (``cond["start"]``, normalised (7,); frame 0 without it) to ``target_frame`` (the PD target): the
+    executed motion heads along that chord, not along the plan's frames, so a plan whose frames clear the scene can
+    still be driven through it (on the CPU evaluation set, 9 of the unguided planner's 32 collisions came with a
+    collision-free tracked plan; docs/results_arm.md)."""
     from sdjax.data import tabletop as tt
     from sdjax.robots import franka
 
