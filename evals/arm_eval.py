@@ -65,7 +65,9 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
     old = results.read_json(path, default={}) or {}
     key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("planner", "diffusion"),  # noqa: E731
                      r.get("collision_scale") or 0.0, r.get("collision_chord") or 0, r.get("collision_inner") or 1,
-                     _t_max(r), r.get("checkpoint"), (r.get("data") or {}).get("dir"))
+                     _t_max(r), r.get("collision_frames") or 16, r.get("collision_clip") or 0.1,
+                     bool(r.get("collision_relax")), r.get("checkpoint"),
+                     (r.get("data") or {}).get("dir"))
     runs = [r for r in old.get("runs", []) if key(r) != key(run)] + [run]
     # headline: the preferred machine, DDPM, the original's goal-only guidance
     runs.sort(key=lambda r: (_PREFERENCE.get(r.get("machine"), 2), r.get("sampler", "ddpm") != "ddpm",
@@ -101,17 +103,20 @@ def plan_clearance_section(path: Path = PLAN_CLEARANCE) -> list[str]:
         "tracks (frame 10 is the PD target) come within 0 m of the scene; *chord*: the straight joint-space segment "
         "from the start to frame 10, the path the PD motion heads along; *last frame to goal*: L2 (rad).", "",
         "| setting | frames 1-16 in collision | chord in collision | either | median clearance (cm) | whole plan in "
-        "collision | last frame to goal (rad) |",
-        "|---|---|---|---|---|---|---|",
+        "collision | last frame to goal (rad) | plan s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in pc.get("rows", []):
         lines.append(
             f"| `{r['setting']}` | {100 * r['near_collided']:.1f} % | {100 * r['chord_collided']:.1f} % | "
             f"{100 * r['near_or_chord_collided']:.1f} % | {100 * r['near_clearance_median_m']:.1f} | "
-            f"{100 * r['plan_collided']:.1f} % | {r['final_dist_mean_rad']:.2f} |")
+            f"{100 * r['plan_collided']:.1f} % | {r['final_dist_mean_rad']:.2f} | {_fmt(r.get('plan_s'), '.1f')} |")
     lines += ["", f"Command: `{pc.get('command')}`. Settings: `goal` = A11 x 0.2; `colS` = collision guide x S; "
               "`chordK` = K chord points; `innerN` = N clipped guide steps per denoising step; `tmaxT` = the "
-              "collision guide acts at t <= T only."]
+              "collision guide acts at t <= T only; `framesF` = it acts on plan frames 1..F (default 16); `clipC` = "
+              "each guide step moves a normalised joint by at most C (default 0.1); `relax` = each arm sphere's margin "
+              "drops to its clearance at the goal and the start. *Plan s*: the batch of all "
+              f"problems on {pc.get('machine')}, compilation excluded (the guide's cost; n/a where not recorded)."]
     return lines
 
 
@@ -153,7 +158,10 @@ def render(rec: dict) -> str:
         if r.get("collision_scale"):
             extra = "".join([f", chord {r['collision_chord']}" if r.get("collision_chord") else "",
                              f", inner {r['collision_inner']}" if (r.get("collision_inner") or 1) > 1 else "",
-                             f", t <= {_t_max(r)}" if _t_max(r) >= 0 else ""])
+                             f", t <= {_t_max(r)}" if _t_max(r) >= 0 else "",
+                             f", frames 1-{r['collision_frames']}" if (r.get("collision_frames") or 16) != 16 else "",
+                             f", clip {r['collision_clip']}" if (r.get("collision_clip") or 0.1) != 0.1 else "",
+                             ", relaxed margin" if r.get("collision_relax") else ""])
             guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m{extra})"
         sampler = (f"DDIM {r.get('ddim_steps')}" if sampler == "ddim" else "straight line, no model"
                    if sampler == "straight_line" else f"DDPM {r.get('diffusion_steps', 30)}")

@@ -13,7 +13,10 @@ setting), so it sweeps what the closed loop cannot afford on a CPU.
 A setting is ``none`` (no guidance) or ``goal`` (A11, lambda 0.2) followed by ``+colS`` (collision guide, scale S)
 and ``+chordK`` (K chord points, ``--collision-chord``), ``+marginM`` (metres), ``+innerN`` (N clipped collision
 steps per denoising step, ``--collision-inner``), ``+tmaxT`` (the guide acts at denoising steps t <= T only,
-``--collision-t-max``).
+``--collision-t-max``), ``+framesF`` (the guide acts on plan frames 1..F, ``--collision-frames``), ``+clipC``
+(each guide step moves a normalised joint by at most C, ``--collision-clip``), ``+relax`` (each arm sphere's
+margin drops to its clearance at the goal and the start, ``--collision-relax``). Each row also records the plan's
+wall time (``plan_s``, the batch of all problems, compilation excluded), the guide's cost.
 """
 
 from __future__ import annotations
@@ -36,16 +39,25 @@ def parse_setting(text: str) -> dict:
     if parts[0] not in ("none", "goal"):
         raise ValueError(f"setting {text!r}: must start with 'none' or 'goal'")
     out = {"guidance": "none" if parts[0] == "none" else "all_frame_exp", "collision_scale": 0.0,
-           "collision_chord": 0, "collision_margin": 0.03, "collision_inner": 1, "collision_t_max": -1}
+           "collision_chord": 0, "collision_margin": 0.03, "collision_inner": 1, "collision_t_max": -1,
+           "collision_frames": 16, "collision_clip": 0.1, "collision_relax": False}
     keys = {"col": "collision_scale", "chord": "collision_chord", "margin": "collision_margin",
-            "inner": "collision_inner", "tmax": "collision_t_max"}
+            "inner": "collision_inner", "tmax": "collision_t_max", "frames": "collision_frames",
+            "clip": "collision_clip"}
+    floats = ("collision_scale", "collision_margin", "collision_clip")
     for p in parts[1:]:
-        m = re.fullmatch(r"(col|chord|margin|inner|tmax)([0-9.]+)", p)
+        if p == "relax":
+            out["collision_relax"] = True
+            continue
+        m = re.fullmatch(r"(col|chord|margin|inner|tmax|frames|clip)([0-9.]+)", p)
         if not m:
-            raise ValueError(f"setting {text!r}: unknown part {p!r} (expected colS, chordK, marginM, innerN or "
-                             "tmaxT)")
+            raise ValueError(f"setting {text!r}: unknown part {p!r} (expected colS, chordK, marginM, innerN, "
+                             "tmaxT, framesF, clipC or relax)")
         key = keys[m[1]]
-        out[key] = float(m[2]) if key in ("collision_scale", "collision_margin") else int(m[2])
+        try:
+            out[key] = float(m[2]) if key in floats else int(m[2])
+        except ValueError:
+            raise ValueError(f"setting {text!r}: {p!r} needs {'a number' if key in floats else 'an integer'}")
     if out["collision_chord"] and not out["collision_scale"]:
         raise ValueError(f"setting {text!r}: chord points need a collision guide (+colS)")
     return out
@@ -107,12 +119,13 @@ def main(argv=None) -> int:
                "near_collided": float(np.mean(near < 0)), "chord_collided": float(np.mean(chord < 0)),
                "near_or_chord_collided": float(np.mean((near < 0) | (chord < 0))),
                "near_clearance_median_m": float(np.median(near)), "plan_collided": float(np.mean(res["collided"])),
-               "final_dist_mean_rad": float(np.mean(res["final_dist"]))}
+               "final_dist_mean_rad": float(np.mean(res["final_dist"])), "plan_s": float(res["plan_s"]),
+               "compile_s": float(res["compile_s"])}
         rows.append(row)
         print(f"{label:>22}: frames 1-16 in collision {100 * row['near_collided']:.1f} %, chord 0->10 "
               f"{100 * row['chord_collided']:.1f} %, either {100 * row['near_or_chord_collided']:.1f} %, median "
               f"clearance {100 * row['near_clearance_median_m']:.1f} cm, whole plan {100 * row['plan_collided']:.1f} %,"
-              f" last frame to goal {row['final_dist_mean_rad']:.2f} rad")
+              f" last frame to goal {row['final_dist_mean_rad']:.2f} rad, plan {row['plan_s']:.1f} s")
     rec = {"machine": machine_name(), "date": today(), "command": command_line(), "checkpoint": args.ckpt,
            "step": loaded.step, "data": cfg.data.data_dir, "cases": int(len(sids)), "scenes": int(len(set(sids))),
            "seed": args.seed, "rows": rows}

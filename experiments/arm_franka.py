@@ -101,6 +101,11 @@ def add_eval_arguments(parser) -> None:
                              "cannot undo a deep penetration)")
     parser.add_argument("--collision-t-max", type=int, default=-1,
                         help="the collision guide acts at denoising steps t <= this only (-1: all T), to save its cost")
+    parser.add_argument("--collision-clip", type=float, default=0.1,
+                        help="each collision-guide step moves every normalised joint by at most this much")
+    parser.add_argument("--collision-relax", action="store_true",
+                        help="lower each arm sphere's margin to its clearance at the goal and at the current state, "
+                             "so goals beside an obstacle are not pushed away from")
     parser.add_argument("--max-steps", type=int, default=300)
     parser.add_argument("--ompl-time", type=float, default=2.0, help="RRT-Connect time limit per problem (s)")
     parser.add_argument("--ompl-cases-per-scene", type=int, default=-1,
@@ -136,7 +141,8 @@ def test_cases(data, n_train_scenes: int, cases_per_scene: int, max_scenes: int 
 
 def planning_guides(guidance: str = "all_frame_exp", guidance_scale: float = 0.2, collision_scale: float = 0.0,
                     collision_margin: float = 0.03, collision_frames: int = 16, collision_chord: int = 0,
-                    collision_inner: int = 1, collision_t_max: int = -1) -> tuple:
+                    collision_inner: int = 1, collision_t_max: int = -1, collision_clip: float = 0.1,
+                    collision_relax: bool = False) -> tuple:
     """The planner's guides: the goal guide (``guidance`` "none" for none), then the scene-collision guide when
     ``collision_scale`` > 0 (the ``--collision-*`` options of ``sdjax-eval --exp arm_franka``)."""
     from sdjax.tasks.arm.objectives import collision_guide, goal_guide
@@ -144,7 +150,8 @@ def planning_guides(guidance: str = "all_frame_exp", guidance_scale: float = 0.2
     guides = () if guidance == "none" else (goal_guide(guidance, scale=guidance_scale),)
     if collision_scale > 0:
         guides += (collision_guide(collision_scale, collision_margin, collision_frames, chord=collision_chord,
-                                   inner_steps=collision_inner, t_max=collision_t_max),)
+                                   clip=collision_clip, inner_steps=collision_inner, t_max=collision_t_max,
+                                   relax=collision_relax),)
     return guides
 
 
@@ -193,7 +200,8 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
                  guidance_scale: float = 0.2, sampler: str = "ddpm", ddim_steps: int = 5,
                  clip_x0: float | None = 1.0, seed: int = 0, collision_scale: float = 0.0,
                  collision_margin: float = 0.03, collision_frames: int = 16, collision_chord: int = 0,
-                 collision_inner: int = 1, collision_t_max: int = -1, near_frames: int = 16) -> dict:
+                 collision_inner: int = 1, collision_t_max: int = -1, collision_clip: float = 0.1,
+                 collision_relax: bool = False, near_frames: int = 16) -> dict:
     """One open-loop plan (the model's ``horizon`` frames from the start, frame 0 inpainted) per problem, scored
     kinematically against the scene's primitives; no physics (``evaluate`` runs the closed loop in MJX).
 
@@ -215,7 +223,7 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
 
     sids, q0, qg = np.asarray(sids), np.asarray(q0, np.float32), np.asarray(qg, np.float32)
     guide = planning_guides(guidance, guidance_scale, collision_scale, collision_margin, collision_frames,
-                            collision_chord, collision_inner, collision_t_max)
+                            collision_chord, collision_inner, collision_t_max, collision_clip, collision_relax)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=clip_x0)
     _, st = nnx.split(module)
@@ -227,8 +235,13 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
     state = (st, context)
     if collision_scale > 0:  # the collision guide reads each plan's own scene
         state += ({k: jnp.asarray(v) for k, v in tt.stack_scene_arrays([data.primitives[s] for s in sids]).items()},)
-    x = jax.jit(plan_fn)(state, franka.normalize_joints(jnp.asarray(q0)),
-                         franka.normalize_joints(jnp.asarray(qg)), jax.random.PRNGKey(seed))
+    args = (state, franka.normalize_joints(jnp.asarray(q0)), franka.normalize_joints(jnp.asarray(qg)),
+            jax.random.PRNGKey(seed))
+    t0 = time.perf_counter()
+    compiled = jax.jit(plan_fn).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    x = jax.block_until_ready(compiled(*args))
+    plan_s = time.perf_counter() - t0 - compile_s
     model = franka.load_franka()
     q = np.clip(np.asarray(franka.denormalize_joints(x)), np.asarray(model.lower), np.asarray(model.upper))
     clearance = fk2plan.make_clearance_fn(model)
@@ -239,7 +252,7 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
     return {"qpos": q, "scene_points": pts, "goal_xyz": goal_xyz, "min_clearance": min_cl,
             "min_clearance_near": per_frame[:, 1 : near_frames + 1].min(axis=1), "collided": min_cl < 0,
             "start_dist": np.linalg.norm(q[:, 0] - qg, axis=-1), "final_dist": np.linalg.norm(q[:, -1] - qg, axis=-1),
-            "scene_id": sids}
+            "scene_id": sids, "plan_s": plan_s, "compile_s": compile_s}
 
 
 def _chunks(n: int, batch_size: int):
@@ -288,7 +301,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     col_scale = opt("collision_scale", 0.0)
     guide = planning_guides(kind, opt("guidance_scale", 0.2), col_scale, opt("collision_margin", 0.03),
                             opt("collision_frames", 16), opt("collision_chord", 0), opt("collision_inner", 1),
-                            opt("collision_t_max", -1))
+                            opt("collision_t_max", -1), opt("collision_clip", 0.1), opt("collision_relax", False))
     sampler, ddim_steps = opt("sampler", "ddpm"), opt("ddim_steps", 5)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=opt("clip_x0", 1.0))
@@ -337,7 +350,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         collision_frames=opt("collision_frames", 16) if col_scale > 0 else None,
         collision_chord=opt("collision_chord", 0) if col_scale > 0 else None,
         collision_inner=opt("collision_inner", 1) if col_scale > 0 else None,
-        collision_t_max=opt("collision_t_max", -1) if col_scale > 0 else None, clip_x0=opt("clip_x0", 1.0),
+        collision_t_max=opt("collision_t_max", -1) if col_scale > 0 else None,
+        collision_clip=opt("collision_clip", 0.1) if col_scale > 0 else None,
+        collision_relax=bool(opt("collision_relax", False)) if col_scale > 0 else None, clip_x0=opt("clip_x0", 1.0),
         schedule=cfg.diffusion.schedule,
         mean_min_clearance_m=float(np.mean(res["min_clearance"])),
         mean_start_dist_rad=float(np.mean(np.linalg.norm(q0 - qg, axis=-1))),

@@ -134,3 +134,43 @@ def test_collision_objective_chord_sees_the_segment_to_the_pd_target():
         ob.collision_guide(1.0, chord=-1)
     with pytest.raises(ValueError, match="inner"):
         ob.collision_guide(1.0, inner_steps=0)
+
+
+def test_collision_objective_relax_spares_a_goal_beside_a_box():
+    """A box a centimetre or two from the hand at the goal: with a fixed 3 cm margin, plan frames resting at the
+    goal are pushed away (phi < 0); with ``relax`` each sphere's margin drops to its clearance at the goal and the
+    start, so those frames cost nothing, while frames nearer the box than the goal still do, by exactly the relaxed
+    margins' violations."""
+    from sdjax.data import tabletop as tt
+    from sdjax.robots import franka
+
+    model = franka.load_franka()
+    radii = jnp.asarray(model.sphere_radius, jnp.float32)
+    mask = jnp.asarray(model.sphere_link) > 0
+    q = np.asarray(franka.Q_READY, np.float32)
+    c = franka.sphere_centers(model, jnp.asarray(q))
+    hand = np.asarray(c[np.asarray(model.sphere_link) == 7]).mean(0)
+    for d in np.arange(0.05, 0.3, 0.005):  # slide a box along +y until the nearest sphere is 0.5-2.5 cm from it
+        geoms = {k: jnp.asarray(v) for k, v in _one_box_scene(hand + [0, d, 0], [0.04, 0.04, 0.04]).items()}
+        geoms["pos"] = geoms["pos"].at[0].set(jnp.array([5.0, 5.0, 5.0]))  # the table out of the way
+        cl_goal = tt.sphere_clearance(geoms, c, radii)
+        if 0.005 < float(jnp.min(jnp.where(mask, cl_goal, 1.0))) < 0.025:
+            break
+    else:
+        raise AssertionError("no box offset gives a 0.5-2.5 cm goal clearance")
+    g = franka.normalize_joints(jnp.asarray(q))
+    cond = {"geoms": geoms, "goal": g, "start": g}
+    x = jnp.tile(g[None], (20, 1))
+    assert float(ob.collision_objective(model, margin=0.03, frames=16)(x, cond)) < 0
+    relaxed = ob.collision_objective(model, margin=0.03, frames=16, relax=True)
+    assert float(relaxed(x, cond)) == 0.0
+    # frames whose joint 1 turns the hand toward the box come closer than the goal did
+    qn = q.copy(); qn[0] += 0.15
+    cn = franka.sphere_centers(model, jnp.asarray(qn))
+    cl_n = tt.sphere_clearance(geoms, cn, radii)
+    m = jnp.clip(cl_goal, 0.0, 0.03)
+    ref = -16 * float(jnp.sum(jnp.where(mask, jax.nn.relu(m - cl_n), 0.0)))
+    xn = jnp.tile(franka.normalize_joints(jnp.asarray(qn))[None], (20, 1)).at[0].set(g)
+    v = float(relaxed(xn, cond))
+    assert ref < 0 and v == pytest.approx(ref, rel=1e-5)
+    assert float(jnp.abs(jax.grad(relaxed)(xn, cond)).max()) > 0

@@ -14,11 +14,13 @@ import arm_plan_clearance as apc  # noqa: E402
 def test_parse_setting():
     assert apc.parse_setting("none") == {"guidance": "none", "collision_scale": 0.0, "collision_chord": 0,
                                          "collision_margin": 0.03, "collision_inner": 1,
-                                         "collision_t_max": -1}
-    s = apc.parse_setting("goal+col2.5+chord8+inner4+margin0.05+tmax10")
+                                         "collision_t_max": -1, "collision_frames": 16, "collision_clip": 0.1,
+                                         "collision_relax": False}
+    s = apc.parse_setting("goal+col2.5+chord8+inner4+margin0.05+tmax10+frames10+clip0.3+relax")
     assert s == {"guidance": "all_frame_exp", "collision_scale": 2.5, "collision_chord": 8,
-                 "collision_margin": 0.05, "collision_inner": 4, "collision_t_max": 10}
-    for bad in ("goal+chord4", "foo", "goal+colx", "goal+speed3"):
+                 "collision_margin": 0.05, "collision_inner": 4, "collision_t_max": 10, "collision_frames": 10,
+                 "collision_clip": 0.3, "collision_relax": True}
+    for bad in ("goal+chord4", "foo", "goal+colx", "goal+speed3", "goal+col1+frames1.5"):
         with pytest.raises(ValueError):
             apc.parse_setting(bad)
 

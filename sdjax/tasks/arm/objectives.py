@@ -95,7 +95,7 @@ TARGET_FRAME = 10
 
 
 def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = COLLISION_FRAMES, chord: int = 0,
-                        target_frame: int = TARGET_FRAME):
+                        target_frame: int = TARGET_FRAME, relax: bool = False):
     """phi(x (L, 7), cond) = -sum over frames 1..frames and arm spheres (link0 excluded) of
     max(0, margin - clearance) (m), the clearance of each collision sphere to the nearest geom of the sample's own
     scene (``cond["geoms"]``, one scene's :func:`sdjax.data.tabletop.scene_arrays`). x is in normalised joints.
@@ -105,13 +105,22 @@ def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = C
     state (``cond["start"]``, normalised (7,); frame 0 without it) to ``target_frame`` (the PD target): the
     executed motion heads along that chord, not along the plan's frames, so a plan whose frames clear the scene can
     still be driven through it (on the CPU evaluation set, 9 of the unguided planner's 32 collisions came with a
-    collision-free tracked plan; docs/results_arm.md)."""
+    collision-free tracked plan; docs/results_arm.md).
+
+    ``relax``: each sphere's margin becomes min(margin, its clearance at the goal, its clearance at the current
+    state), floored at 0 (both from ``cond``, no gradient). A goal that itself lies within ``margin`` of the scene
+    (the hand reaching beside a box) then costs nothing, where a fixed margin pushes every plan away from it and
+    the episode runs out its steps (on the CPU evaluation set 7 of the 9 failures of the fixed-margin guide had a
+    goal clearance under 3.5 cm)."""
     from sdjax.data import tabletop as tt
     from sdjax.robots import franka
 
     mask = jnp.asarray(model.sphere_link > 0)
     radii = jnp.asarray(model.sphere_radius, jnp.float32)
     s = jnp.arange(1, chord + 1, dtype=jnp.float32)[:, None] / (chord + 1)
+
+    def sphere_cl(geoms, qn):
+        return tt.sphere_clearance(geoms, franka.sphere_centers(model, franka.denormalize_joints(qn)), radii)
 
     def phi(x, cond):
         xs = x[1 : frames + 1]  # frame 0 is the inpainted current state
@@ -121,11 +130,16 @@ def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = C
             x0 = cond["start"] if "start" in cond else x[0]
             xs = jnp.concatenate([xs, x0[None] + s * (x[target_frame] - x0)[None]])
         q = franka.denormalize_joints(xs)
+        m = margin
+        if relax:
+            ends = [cond["goal"], cond["start"] if "start" in cond else x[0]]
+            end_cl = jnp.min(jnp.stack([sphere_cl(cond["geoms"], e) for e in ends]), axis=0)  # (S,)
+            m = jax.lax.stop_gradient(jnp.clip(end_cl, 0.0, margin))
 
         def one(qi):
             c = franka.sphere_centers(model, qi)
             cl = tt.sphere_clearance(cond["geoms"], c, radii)
-            return jnp.sum(jnp.where(mask, jax.nn.relu(margin - cl), 0.0))
+            return jnp.sum(jnp.where(mask, jax.nn.relu(m - cl), 0.0))
 
         return -jnp.sum(jax.vmap(one)(q))
 
@@ -133,21 +147,23 @@ def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = C
 
 
 @functools.lru_cache(maxsize=8)
-def _collision_guide_cached(model_key, scale, margin, frames, clip, chord, inner_steps, t_max):
+def _collision_guide_cached(model_key, scale, margin, frames, clip, chord, inner_steps, t_max, relax):
     from sdjax.diffusion import Guide
     from sdjax.robots import franka
 
     model = franka.load_franka()
-    return Guide(collision_objective(model, margin, frames, chord), scale=scale, mode="div_var", clip=clip,
+    return Guide(collision_objective(model, margin, frames, chord, relax=relax), scale=scale, mode="div_var", clip=clip,
                  clip_order="after_scale", inner_steps=inner_steps, t_max=t_max)
 
 
 def collision_guide(scale: float = 1.0, margin: float = COLLISION_MARGIN, frames: int = COLLISION_FRAMES,
-                    clip: float = 0.1, chord: int = 0, inner_steps: int = 1, t_max: int | None = None):
+                    clip: float = 0.1, chord: int = 0, inner_steps: int = 1, t_max: int | None = None,
+                    relax: bool = False):
     """A ``Guide`` pushing the first ``frames`` frames of each plan (and ``chord`` points of the segment from the
     current state to the PD target, see :func:`collision_objective`) out of its scene's geoms (needs
     ``cond["geoms"]``), ``inner_steps`` clipped steps per denoising step, at the denoising steps t <= ``t_max``
-    only (None: all). Cached per settings, so repeated calls give the same (hashable) guide and no recompile."""
+    only (None: all); ``relax`` lowers each sphere's margin to its clearance at the goal and the current state
+    (see :func:`collision_objective`). Cached per settings, so repeated calls give the same (hashable) guide and no recompile."""
     if not scale > 0:
         raise ValueError(f"collision guidance scale: expected > 0, got {scale!r}")
     if chord < 0:
@@ -155,4 +171,4 @@ def collision_guide(scale: float = 1.0, margin: float = COLLISION_MARGIN, frames
     if inner_steps < 1:
         raise ValueError(f"collision guidance inner steps: expected >= 1, got {inner_steps!r}")
     return _collision_guide_cached("panda", float(scale), float(margin), int(frames), float(clip), int(chord),
-                                   int(inner_steps), None if t_max is None or t_max < 0 else int(t_max))
+                                   int(inner_steps), None if t_max is None or t_max < 0 else int(t_max), bool(relax))
