@@ -210,7 +210,10 @@ def render(rec: dict) -> str:
         "(`sdjax.tasks.arm.objectives.collision_objective`). Rows with it say `+ collision x lambda`; `chord k`",
         "(`--collision-chord k`) adds k points of the straight joint-space segment from the current state to the PD",
         "target (frame 10), the path the PD motion heads along; `inner n` takes n clipped guide steps per denoising",
-        "step (`--collision-inner`), `t <= k` guides the last denoising steps only (`--collision-t-max`).",
+        "step (`--collision-inner`), `t <= k` guides the last denoising steps only (`--collision-t-max`), `clip c`",
+        "bounds each guide step to +-c per normalised joint (`--collision-clip`, default 0.1), and `relaxed margin`",
+        "(`--collision-relax`) lowers each sphere's margin to its clearance at the goal and the current state, so a",
+        "goal beside an obstacle is not pushed away from.",
     ]
     lines += plan_clearance_section()
     lines += ["", "## Against the issue's goals", ""]

@@ -47,11 +47,12 @@ echo "eval done at $((SECONDS - T0)) s"
 # segment from the current state to the PD target guided too, default 8, 0 for frames only; COL_INNER clipped guide
 # steps per denoising step, default 4; COL_TMAX: the guide acts at t <= COL_TMAX only, default 0 (the last step);
 # COL_CLIP: each guide step moves a normalised joint by at most this, default 0.2; COL_RELAX=1 adds --collision-relax;
+# COL_MARGIN: the clearance (m) below which a sphere is pushed out, default 0.03;
 # evals/arm_plan_clearance.py measured these open-loop).
 if [ -n "$COL_SCALE" ]; then
   python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES --data.data_dir $DATA \
     --sampler $SAMPLER --ddim-steps $DDIM_STEPS --max-steps $MAX_STEPS --ompl-cases-per-scene 0 \
-    --collision-scale $COL_SCALE --collision-chord ${COL_CHORD:-8} \
+    --collision-scale $COL_SCALE --collision-chord ${COL_CHORD:-8} --collision-margin ${COL_MARGIN:-0.03} \
     --collision-inner ${COL_INNER:-4} --collision-t-max ${COL_TMAX:-0} --collision-clip ${COL_CLIP:-0.2} ${COL_RELAX:+--collision-relax} --out $OUT/arm_eval_h100_col.json 2>&1 | grep -v Warning | tail -6
   echo "collision-guided eval done at $((SECONDS - T0)) s"
 fi
