@@ -66,7 +66,7 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
     key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("planner", "diffusion"),  # noqa: E731
                      r.get("collision_scale") or 0.0, r.get("collision_chord") or 0, r.get("collision_inner") or 1,
                      _t_max(r), r.get("collision_frames") or 16, r.get("collision_clip") or 0.1,
-                     bool(r.get("collision_relax")), r.get("checkpoint"),
+                     bool(r.get("collision_relax")), r.get("collision_margin") or 0.03, r.get("checkpoint"),
                      (r.get("data") or {}).get("dir"))
     runs = [r for r in old.get("runs", []) if key(r) != key(run)] + [run]
     # headline: the preferred machine, DDPM, the original's goal-only guidance

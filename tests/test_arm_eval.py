@@ -133,6 +133,14 @@ def test_merge_prefers_gpu_run_and_renders_numbers(tmp_path):
     top = arm_eval.merge(_record("cpu", 0.5, collision_scale=1.0, collision_chord=8, collision_inner=8), None, path)
     assert len(top["runs"]) == n + 2
     assert "(margin None m, chord 8, inner 8)" in arm_eval.render(top)
+    kw = dict(collision_scale=1.0, collision_chord=8, collision_inner=4, collision_t_max=0)
+    arm_eval.merge(_record("cpu", 0.5, collision_margin=0.015, collision_clip=0.2, **kw), None, path)
+    top = arm_eval.merge(_record("cpu", 0.5, collision_margin=0.015, collision_clip=0.2, collision_relax=True, **kw),
+                         None, path)
+    assert len(top["runs"]) == n + 4
+    md = arm_eval.render(top)
+    assert "(margin 0.015 m, chord 8, inner 4, t <= 0, clip 0.2)" in md
+    assert "(margin 0.015 m, chord 8, inner 4, t <= 0, clip 0.2, relaxed margin)" in md
 
 
 def test_plan_clearance_section_renders_the_sweep(tmp_path):
