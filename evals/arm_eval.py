@@ -84,6 +84,22 @@ def _t_max(r: dict) -> int:
     return -1 if v is None else int(v)
 
 
+def _guidance_label(r: dict) -> str:
+    """'all_frame_exp x 0.2 + collision x 1.0 (margin 0.03 m, chord 8, ...)': a run's guides, as the tables say."""
+    if r.get("planner") == "straight_line":
+        return "none"
+    guidance = f"{r.get('guidance')} x {r.get('guidance_scale')}"
+    if r.get("collision_scale"):
+        extra = "".join([f", chord {r['collision_chord']}" if r.get("collision_chord") else "",
+                         f", inner {r['collision_inner']}" if (r.get("collision_inner") or 1) > 1 else "",
+                         f", t <= {_t_max(r)}" if _t_max(r) >= 0 else "",
+                         f", frames 1-{r['collision_frames']}" if (r.get("collision_frames") or 16) != 16 else "",
+                         f", clip {r['collision_clip']}" if (r.get("collision_clip") or 0.1) != 0.1 else "",
+                         ", relaxed margin" if r.get("collision_relax") else ""])
+        guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m{extra})"
+    return guidance
+
+
 def _fmt(v, spec=".3f"):
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "n/a"
@@ -154,15 +170,7 @@ def render(rec: dict) -> str:
     for r in runs:
         o = r.get("ompl", {}) or {}
         sampler = r.get("sampler", "ddpm")
-        guidance = "none" if r.get("planner") == "straight_line" else f"{r.get('guidance')} x {r.get('guidance_scale')}"
-        if r.get("collision_scale"):
-            extra = "".join([f", chord {r['collision_chord']}" if r.get("collision_chord") else "",
-                             f", inner {r['collision_inner']}" if (r.get("collision_inner") or 1) > 1 else "",
-                             f", t <= {_t_max(r)}" if _t_max(r) >= 0 else "",
-                             f", frames 1-{r['collision_frames']}" if (r.get("collision_frames") or 16) != 16 else "",
-                             f", clip {r['collision_clip']}" if (r.get("collision_clip") or 0.1) != 0.1 else "",
-                             ", relaxed margin" if r.get("collision_relax") else ""])
-            guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m{extra})"
+        guidance = _guidance_label(r)
         sampler = (f"DDIM {r.get('ddim_steps')}" if sampler == "ddim" else "straight line, no model"
                    if sampler == "straight_line" else f"DDPM {r.get('diffusion_steps', 30)}")
         lines.append(
@@ -223,7 +231,7 @@ def render(rec: dict) -> str:
         ok_s = r.get("success", 0) >= GOAL_SUCCESS
         ok_c = r.get("collision_rate", 1) < GOAL_COLLISION
         subset = "" if r.get("episodes") == GOAL_EPISODES else f", {r.get('episodes')}-episode subset"
-        line = (f"- {r.get('machine')} ({label}{subset}): success {_fmt(r.get('success'))} "
+        line = (f"- {r.get('machine')} ({label}, {_guidance_label(r)}{subset}): success {_fmt(r.get('success'))} "
                 f"({'meets' if ok_s else 'below'} the {GOAL_SUCCESS:.0%} goal), collision rate "
                 f"{_fmt(r.get('collision_rate'))} ({'meets' if ok_c else 'above'} the {GOAL_COLLISION:.0%} goal)")
         if r.get("machine") in ("h100", "h200"):
