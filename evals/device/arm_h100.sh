@@ -45,16 +45,17 @@ python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-sce
 echo "eval done at $((SECONDS - T0)) s"
 # 3b. Optional: the same cases with the scene-collision guide added (COL_SCALE, e.g. 1.0; COL_CHORD points of the
 # segment from the current state to the PD target guided too, default 8, 0 for frames only; COL_INNER clipped guide
-# steps per denoising step, default 8; COL_TMAX: the guide acts at t <= COL_TMAX only, default 5;
+# steps per denoising step, default 8; COL_TMAX: the guide acts at t <= COL_TMAX only, default 2;
 # COL_CLIP: each guide step moves a normalised joint by at most this, default 0.1; COL_RELAX=1 adds --collision-relax;
-# COL_MARGIN: the clearance (m) below which a sphere is pushed out, default 0.015 (the CPU closed loop: success
-# 0.948, collision 0.042 on 96 problems; 0.906 / 0.021 with 0.03; docs/results_arm.md);
+# COL_MARGIN: the clearance (m) below which a sphere is pushed out, default 0.015 (the CPU closed loop on 96
+# problems: success 0.948, collision 0.031 with these defaults; 0.948 / 0.042 at t <= 5; 0.906 / 0.021 at t <= 5
+# with a 0.03 m margin; docs/results_arm.md);
 # evals/arm_plan_clearance.py measured these open-loop).
 if [ -n "$COL_SCALE" ]; then
   python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES --data.data_dir $DATA \
     --sampler $SAMPLER --ddim-steps $DDIM_STEPS --max-steps $MAX_STEPS --ompl-cases-per-scene 0 \
     --collision-scale $COL_SCALE --collision-chord ${COL_CHORD:-8} --collision-margin ${COL_MARGIN:-0.015} \
-    --collision-inner ${COL_INNER:-8} --collision-t-max ${COL_TMAX:-5} --collision-clip ${COL_CLIP:-0.1} ${COL_RELAX:+--collision-relax} --out $OUT/arm_eval_h100_col.json 2>&1 | grep -v Warning | tail -6
+    --collision-inner ${COL_INNER:-8} --collision-t-max ${COL_TMAX:-2} --collision-clip ${COL_CLIP:-0.1} ${COL_RELAX:+--collision-relax} --out $OUT/arm_eval_h100_col.json 2>&1 | grep -v Warning | tail -6
   echo "collision-guided eval done at $((SECONDS - T0)) s"
 fi
 wait $OMPL_PID
