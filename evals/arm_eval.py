@@ -22,6 +22,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from experiments.arm_franka import COLLISION_DEFAULTS  # noqa: E402
 from sdjax import results  # noqa: E402
 
 RESULTS = ROOT / "docs" / "results" / "arm_franka.json"
@@ -64,9 +65,7 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
         run["ompl"] = o
     old = results.read_json(path, default={}) or {}
     key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("planner", "diffusion"),  # noqa: E731
-                     r.get("collision_scale") or 0.0, r.get("collision_chord") or 0, r.get("collision_inner") or 1,
-                     _t_max(r), r.get("collision_frames") or 16, r.get("collision_clip") or 0.1,
-                     bool(r.get("collision_relax")), r.get("collision_margin") or 0.03, r.get("checkpoint"),
+                     r.get("collision_scale") or 0.0, *(_col(r, k) for k in COLLISION_DEFAULTS), r.get("checkpoint"),
                      (r.get("data") or {}).get("dir"))
     runs = [r for r in old.get("runs", []) if key(r) != key(run)] + [run]
     # headline: the preferred machine, DDPM, the original's goal-only guidance
@@ -78,10 +77,11 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
     return top
 
 
-def _t_max(r: dict) -> int:
-    """A run's ``collision_t_max`` (-1: the guide acts at every step; 0 is a real setting, so no ``or``)."""
-    v = r.get("collision_t_max")
-    return -1 if v is None else int(v)
+def _col(r: dict, name: str):
+    """A run's collision-guide option ``name``, its default where the record has none (runs without the guide, or
+    recorded before the option existed); 0 is a real t_max, so no ``or``."""
+    v = r.get(name)
+    return COLLISION_DEFAULTS[name] if v is None else v
 
 
 def _guidance_label(r: dict) -> str:
@@ -90,12 +90,14 @@ def _guidance_label(r: dict) -> str:
         return "none"
     guidance = f"{r.get('guidance')} x {r.get('guidance_scale')}"
     if r.get("collision_scale"):
-        extra = "".join([f", chord {r['collision_chord']}" if r.get("collision_chord") else "",
-                         f", inner {r['collision_inner']}" if (r.get("collision_inner") or 1) > 1 else "",
-                         f", t <= {_t_max(r)}" if _t_max(r) >= 0 else "",
-                         f", frames 1-{r['collision_frames']}" if (r.get("collision_frames") or 16) != 16 else "",
-                         f", clip {r['collision_clip']}" if (r.get("collision_clip") or 0.1) != 0.1 else "",
-                         ", relaxed margin" if r.get("collision_relax") else ""])
+        d = COLLISION_DEFAULTS
+        extra = "".join([f", chord {r['collision_chord']}" if _col(r, "collision_chord") else "",
+                         f", inner {r['collision_inner']}" if _col(r, "collision_inner") > 1 else "",
+                         f", t <= {_col(r, 'collision_t_max')}" if _col(r, "collision_t_max") >= 0 else "",
+                         f", frames 1-{r['collision_frames']}"
+                         if _col(r, "collision_frames") != d["collision_frames"] else "",
+                         f", clip {r['collision_clip']}" if _col(r, "collision_clip") != d["collision_clip"] else "",
+                         ", relaxed margin" if _col(r, "collision_relax") else ""])
         guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m{extra})"
     return guidance
 

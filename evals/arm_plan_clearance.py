@@ -32,6 +32,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from experiments.arm_franka import COLLISION_DEFAULTS  # noqa: E402
+
 
 def parse_setting(text: str) -> dict:
     """``goal+col1+chord4`` -> dict(guidance, collision_scale, collision_chord, collision_margin)."""
@@ -39,25 +41,24 @@ def parse_setting(text: str) -> dict:
     if parts[0] not in ("none", "goal"):
         raise ValueError(f"setting {text!r}: must start with 'none' or 'goal'")
     out = {"guidance": "none" if parts[0] == "none" else "all_frame_exp", "collision_scale": 0.0,
-           "collision_chord": 0, "collision_margin": 0.03, "collision_inner": 1, "collision_t_max": -1,
-           "collision_frames": 16, "collision_clip": 0.1, "collision_relax": False}
+           **COLLISION_DEFAULTS}
     keys = {"col": "collision_scale", "chord": "collision_chord", "margin": "collision_margin",
             "inner": "collision_inner", "tmax": "collision_t_max", "frames": "collision_frames",
             "clip": "collision_clip"}
-    floats = ("collision_scale", "collision_margin", "collision_clip")
     for p in parts[1:]:
         if p == "relax":
             out["collision_relax"] = True
             continue
-        m = re.fullmatch(r"(col|chord|margin|inner|tmax|frames|clip)([0-9.]+)", p)
+        m = re.fullmatch(f"({'|'.join(keys)})([0-9.]+)", p)
         if not m:
             raise ValueError(f"setting {text!r}: unknown part {p!r} (expected colS, chordK, marginM, innerN, "
                              "tmaxT, framesF, clipC or relax)")
         key = keys[m[1]]
+        real = isinstance(out[key], float)  # the type of the option's default
         try:
-            out[key] = float(m[2]) if key in floats else int(m[2])
+            out[key] = float(m[2]) if real else int(m[2])
         except ValueError:
-            raise ValueError(f"setting {text!r}: {p!r} needs {'a number' if key in floats else 'an integer'}")
+            raise ValueError(f"setting {text!r}: {p!r} needs {'a number' if real else 'an integer'}")
     if out["collision_chord"] and not out["collision_scale"]:
         raise ValueError(f"setting {text!r}: chord points need a collision guide (+colS)")
     return out

@@ -35,8 +35,9 @@ def _step_profile_section(pf) -> str:
             "of 46 contacts with up to 20 Newton iterations bound MJX's grasp tests/s far below the 500/s target "
             "(per-step cost would have to drop about 5x). The contact-rich route is MJX's Warp implementation "
             "(`mjx.put_model(m, impl='warp')`; mujoco-mjx 3.17 bundles `mujoco_warp`), which needs `warp-lang`: "
-            "its 1.20.1 manylinux wheel is 150 MB (`warp/bin/warp.so` 303 MB, 81 MB under xz), beyond the 64 MiB "
-            "a device call carries, and the device image has no warp, so it is not measured here.\n\n"
+            "mujoco-mjx 3.17 pins warp-lang 1.18.0, whose manylinux wheel is 149 MB (`warp/bin/warp.so` 298 MB, "
+            "`warp/bin/warp-clang.so` 69 MB), beyond the 64 MiB a device call carries, and the device image has no "
+            "warp, so it is not measured here.\n\n"
             + _table(rows, ["machine", "batch", "variant", "iterations", "ls_iterations", "ms_per_step",
                             "env_steps_per_s"],
                      ["machine", "batch", "variant", "Newton its", "line-search its", "ms / step", "env steps/s"])

@@ -73,6 +73,12 @@ def train_data(cfg: ExperimentConfig):
     return ArmWindows(data.trajs, data.pcds, train_ids, n_points=cfg.data.n_points, horizon=cfg.model.horizon - 1)
 
 
+# The scene-collision guide's settings (sdjax.tasks.arm.objectives.collision_guide), named as the --collision-*
+# options of sdjax-eval and the keys of eval records; --collision-scale (0: off) switches the guide on.
+COLLISION_DEFAULTS = {"collision_margin": 0.03, "collision_frames": 16, "collision_chord": 0, "collision_inner": 1,
+                      "collision_t_max": -1, "collision_clip": 0.1, "collision_relax": False}
+
+
 def add_eval_arguments(parser) -> None:
     parser.add_argument("--sim", default="mjx", choices=["mjx"], help="physics backend of the closed-loop rollout")
     parser.add_argument("--planner", default="diffusion", choices=["diffusion", "straight_line"],
@@ -89,19 +95,19 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--guidance-scale", type=float, default=0.2)
     parser.add_argument("--collision-scale", type=float, default=0.0,
                         help="lambda of the scene-collision guide (sdjax addition; 0: off, as the original)")
-    parser.add_argument("--collision-margin", type=float, default=0.03,
+    parser.add_argument("--collision-margin", type=float, default=COLLISION_DEFAULTS["collision_margin"],
                         help="clearance (m) below which an arm sphere is pushed out of its scene's geoms")
-    parser.add_argument("--collision-frames", type=int, default=16,
+    parser.add_argument("--collision-frames", type=int, default=COLLISION_DEFAULTS["collision_frames"],
                         help="plan frames (after the inpainted frame 0) the collision guide acts on")
-    parser.add_argument("--collision-chord", type=int, default=0,
+    parser.add_argument("--collision-chord", type=int, default=COLLISION_DEFAULTS["collision_chord"],
                         help="also guide this many points of the straight joint-space segment from the current state "
                              "to the PD target (frame 10), the path the PD motion heads along (0: off)")
-    parser.add_argument("--collision-inner", type=int, default=1,
+    parser.add_argument("--collision-inner", type=int, default=COLLISION_DEFAULTS["collision_inner"],
                         help="clipped collision-guide steps per denoising step (each clip is +-0.1, so one step "
                              "cannot undo a deep penetration)")
-    parser.add_argument("--collision-t-max", type=int, default=-1,
+    parser.add_argument("--collision-t-max", type=int, default=COLLISION_DEFAULTS["collision_t_max"],
                         help="the collision guide acts at denoising steps t <= this only (-1: all T), to save its cost")
-    parser.add_argument("--collision-clip", type=float, default=0.1,
+    parser.add_argument("--collision-clip", type=float, default=COLLISION_DEFAULTS["collision_clip"],
                         help="each collision-guide step moves every normalised joint by at most this much")
     parser.add_argument("--collision-relax", action="store_true",
                         help="lower each arm sphere's margin to its clearance at the goal and at the current state, "
@@ -139,19 +145,29 @@ def test_cases(data, n_train_scenes: int, cases_per_scene: int, max_scenes: int 
     return np.array(sids), np.asarray(q0, np.float32), np.asarray(qg, np.float32)
 
 
+def collision_options(**given) -> dict:
+    """:data:`COLLISION_DEFAULTS` updated with ``given`` (names as the ``--collision-*`` options: collision_margin,
+    ...); an unknown name is an error."""
+    unknown = sorted(set(given) - set(COLLISION_DEFAULTS))
+    if unknown:
+        raise TypeError(f"unknown collision-guide option(s) {unknown}: expected some of {sorted(COLLISION_DEFAULTS)}")
+    return {**COLLISION_DEFAULTS, **given}
+
+
 def planning_guides(guidance: str = "all_frame_exp", guidance_scale: float = 0.2, collision_scale: float = 0.0,
-                    collision_margin: float = 0.03, collision_frames: int = 16, collision_chord: int = 0,
-                    collision_inner: int = 1, collision_t_max: int = -1, collision_clip: float = 0.1,
-                    collision_relax: bool = False) -> tuple:
+                    **collision) -> tuple:
     """The planner's guides: the goal guide (``guidance`` "none" for none), then the scene-collision guide when
-    ``collision_scale`` > 0 (the ``--collision-*`` options of ``sdjax-eval --exp arm_franka``)."""
+    ``collision_scale`` > 0, set by ``collision`` (the names and defaults of :data:`COLLISION_DEFAULTS`, the
+    ``--collision-*`` options of ``sdjax-eval --exp arm_franka``)."""
     from sdjax.tasks.arm.objectives import collision_guide, goal_guide
 
+    c = collision_options(**collision)
     guides = () if guidance == "none" else (goal_guide(guidance, scale=guidance_scale),)
     if collision_scale > 0:
-        guides += (collision_guide(collision_scale, collision_margin, collision_frames, chord=collision_chord,
-                                   clip=collision_clip, inner_steps=collision_inner, t_max=collision_t_max,
-                                   relax=collision_relax),)
+        guides += (collision_guide(collision_scale, c["collision_margin"], c["collision_frames"],
+                                   chord=c["collision_chord"], clip=c["collision_clip"],
+                                   inner_steps=c["collision_inner"], t_max=c["collision_t_max"],
+                                   relax=c["collision_relax"]),)
     return guides
 
 
@@ -199,9 +215,7 @@ def make_plan_fn(loaded, guide, horizon: int, *, sampler: str = "ddpm", ddim_ste
 def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance: str = "all_frame_exp",
                  guidance_scale: float = 0.2, sampler: str = "ddpm", ddim_steps: int = 5,
                  clip_x0: float | None = 1.0, seed: int = 0, collision_scale: float = 0.0,
-                 collision_margin: float = 0.03, collision_frames: int = 16, collision_chord: int = 0,
-                 collision_inner: int = 1, collision_t_max: int = -1, collision_clip: float = 0.1,
-                 collision_relax: bool = False, near_frames: int = 16) -> dict:
+                 near_frames: int = 16, **collision) -> dict:
     """One open-loop plan (the model's ``horizon`` frames from the start, frame 0 inpainted) per problem, scored
     kinematically against the scene's primitives; no physics (``evaluate`` runs the closed loop in MJX).
 
@@ -213,7 +227,8 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
       model saw, goal_xyz (C, 3) end-effector goal positions, min_clearance (C,) m over the plan's frames,
       min_clearance_near (C,) m over frames 1..``near_frames`` (those the closed loop tracks; frame 10 is the PD
       target), collided (C,) bool, start_dist / final_dist (C,) rad from the first / last frame to the goal.
-      ``collision_scale`` > 0 adds the scene-collision guide (as ``--collision-scale`` of the closed loop).
+      ``collision_scale`` > 0 adds the scene-collision guide (as ``--collision-scale`` of the closed loop), set by
+      ``collision`` (:data:`COLLISION_DEFAULTS`).
     """
     from flax import nnx
 
@@ -222,8 +237,7 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
     from sdjax.robots import franka
 
     sids, q0, qg = np.asarray(sids), np.asarray(q0, np.float32), np.asarray(qg, np.float32)
-    guide = planning_guides(guidance, guidance_scale, collision_scale, collision_margin, collision_frames,
-                            collision_chord, collision_inner, collision_t_max, collision_clip, collision_relax)
+    guide = planning_guides(guidance, guidance_scale, collision_scale, **collision)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=clip_x0)
     _, st = nnx.split(module)
@@ -299,9 +313,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                       for s in uniq + uniq[:1] * n_pad])
     kind = opt("guidance", "all_frame_exp")
     col_scale = opt("collision_scale", 0.0)
-    guide = planning_guides(kind, opt("guidance_scale", 0.2), col_scale, opt("collision_margin", 0.03),
-                            opt("collision_frames", 16), opt("collision_chord", 0), opt("collision_inner", 1),
-                            opt("collision_t_max", -1), opt("collision_clip", 0.1), opt("collision_relax", False))
+    col_opts = {k: opt(k, v) for k, v in COLLISION_DEFAULTS.items()}
+    guide = planning_guides(kind, opt("guidance_scale", 0.2), col_scale, **col_opts)
     sampler, ddim_steps = opt("sampler", "ddpm"), opt("ddim_steps", 5)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=opt("clip_x0", 1.0))
@@ -346,13 +359,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         cases_per_scene=opt("cases_per_scene", 64), max_steps=max_steps, sampler=sampler,
         ddim_steps=ddim_steps if sampler == "ddim" else None, diffusion_steps=cfg.diffusion.steps,
         guidance=kind, guidance_scale=opt("guidance_scale", 0.2), collision_scale=col_scale,
-        collision_margin=opt("collision_margin", 0.03) if col_scale > 0 else None,
-        collision_frames=opt("collision_frames", 16) if col_scale > 0 else None,
-        collision_chord=opt("collision_chord", 0) if col_scale > 0 else None,
-        collision_inner=opt("collision_inner", 1) if col_scale > 0 else None,
-        collision_t_max=opt("collision_t_max", -1) if col_scale > 0 else None,
-        collision_clip=opt("collision_clip", 0.1) if col_scale > 0 else None,
-        collision_relax=bool(opt("collision_relax", False)) if col_scale > 0 else None, clip_x0=opt("clip_x0", 1.0),
+        **{k: v if col_scale > 0 else None for k, v in col_opts.items()}, clip_x0=opt("clip_x0", 1.0),
         schedule=cfg.diffusion.schedule,
         mean_min_clearance_m=float(np.mean(res["min_clearance"])),
         mean_start_dist_rad=float(np.mean(np.linalg.norm(q0 - qg, axis=-1))),

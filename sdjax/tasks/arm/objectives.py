@@ -119,27 +119,25 @@ def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = C
     radii = jnp.asarray(model.sphere_radius, jnp.float32)
     s = jnp.arange(1, chord + 1, dtype=jnp.float32)[:, None] / (chord + 1)
 
-    def sphere_cl(geoms, qn):
-        return tt.sphere_clearance(geoms, franka.sphere_centers(model, franka.denormalize_joints(qn)), radii)
+    def sphere_cl(geoms, q):  # (S,) clearance (m) of each sphere at joints q (7,) rad
+        return tt.sphere_clearance(geoms, franka.sphere_centers(model, q), radii)
 
     def phi(x, cond):
         xs = x[1 : frames + 1]  # frame 0 is the inpainted current state
+        # The current state: cond["start"] when given (the guides see the posterior mean, whose frame 0 is only
+        # re-inpainted after the step), else frame 0.
+        x0 = cond["start"] if "start" in cond else x[0]
         if chord:
-            # The chord starts at the current state: cond["start"] when given (the guides see the posterior mean,
-            # whose frame 0 is only re-inpainted after the step), else frame 0.
-            x0 = cond["start"] if "start" in cond else x[0]
             xs = jnp.concatenate([xs, x0[None] + s * (x[target_frame] - x0)[None]])
         q = franka.denormalize_joints(xs)
         m = margin
         if relax:
-            ends = [cond["goal"], cond["start"] if "start" in cond else x[0]]
-            end_cl = jnp.min(jnp.stack([sphere_cl(cond["geoms"], e) for e in ends]), axis=0)  # (S,)
+            ends = franka.denormalize_joints(jnp.stack([cond["goal"], x0]))
+            end_cl = jnp.min(jax.vmap(lambda e: sphere_cl(cond["geoms"], e))(ends), axis=0)  # (S,)
             m = jax.lax.stop_gradient(jnp.clip(end_cl, 0.0, margin))
 
         def one(qi):
-            c = franka.sphere_centers(model, qi)
-            cl = tt.sphere_clearance(cond["geoms"], c, radii)
-            return jnp.sum(jnp.where(mask, jax.nn.relu(m - cl), 0.0))
+            return jnp.sum(jnp.where(mask, jax.nn.relu(m - sphere_cl(cond["geoms"], qi)), 0.0))
 
         return -jnp.sum(jax.vmap(one)(q))
 
@@ -152,8 +150,8 @@ def _collision_guide_cached(model_key, scale, margin, frames, clip, chord, inner
     from sdjax.robots import franka
 
     model = franka.load_franka()
-    return Guide(collision_objective(model, margin, frames, chord, relax=relax), scale=scale, mode="div_var", clip=clip,
-                 clip_order="after_scale", inner_steps=inner_steps, t_max=t_max)
+    return Guide(collision_objective(model, margin, frames, chord, relax=relax), scale=scale, mode="div_var",
+                 clip=clip, clip_order="after_scale", inner_steps=inner_steps, t_max=t_max)
 
 
 def collision_guide(scale: float = 1.0, margin: float = COLLISION_MARGIN, frames: int = COLLISION_FRAMES,
@@ -163,7 +161,8 @@ def collision_guide(scale: float = 1.0, margin: float = COLLISION_MARGIN, frames
     current state to the PD target, see :func:`collision_objective`) out of its scene's geoms (needs
     ``cond["geoms"]``), ``inner_steps`` clipped steps per denoising step, at the denoising steps t <= ``t_max``
     only (None: all); ``relax`` lowers each sphere's margin to its clearance at the goal and the current state
-    (see :func:`collision_objective`). Cached per settings, so repeated calls give the same (hashable) guide and no recompile."""
+    (see :func:`collision_objective`). Cached per settings, so repeated calls give the same (hashable) guide and
+    no recompile."""
     if not scale > 0:
         raise ValueError(f"collision guidance scale: expected > 0, got {scale!r}")
     if chord < 0:
