@@ -110,8 +110,8 @@ def collision_objective(model, margin: float = COLLISION_MARGIN, frames: int = C
     ``relax``: each sphere's margin becomes min(margin, its clearance at the goal, its clearance at the current
     state), floored at 0 (both from ``cond``, no gradient). A goal that itself lies within ``margin`` of the scene
     (the hand reaching beside a box) then costs nothing, where a fixed margin pushes plans away from it. On the
-    CPU evaluation set 7 of the 9 failures of the 3 cm guide had a goal clearance under 3.5 cm, yet relaxing
-    changed none of the 96 verdicts (docs/results_arm.md); a smaller ``margin`` (1.5 cm) is what raised success."""
+    CPU evaluation set relaxing the 3 cm guide changed none of its 96 verdicts (the per-case lists of
+    docs/results/arm_franka.json); a smaller ``margin`` (1.5 cm) is what raised success."""
     from sdjax.data import tabletop as tt
     from sdjax.robots import franka
 
