@@ -70,6 +70,13 @@ class GraspProtocol:
       mjx_float64: run the MJX backend in float64 (``jax.enable_x64``) instead of float32. ``strict`` needs it: with
         no object damping, float32 MJX goes non-finite on every unperturbed grasp of the ``bench_grasp_eval.py`` set
         that C MuJoCo (float64) holds, and float64 MJX holds them too (``tests/test_sim_mjx.py``).
+      mjx_max_geom_pairs: MJX only (C MuJoCo has its own broadphase): per collision group (one object piece x one
+        hand geom type), only this many hand-piece pairs with the nearest bounding spheres go through the narrow
+        phase (MJX's ``max_geom_pairs`` numeric); -1 runs every pair.
+      mjx_max_contacts: MJX only: the contact buffer keeps this many contacts, the deepest ones (MJX's
+        ``max_contact_points`` numeric), so the constraint solver works on ``4 x`` this many rows instead of one
+        set per pair; -1 keeps every pair's contacts. Contacts that are not touching add no force, so the caps
+        change nothing while they exceed the touching contacts (``evals/grasp_contact_caps.py`` measures how many).
     """
 
     name: str = "scenediffuser"
@@ -95,6 +102,8 @@ class GraspProtocol:
     iterations: int = 20
     ls_iterations: int = 4
     mjx_float64: bool = False
+    mjx_max_geom_pairs: int = -1
+    mjx_max_contacts: int = -1
 
     def __post_init__(self):
         if self.load not in ("push", "gravity"):
@@ -102,6 +111,9 @@ class GraspProtocol:
         for f in ("settle_frames", "phase_frames", "substeps", "iterations", "ls_iterations"):
             if int(getattr(self, f)) < 1 and not (f == "settle_frames" and getattr(self, f) == 0):
                 raise ValueError(f"{f}: expected a positive integer, got {getattr(self, f)!r}")
+        for f in ("mjx_max_geom_pairs", "mjx_max_contacts"):
+            if int(getattr(self, f)) < 1 and getattr(self, f) != -1:
+                raise ValueError(f"{f}: expected a positive integer or -1 (no cap), got {getattr(self, f)!r}")
         if self.frame_dt <= 0 or self.max_displacement <= 0 or self.friction < 0:
             raise ValueError(f"frame_dt, max_displacement must be > 0 and friction >= 0, got {self}")
 

@@ -196,6 +196,10 @@ def build_grasp_scene(hand, obj, protocol: GraspProtocol | str = "scenediffuser"
     opt.ls_iterations = protocol.ls_iterations
     opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET  # let instabilities show as NaN -> verdict "not finite"
+    # MJX-only contact caps (C MuJoCo ignores these numerics); see GraspProtocol.mjx_max_*.
+    for name, cap in (("max_geom_pairs", protocol.mjx_max_geom_pairs), ("max_contact_points", protocol.mjx_max_contacts)):
+        if cap != -1:
+            spec.add_numeric(name=name, data=[float(cap)], size=1)
 
     base = spec.worldbody.add_body(name="sim_base")
     base.mass = 0.01

@@ -1,0 +1,63 @@
+"""MJX contact caps (``GraspProtocol.mjx_max_contacts`` / ``mjx_max_geom_pairs``): what they change and what not.
+
+One ``mjx.collision`` of the closed cylinder grasp (no dynamics, a few seconds of compilation): with K contacts (here 24; the grasp touches with 19)
+kept, MJX's contact buffer holds exactly the K deepest contacts of the uncapped buffer, so every touching contact
+survives while K exceeds their count. C MuJoCo ignores the numerics: the capped scene's rollout is the uncapped one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from _grasp_cases import close_grasp, cylinder_object, get_hand
+
+from sdjax.sim import SCENEDIFFUSER, GraspProtocol, build_grasp_scene, evaluate_grasps
+from sdjax.sim import _mujoco_backend as mb
+from sdjax.sim._common import qpos33_to_sim
+
+
+def test_caps_validation_and_numerics():
+    with pytest.raises(ValueError, match="mjx_max_contacts"):
+        GraspProtocol(mjx_max_contacts=0)
+    with pytest.raises(ValueError, match="mjx_max_geom_pairs"):
+        GraspProtocol(mjx_max_geom_pairs=-3)
+    pr = dataclasses.replace(SCENEDIFFUSER, mjx_max_geom_pairs=5, mjx_max_contacts=12)
+    m = build_grasp_scene(get_hand(), cylinder_object(), pr).model
+    names = [m.numeric(i).name for i in range(m.nnumeric)]
+    assert dict(zip(names, m.numeric_data.tolist())) == {"max_geom_pairs": 5.0, "max_contact_points": 12.0}
+    assert build_grasp_scene(get_hand(), cylinder_object(), SCENEDIFFUSER).model.nnumeric == 0
+
+
+def test_c_mujoco_ignores_the_caps():
+    hand, obj = get_hand(), cylinder_object()
+    q = close_grasp(hand, obj)[None]
+    pr = dataclasses.replace(SCENEDIFFUSER, mjx_max_geom_pairs=2, mjx_max_contacts=4)
+    a = evaluate_grasps(hand, obj, q, protocol=SCENEDIFFUSER, backend="mujoco", workers=1)
+    b = evaluate_grasps(hand, obj, q, protocol=pr, backend="mujoco", workers=1)
+    assert a.success.tolist() == b.success.tolist() == [True]
+    np.testing.assert_array_equal(a.displacement, b.displacement)
+
+
+@pytest.mark.mjx
+def test_capped_buffer_holds_the_deepest_contacts():
+    import jax
+    from mujoco import mjx
+
+    hand, obj = get_hand(), cylinder_object()
+    q = close_grasp(hand, obj)
+    dists = {}
+    for k in (-1, 24):
+        pr = dataclasses.replace(SCENEDIFFUSER, mjx_max_contacts=k)
+        sc = build_grasp_scene(hand, obj, pr)
+        d = mb.initial_state(sc, sc.to_sim(qpos33_to_sim(q[None]))[0])
+        mx = mjx.put_model(sc.model)
+        dx = mjx.make_data(mx).replace(qpos=jax.numpy.asarray(d.qpos, jax.numpy.float32))
+        out = jax.jit(lambda dx, mx=mx: mjx.collision(mx, mjx.kinematics(mx, dx)))(dx)
+        dists[k] = np.sort(np.asarray(out._impl.contact.dist))
+    full, capped = dists[-1], dists[24]
+    assert len(full) == 46 and len(capped) == 24  # 17 capsule pairs x 2 + 3 box pairs x 4, then the cap
+    touching = int((full < 0).sum())
+    assert 0 < touching <= 24, f"the closed grasp should touch with 1..24 contacts, got {touching}"
+    np.testing.assert_allclose(capped, full[:24], atol=1e-6)  # the 24 deepest, every touching one among them
