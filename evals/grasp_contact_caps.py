@@ -21,7 +21,7 @@ measure of a cap is its agreement with C MuJoCo beside uncapped MJX's own.
 
 Writes ``--out`` (default docs/results/grasp_contact_caps.json): {runs: [{machine, object, pieces, grasps,
 max_geom_pairs, max_contacts, ncon, mjx_ms_per_test, compile_s, success, agree_mujoco, agree_uncapped, command,
-date}], mujoco: {object: {success, grasps}}}; rows are merged by (machine, object, grasps, G, K).
+date}], mujoco: {"object/grasps": {success, grasps, seconds, machine}}}; rows are merged by (machine, object, grasps, G, K).
 """
 
 from __future__ import annotations
@@ -106,7 +106,8 @@ def main(argv=None) -> int:
         if not a.no_mujoco:
             t0 = time.perf_counter()
             mj = evaluate_grasps_multi(hand, [obj], q, idx, protocol=base, backend="mujoco", workers=a.workers)
-            ref[name] = dict(success=float(mj.success.mean()), grasps=len(q), seconds=time.perf_counter() - t0)
+            ref[f"{name}/{len(q)}"] = dict(success=float(mj.success.mean()), grasps=len(q),
+                                           seconds=time.perf_counter() - t0, machine=results.machine_name())
             log(f"{name}: C MuJoCo success {mj.success.mean():.3f} ({time.perf_counter() - t0:.0f} s)")
         first = None
         for g, k in caps:
@@ -122,15 +123,22 @@ def main(argv=None) -> int:
                        agree_mujoco=None if mj is None else float(np.mean(v.success == mj.success)),
                        agree_uncapped=float(np.mean(v.success == first.success)))
             rows.append(results.stamp(row))
+            save(a.out, rows, ref)  # after every setting, so a run cut short keeps what it measured
             log(f"{name} G={g} K={k}: ncon {row['ncon']}, {row['mjx_ms_per_test']:.0f} ms/test, success "
                 f"{row['success']:.3f}, agree C {row['agree_mujoco']}, agree uncapped {row['agree_uncapped']:.3f}")
-    old = results.read_json(a.out, default={}) or {}
+    print(f"wrote {a.out}")
+    return 0
+
+
+def save(path, rows: list[dict], ref: dict) -> None:
+    """Merge ``rows`` (by machine, object, grasps, G, K) and the C MuJoCo references into ``path``."""
+    from sdjax import results
+
+    old = results.read_json(path, default={}) or {}
     key = ("machine", "object", "grasps", "max_geom_pairs", "max_contacts")
     new = {tuple(r[k] for k in key) for r in rows}
     keep = [r for r in old.get("runs", []) if tuple(r.get(k) for k in key) not in new]
-    results.write_json(a.out, {"runs": keep + rows, "mujoco": {**old.get("mujoco", {}), **ref}})
-    print(f"wrote {a.out}")
-    return 0
+    results.write_json(path, {"runs": keep + rows, "mujoco": {**old.get("mujoco", {}), **ref}})
 
 
 if __name__ == "__main__":

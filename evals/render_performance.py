@@ -44,6 +44,45 @@ def _step_profile_section(pf) -> str:
             + "\n\nCommands:\n" + _commands(rows) + "\n")
 
 
+def _c_reference(cc, row) -> dict:
+    """C MuJoCo reference of a contact-caps row: keyed ``object/grasps`` (older files: ``object``, same set size)."""
+    ref = cc.get("mujoco", {})
+    r = ref.get(f"{row['object']}/{row['grasps']}") or ref.get(row["object"]) or {}
+    return r if r.get("grasps") == row["grasps"] else {}
+
+
+def _contact_caps_section(cc) -> str:
+    """MJX contact caps: run time and verdicts per cap setting (``evals/grasp_contact_caps.py``)."""
+    if not cc or not cc.get("runs"):
+        return ""
+    rows = sorted(cc["runs"], key=lambda r: (r.get("machine", ""), r.get("padded_pieces", 0), r["object"],
+                                             r.get("max_geom_pairs", -1) != -1 or r.get("max_contacts", -1) != -1,
+                                             r.get("max_geom_pairs", -1), r.get("max_contacts", -1)))
+    base = {(r["machine"], r["object"], r["grasps"]): r["mjx_ms_per_test"] for r in rows
+            if r["max_geom_pairs"] == -1 and r["max_contacts"] == -1}
+    cap = lambda v: "none" if v == -1 else str(v)  # noqa: E731
+    rows = [dict(r, G=cap(r["max_geom_pairs"]), K=cap(r["max_contacts"]),
+                 pieces_s=f"{r['pieces']} / {r['padded_pieces']}",
+                 speedup=base.get((r["machine"], r["object"], r["grasps"]), float("nan")) / r["mjx_ms_per_test"],
+                 c_success=_c_reference(cc, r).get("success", ""))
+            for r in rows]
+    return ("### MJX contact caps (`evals/grasp_contact_caps.py`)\n\n"
+            "MJX's JAX implementation runs the narrow phase on every hand-piece pair each step and gives every pair's "
+            "contacts constraint rows, touching or not (46 contacts per object piece; a 16-piece object carries "
+            "736). `GraspProtocol.mjx_max_geom_pairs` (G: per object piece and hand geom type, the pairs with the "
+            "nearest bounding spheres) and `mjx_max_contacts` (K: the deepest contacts) set MJX's own "
+            "`max_geom_pairs` / `max_contact_points`; C MuJoCo ignores them. Grasps: each object's first dataset "
+            "grasps of `assets/grasps_small`, perturbed at 4 noise levels; objects padded as in "
+            "`evaluate_grasps_multi`. 'agree' columns: identical verdicts; speedup: against the uncapped row of the "
+            "same object and machine (a cap at or above the contact count compiles the same program, so such a row "
+            "shows the timing noise).\n\n"
+            + _table(rows, ["machine", "object", "pieces_s", "grasps", "G", "K", "ncon", "mjx_ms_per_test", "speedup",
+                            "success", "c_success", "agree_mujoco", "agree_uncapped"],
+                     ["machine", "object", "pieces / padded", "grasps", "G", "K", "contacts", "MJX ms / test",
+                      "speedup", "MJX success", "C MuJoCo success", "agree with C MuJoCo", "agree with uncapped MJX"])
+            + "\n\nCommands:\n" + _commands(rows) + "\n")
+
+
 def _solver_sweep_section(sw) -> str:
     """Which solver settings keep the grasp verdicts (``evals/grasp_solver_sweep.py``)."""
     if not sw:
@@ -246,6 +285,7 @@ def main() -> None:
             parts.append(_early_exit_section(g["early_exit"]))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
     parts.append(_step_profile_section(_load("grasp_step_profile.json")))
+    parts.append(_contact_caps_section(_load("grasp_contact_caps.json")))
     d = _load("grasp_data.json")
     if d and isinstance(d, dict) and d.get("synth_validated_per_s"):
         parts.append("## Grasp synthesis (`evals/bench_synth.py`)\n")

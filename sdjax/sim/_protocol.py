@@ -77,6 +77,10 @@ class GraspProtocol:
         ``max_contact_points`` numeric), so the constraint solver works on ``4 x`` this many rows instead of one
         set per pair; -1 keeps every pair's contacts. Contacts that are not touching add no force, so the caps
         change nothing while they exceed the touching contacts (``evals/grasp_contact_caps.py`` measures how many).
+        Both are off in the presets: on the 2-core CPU (``docs/results/grasp_contact_caps.json``, 16 grasps per
+        object) K = 64 ran 1.07-1.11x faster (736 -> 64 contacts on a 16-piece object: every verdict kept; 184 -> 64
+        on a 4-piece one: 2 of 16 changed), G = 6 1.2-1.45x, changing up to 1 in 16; GPU figures are not measured
+        (``evals/device/caps_h100.sh``).
     """
 
     name: str = "scenediffuser"
