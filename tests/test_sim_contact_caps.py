@@ -61,3 +61,26 @@ def test_capped_buffer_holds_the_deepest_contacts():
     touching = int((full < 0).sum())
     assert 0 < touching <= 24, f"the closed grasp should touch with 1..24 contacts, got {touching}"
     np.testing.assert_allclose(capped, full[:24], atol=1e-6)  # the 24 deepest, every touching one among them
+
+
+def test_caps_grammar_and_rendered_speedup():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
+    from grasp_contact_caps import parse_caps
+    from render_performance import _contact_caps_section
+
+    assert parse_caps("-1:-1,6:64") == [(-1, -1), (6, 64)]
+    for bad in ("6", "0:5", "a:b", "-2:4"):
+        with pytest.raises(SystemExit, match="--caps"):
+            parse_caps(bad)
+    row = dict(machine="cpu", object="o", pieces=4, padded_pieces=4, grasps=8, ncon=184, success=0.5,
+               agree_mujoco=1.0, agree_uncapped=1.0, command="c", date="d")
+    cc = {"runs": [dict(row, max_geom_pairs=6, max_contacts=64, ncon=64, mjx_ms_per_test=50.0),
+                   dict(row, max_geom_pairs=-1, max_contacts=-1, mjx_ms_per_test=200.0)],
+          "mujoco": {"o/8": {"success": 0.75, "grasps": 8}}}
+    text = _contact_caps_section(cc)
+    lines = [ln for ln in text.splitlines() if ln.startswith("| cpu")]
+    assert lines[0].split(" | ")[4:6] == ["none", "none"]  # the uncapped reference first
+    assert "| 6 | 64 | 64 | 50 | 4 | 0.5 | 0.75 |" in lines[1]  # 200 / 50 ms, C MuJoCo's success of the same set
