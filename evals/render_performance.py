@@ -83,6 +83,33 @@ def _contact_caps_section(cc) -> str:
             + "\n\nCommands:\n" + _commands(rows) + "\n")
 
 
+def _contact_coverage_section(cv) -> str:
+    """Hand-object pairs C MuJoCo finds touching that MJX misses (``evals/mjx_contact_coverage.py``)."""
+    if not cv:
+        return ""
+    kinds = lambda d: ", ".join(f"{k} {v}" for k, v in d.items())  # noqa: E731
+    rows = [dict(r, missed_pct=100.0 * r["missed_fraction"], by_kind=kinds(r["missed_by_kind"]),
+                 touching=kinds(r["touching_by_kind"])) for r in sorted(cv, key=lambda r: (r["machine"],
+                                                                                            r["pieces"], r["object"],
+                                                                                            r["variant"]))]
+    return ("### Contacts MJX misses (`evals/mjx_contact_coverage.py`)\n\n"
+            "One collision pass, no dynamics: dataset grasps (`assets/grasps_small`) at their initial pose, collided "
+            "by C MuJoCo and by MJX (float32). A hand geom / object piece pair touches when its deepest contact has a "
+            "negative distance. `padded`: the hulls of `evaluate_grasps_multi` (64 vertices, triangulated for MJX); "
+            "`raw`: the object's own hulls with MJX's own face merging. Where both engines find a pair, its depth "
+            "agrees to 0.01 mm or better (median); the pairs MJX misses, all or nearly all capsule ones (MJX's "
+            "`capsule_convex`), leave a finger segment inside the object with no contact force, which is likely one "
+            "reason (not checked grasp by grasp) why MJX passes fewer grasps than C MuJoCo in the contact-caps "
+            "table above.\n\n"
+            + _table(rows, ["machine", "object", "pieces", "variant", "grasps", "pairs_touching_c", "touching",
+                            "pairs_missed_mjx", "by_kind", "missed_pct", "missed_depth_mm_median",
+                            "missed_depth_mm_max", "both_abs_diff_mm_median"],
+                     ["machine", "object", "pieces", "variant", "grasps", "pairs touching (C MuJoCo)",
+                      "by hand geom", "missed by MJX", "missed by hand geom", "missed %", "missed depth median (mm)",
+                      "missed depth max (mm)", "depth difference where both touch (mm, median)"])
+            + "\n\nCommands:\n" + _commands(rows) + "\n")
+
+
 def _solver_sweep_section(sw) -> str:
     """Which solver settings keep the grasp verdicts (``evals/grasp_solver_sweep.py``)."""
     if not sw:
@@ -286,6 +313,7 @@ def main() -> None:
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
     parts.append(_step_profile_section(_load("grasp_step_profile.json")))
     parts.append(_contact_caps_section(_load("grasp_contact_caps.json")))
+    parts.append(_contact_coverage_section(_load("mjx_contact_coverage.json")))
     d = _load("grasp_data.json")
     if d and isinstance(d, dict) and d.get("synth_validated_per_s"):
         parts.append("## Grasp synthesis (`evals/bench_synth.py`)\n")
