@@ -14,13 +14,14 @@ grasp that depends on it holds in C MuJoCo and slips in MJX.
 
 Writes ``--out`` (default docs/results/mjx_contact_coverage.json): a list of runs {machine, object, variant, grasps,
 pairs_touching_c, pairs_missed_mjx, missed_fraction, missed_depth_mm_median, missed_depth_mm_max,
-both_abs_diff_mm_median, pairs_touching_mjx_only, touching_by_kind, missed_by_kind (by the hand geom's type),
+both_abs_diff_mm_median, both_abs_diff_mm_max, pairs_touching_mjx_only, touching_by_kind, missed_by_kind (by the hand geom's type),
 command, date}, merged by (machine, object, variant, grasps).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -28,7 +29,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "docs" / "results" / "mjx_contact_coverage.json"
-VARIANTS = ("padded", "raw")
+VARIANTS = ("padded", "raw", "padded+fallback")
 
 
 def deepest_per_pair(dist: np.ndarray, geom: np.ndarray) -> dict[tuple[int, int], float]:
@@ -61,6 +62,7 @@ def compare(c_pairs: list[dict], m_pairs: list[dict], kind=lambda pair: "all") -
                 missed_depth_mm_median=float(np.median(missed_mm)) if len(missed) else 0.0,
                 missed_depth_mm_max=float(missed_mm.max()) if len(missed) else 0.0,
                 both_abs_diff_mm_median=float(1e3 * np.median(both)) if both else None,
+                both_abs_diff_mm_max=float(1e3 * np.max(both)) if both else None,
                 pairs_touching_mjx_only=extra, touching_by_kind={k: v[0] for k, v in sorted(by_kind.items())},
                 missed_by_kind={k: v[1] for k, v in sorted(by_kind.items())})
 
@@ -78,6 +80,7 @@ def main(argv=None) -> int:
     from sdjax.sim import _mujoco_backend as mb
     from sdjax.sim._evaluate import rows_to_sim, shared_padding
     from sdjax.sim._mjx_backend import _device_model
+    from sdjax.sim._mjx_capsule import capsule_fallback
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", default="contactdb+cylinder_small,ycb+tuna_fish_can,ycb+rubiks_cube",
@@ -98,7 +101,8 @@ def main(argv=None) -> int:
         for variant in a.variants.split(","):
             if variant not in VARIANTS:
                 raise SystemExit(f"--variants: unknown {variant!r}; expected some of {VARIANTS}")
-            sc = build_grasp_scene(hand, obj, pr, padding=shared_padding(obj) if variant == "padded" else None)
+            padded = variant.startswith("padded")
+            sc = build_grasp_scene(hand, obj, pr, padding=shared_padding(obj) if padded else None)
             q30 = rows_to_sim({0: sc}, data["qpos"][sel], np.zeros(len(sel), int))
             qpos, c_pairs = [], []
             for q in q30:
@@ -110,7 +114,8 @@ def main(argv=None) -> int:
             mx = _device_model(sc, jax.devices()[0])
             collide = jax.jit(jax.vmap(lambda qp, mx=mx: mjx.collision(
                 mx, mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=qp)))._impl.contact))
-            con = collide(jnp.asarray(np.array(qpos), jnp.float32))
+            with capsule_fallback() if variant.endswith("+fallback") else contextlib.nullcontext():
+                con = collide(jnp.asarray(np.array(qpos), jnp.float32))  # traced here, inside the context
             dist, geom = np.asarray(con.dist), np.asarray(con.geom)
             m_pairs = [deepest_per_pair(dist[b], geom[b]) for b in range(len(q30))]
             kind = lambda k, m=sc.model: mujoco.mjtGeom(int(m.geom_type[k[0]])).name[7:].lower()  # noqa: E731

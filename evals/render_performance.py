@@ -96,17 +96,22 @@ def _contact_coverage_section(cv) -> str:
             "One collision pass, no dynamics: dataset grasps (`assets/grasps_small`) at their initial pose, collided "
             "by C MuJoCo and by MJX (float32). A hand geom / object piece pair touches when its deepest contact has a "
             "negative distance. `padded`: the hulls of `evaluate_grasps_multi` (64 vertices, triangulated for MJX); "
-            "`raw`: the object's own hulls with MJX's own face merging. Where both engines find a pair, its depth "
-            "agrees to 0.01 mm or better (median); the pairs MJX misses, all or nearly all capsule ones (MJX's "
+            "`raw`: the object's own hulls with MJX's own face merging; `padded+fallback`: padded, with "
+            "`sdjax.sim._mjx_capsule.capsule_convex_fallback` (MJX's routine, plus one face contact where it finds "
+            "none but the capsule overlaps the hull; not yet used by the grasp backends). Where both engines find a pair, its depth "
+            "agrees to 0.01 mm or better (median; the max column shows deep contacts, whose depths the two "
+            "engines' routines can put millimetres apart); the pairs MJX misses, all or nearly all capsule ones (MJX's "
             "`capsule_convex`), leave a finger segment inside the object with no contact force, which is likely one "
             "reason (not checked grasp by grasp) why MJX passes fewer grasps than C MuJoCo in the contact-caps "
             "table above.\n\n"
             + _table(rows, ["machine", "object", "pieces", "variant", "grasps", "pairs_touching_c", "touching",
                             "pairs_missed_mjx", "by_kind", "missed_pct", "missed_depth_mm_median",
-                            "missed_depth_mm_max", "both_abs_diff_mm_median"],
+                            "missed_depth_mm_max", "both_abs_diff_mm_median", "both_abs_diff_mm_max",
+                            "pairs_touching_mjx_only"],
                      ["machine", "object", "pieces", "variant", "grasps", "pairs touching (C MuJoCo)",
                       "by hand geom", "missed by MJX", "missed by hand geom", "missed %", "missed depth median (mm)",
-                      "missed depth max (mm)", "depth difference where both touch (mm, median)"])
+                      "missed depth max (mm)", "depth difference where both touch (mm, median)", "(max)",
+                      "touching in MJX only"])
             + "\n\nCommands:\n" + _commands(rows) + "\n")
 
 
