@@ -5,7 +5,9 @@ step, and every pair's contacts (2 per capsule pair, 4 per box pair) become cons
 A padded object of 16 pieces thus carries 16 x 46 = 736 contacts (2944 pyramidal rows) where a grasp touches a few
 dozen. The protocol fields ``mjx_max_geom_pairs`` (G) and ``mjx_max_contacts`` (K) set MJX's own ``max_geom_pairs`` /
 ``max_contact_points`` numerics (``sdjax.sim._protocol``): G keeps, per collision group (one object piece x one hand
-geom type), the G pairs with the nearest bounding spheres; K keeps the K deepest contacts.
+geom type), the G pairs with the nearest bounding spheres; K keeps the K deepest contacts. A ``:fb`` suffix
+(``G:K:fb``) also compiles with ``sdjax.sim._mjx_capsule``'s capsule routine (``mjx_capsule_fallback``), which adds
+the contacts MJX's own routine misses.
 
 For each object, the grasp set is its first grasps in the shipped small dataset (``assets/grasps_small``),
 perturbed at levels 0, 0.5, 1, 2 x (1 cm, 0.25 rad) as in ``bench_grasp_eval.py`` so that some pass and some fail.
@@ -20,8 +22,10 @@ measure of a cap is its agreement with C MuJoCo beside uncapped MJX's own.
       --caps=-1:-1,-1:64,6:48
 
 Writes ``--out`` (default docs/results/grasp_contact_caps.json): {runs: [{machine, object, pieces, grasps,
-max_geom_pairs, max_contacts, ncon, mjx_ms_per_test, compile_s, success, agree_mujoco, agree_uncapped, command,
-date}], mujoco: {"object/grasps": {success, grasps, seconds, machine}}}; rows are merged by (machine, object, grasps, G, K).
+max_geom_pairs, max_contacts, capsule_fallback, ncon, mjx_ms_per_test, compile_s, success, agree_mujoco,
+agree_uncapped, command,
+date}], mujoco: {"object/grasps": {success, grasps, seconds, machine}}}; rows are merged by (machine, object,
+grasps, G, K, fallback).
 """
 
 from __future__ import annotations
@@ -39,17 +43,23 @@ DEFAULT_OUT = ROOT / "docs" / "results" / "grasp_contact_caps.json"
 DEFAULT_OBJECTS = "contactdb+cylinder_small,ycb+tuna_fish_can,ycb+rubiks_cube"
 
 
-def parse_caps(text: str) -> list[tuple[int, int]]:
-    """``"G:K,G:K"`` -> [(G, K)]; each number a positive integer or -1 (no cap)."""
+def parse_caps(text: str) -> list[tuple[int, int, bool]]:
+    """``"G:K,G:K:fb"`` -> [(G, K, fallback)]; each number a positive integer or -1 (no cap); a ``:fb`` suffix
+    also switches on ``GraspProtocol.mjx_capsule_fallback``."""
     out = []
     for item in text.split(","):
+        parts = item.split(":")
+        fb = len(parts) == 3 and parts[2] == "fb"
         try:
-            g, k = (int(x) for x in item.split(":"))
+            if len(parts) != 2 and not fb:
+                raise ValueError
+            g, k = (int(x) for x in parts[:2])
         except ValueError:
-            raise SystemExit(f"--caps: expected G:K pairs such as -1:-1,-1:64,6:48, got {item!r}") from None
+            raise SystemExit(f"--caps: expected G:K or G:K:fb items such as -1:-1,-1:64,-1:-1:fb, "
+                             f"got {item!r}") from None
         if (g < 1 and g != -1) or (k < 1 and k != -1):
             raise SystemExit(f"--caps: each of G, K must be >= 1 or -1 (no cap), got {item!r}")
-        out.append((g, k))
+        out.append((g, k, fb))
     return out
 
 
@@ -110,21 +120,23 @@ def main(argv=None) -> int:
                                            seconds=time.perf_counter() - t0, machine=results.machine_name())
             log(f"{name}: C MuJoCo success {mj.success.mean():.3f} ({time.perf_counter() - t0:.0f} s)")
         first = None
-        for g, k in caps:
-            pr = dataclasses.replace(base, mjx_max_geom_pairs=g, mjx_max_contacts=k)
+        for g, k, fb in caps:
+            pr = dataclasses.replace(base, mjx_max_geom_pairs=g, mjx_max_contacts=k, mjx_capsule_fallback=fb)
             sc = build_grasp_scene(hand, obj, pr, padding=shared_padding(obj))
             t = {}
             v = evaluate_grasps_multi(hand, [obj], q, idx, protocol=pr, backend="mjx", timings=t)
             first = v if first is None else first
             row = dict(object=name, pieces=len(obj.hulls), padded_pieces=sc.padding.n_pieces, grasps=len(q),
-                       protocol=pr.name, max_geom_pairs=g, max_contacts=k, ncon=int(len(make_condim(sc.model))),
+                       protocol=pr.name, max_geom_pairs=g, max_contacts=k, capsule_fallback=fb,
+                       ncon=int(len(make_condim(sc.model))),
                        mjx_ms_per_test=1e3 * t["run_s"] / len(q), compile_s=t["compile_s"],
                        success=float(v.success.mean()),
                        agree_mujoco=None if mj is None else float(np.mean(v.success == mj.success)),
                        agree_uncapped=float(np.mean(v.success == first.success)))
             rows.append(results.stamp(row))
             save(a.out, rows, ref)  # after every setting, so a run cut short keeps what it measured
-            log(f"{name} G={g} K={k}: ncon {row['ncon']}, {row['mjx_ms_per_test']:.0f} ms/test, success "
+            log(f"{name} G={g} K={k}{' +fallback' if fb else ''}: ncon {row['ncon']}, "
+                f"{row['mjx_ms_per_test']:.0f} ms/test, success "
                 f"{row['success']:.3f}, agree C {row['agree_mujoco']}, agree uncapped {row['agree_uncapped']:.3f}")
     print(f"wrote {a.out}")
     return 0
@@ -135,9 +147,9 @@ def save(path, rows: list[dict], ref: dict) -> None:
     from sdjax import results
 
     old = results.read_json(path, default={}) or {}
-    key = ("machine", "object", "grasps", "max_geom_pairs", "max_contacts")
-    new = {tuple(r[k] for k in key) for r in rows}
-    keep = [r for r in old.get("runs", []) if tuple(r.get(k) for k in key) not in new]
+    key = ("machine", "object", "grasps", "max_geom_pairs", "max_contacts", "capsule_fallback")
+    new = {tuple(r.get(k, False) for k in key) for r in rows}
+    keep = [r for r in old.get("runs", []) if tuple(r.get(k, False) for k in key) not in new]
     results.write_json(path, {"runs": keep + rows, "mujoco": {**old.get("mujoco", {}), **ref}})
 
 

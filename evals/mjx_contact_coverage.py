@@ -14,8 +14,8 @@ grasp that depends on it holds in C MuJoCo and slips in MJX.
 
 Writes ``--out`` (default docs/results/mjx_contact_coverage.json): a list of runs {machine, object, variant, grasps,
 pairs_touching_c, pairs_missed_mjx, missed_fraction, missed_depth_mm_median, missed_depth_mm_max,
-both_abs_diff_mm_median, both_abs_diff_mm_max, pairs_touching_mjx_only, touching_by_kind, missed_by_kind (by the hand geom's type),
-command, date}, merged by (machine, object, variant, grasps).
+both_abs_diff_mm_median, both_abs_diff_mm_max, pairs_touching_mjx_only, touching_by_kind, missed_by_kind (by
+the hand geom's type), command, date}, merged by (machine, object, variant, grasps).
 """
 
 from __future__ import annotations

@@ -56,12 +56,13 @@ def _contact_caps_section(cc) -> str:
     if not cc or not cc.get("runs"):
         return ""
     rows = sorted(cc["runs"], key=lambda r: (r.get("machine", ""), r.get("padded_pieces", 0), r["object"],
-                                             r.get("max_geom_pairs", -1) != -1 or r.get("max_contacts", -1) != -1,
+                                             r.get("max_geom_pairs", -1) != -1 or r.get("max_contacts", -1) != -1
+                                             or bool(r.get("capsule_fallback")),
                                              r.get("max_geom_pairs", -1), r.get("max_contacts", -1)))
     base = {(r["machine"], r["object"], r["grasps"]): r["mjx_ms_per_test"] for r in rows
-            if r["max_geom_pairs"] == -1 and r["max_contacts"] == -1}
+            if r["max_geom_pairs"] == -1 and r["max_contacts"] == -1 and not r.get("capsule_fallback")}
     cap = lambda v: "none" if v == -1 else str(v)  # noqa: E731
-    rows = [dict(r, G=cap(r["max_geom_pairs"]), K=cap(r["max_contacts"]),
+    rows = [dict(r, G=cap(r["max_geom_pairs"]), K=cap(r["max_contacts"]), fb="yes" if r.get("capsule_fallback") else "",
                  pieces_s=f"{r['pieces']} / {r['padded_pieces']}",
                  speedup=base.get((r["machine"], r["object"], r["grasps"]), float("nan")) / r["mjx_ms_per_test"],
                  c_success=_c_reference(cc, r).get("success", ""))
@@ -76,9 +77,11 @@ def _contact_caps_section(cc) -> str:
             "`evaluate_grasps_multi`. 'agree' columns: identical verdicts; speedup: against the uncapped row of the "
             "same object and machine (a cap at or above the contact count compiles the same program, so such a row "
             "shows the timing noise).\n\n"
-            + _table(rows, ["machine", "object", "pieces_s", "grasps", "G", "K", "ncon", "mjx_ms_per_test", "speedup",
+            + _table(rows, ["machine", "object", "pieces_s", "grasps", "G", "K", "fb", "ncon", "mjx_ms_per_test",
+                            "speedup",
                             "success", "c_success", "agree_mujoco", "agree_uncapped"],
-                     ["machine", "object", "pieces / padded", "grasps", "G", "K", "contacts", "MJX ms / test",
+                     ["machine", "object", "pieces / padded", "grasps", "G", "K", "capsule fallback", "contacts",
+                      "MJX ms / test",
                       "speedup", "MJX success", "C MuJoCo success", "agree with C MuJoCo", "agree with uncapped MJX"])
             + "\n\nCommands:\n" + _commands(rows) + "\n")
 
@@ -98,7 +101,8 @@ def _contact_coverage_section(cv) -> str:
             "negative distance. `padded`: the hulls of `evaluate_grasps_multi` (64 vertices, triangulated for MJX); "
             "`raw`: the object's own hulls with MJX's own face merging; `padded+fallback`: padded, with "
             "`sdjax.sim._mjx_capsule.capsule_convex_fallback` (MJX's routine, plus one face contact where it finds "
-            "none but the capsule overlaps the hull; not yet used by the grasp backends). Where both engines find a pair, its depth "
+            "none but the capsule overlaps the hull; opt-in through `GraspProtocol(mjx_capsule_fallback=True)`, off "
+            "in the presets). Where both engines find a pair, its depth "
             "agrees to 0.01 mm or better (median; the max column shows deep contacts, whose depths the two "
             "engines' routines can put millimetres apart); the pairs MJX misses, all or nearly all capsule ones (MJX's "
             "`capsule_convex`), leave a finger segment inside the object with no contact force, which is likely one "

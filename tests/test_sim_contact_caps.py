@@ -71,8 +71,8 @@ def test_caps_grammar_and_rendered_speedup():
     from grasp_contact_caps import parse_caps
     from render_performance import _contact_caps_section
 
-    assert parse_caps("-1:-1,6:64") == [(-1, -1), (6, 64)]
-    for bad in ("6", "0:5", "a:b", "-2:4"):
+    assert parse_caps("-1:-1,6:64,-1:-1:fb") == [(-1, -1, False), (6, 64, False), (-1, -1, True)]
+    for bad in ("6", "0:5", "a:b", "-2:4", "1:2:3"):
         with pytest.raises(SystemExit, match="--caps"):
             parse_caps(bad)
     row = dict(machine="cpu", object="o", pieces=4, padded_pieces=4, grasps=8, ncon=184, success=0.5,
@@ -83,4 +83,4 @@ def test_caps_grammar_and_rendered_speedup():
     text = _contact_caps_section(cc)
     lines = [ln for ln in text.splitlines() if ln.startswith("| cpu")]
     assert lines[0].split(" | ")[4:6] == ["none", "none"]  # the uncapped reference first
-    assert "| 6 | 64 | 64 | 50 | 4 | 0.5 | 0.75 |" in lines[1]  # 200 / 50 ms, C MuJoCo's success of the same set
+    assert "| 6 | 64 |  | 64 | 50 | 4 | 0.5 | 0.75 |" in lines[1]  # 200 / 50 ms, C MuJoCo's success of the same set

@@ -50,3 +50,18 @@ def test_overlap_test_on_closed_forms():
     for (a, b), want in cases.items():
         got = bool(_overlaps(jnp.asarray(a), jnp.asarray(b), r, faces, normals, edges))
         assert got == want, f"segment {a} -> {b}: expected overlaps={want}"
+
+
+def test_protocol_switch_patches_only_while_compiling():
+    from mujoco.mjx._src import collision_convex as cc
+
+    from sdjax.sim import GraspProtocol
+    from sdjax.sim._mjx_backend import contact_routines
+    from sdjax.sim._mjx_capsule import capsule_convex_fallback
+
+    before = cc._capsule_convex
+    with contact_routines(GraspProtocol(mjx_capsule_fallback=True)):
+        assert cc._capsule_convex is capsule_convex_fallback
+    assert cc._capsule_convex is before is not capsule_convex_fallback
+    with contact_routines(GraspProtocol()):
+        assert cc._capsule_convex is before

@@ -123,6 +123,16 @@ def triangulated_convex(model: mujoco.MjModel, mesh_id: int) -> ConvexMesh:
 _CANON: dict = {}
 
 
+def contact_routines(protocol):
+    """Context manager under which the protocol's MJX programs are traced: ``sdjax.sim._mjx_capsule.capsule_fallback``
+    when ``protocol.mjx_capsule_fallback`` is set, else nothing."""
+    if not getattr(protocol, "mjx_capsule_fallback", False):
+        return contextlib.nullcontext()
+    from sdjax.sim._mjx_capsule import capsule_fallback
+
+    return capsule_fallback()
+
+
 def precision(protocol):
     """Context manager of the protocol's MJX precision (``jax.enable_x64`` for ``mjx_float64``)."""
     if not getattr(protocol, "mjx_float64", False):
@@ -469,7 +479,8 @@ def _compiled(prog: MjxProgram, b: int, sharding):
     if key not in _COMPILED:
         rep = None if sharding is None else jax.sharding.NamedSharding(prog.mesh, jax.sharding.PartitionSpec())
         specs = jax.tree_util.tree_map(lambda a: _spec(a, rep), args)
-        _COMPILED[key] = _run.lower(*specs, _spec(np.zeros(b, np.int32), sharding),
-                                    _spec(np.zeros((b, 30), _float(prog.static.protocol)), sharding),
-                                    static=prog.static).compile()
+        with contact_routines(prog.static.protocol):
+            _COMPILED[key] = _run.lower(*specs, _spec(np.zeros(b, np.int32), sharding),
+                                        _spec(np.zeros((b, 30), _float(prog.static.protocol)), sharding),
+                                        static=prog.static).compile()
     return _COMPILED[key]

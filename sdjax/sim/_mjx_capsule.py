@@ -1,4 +1,4 @@
-"""A capsule-convex contact that MJX's own routine misses, restored (opt-in; not yet used by the grasp backends).
+"""A capsule-convex contact that MJX's own routine misses, restored (opt-in).
 
 MJX's ``collision_convex._capsule_convex`` picks the face of least penetration, clips the capsule segment to that
 one face and otherwise looks for a *shallow* edge contact. On finely tessellated hulls (the 64-vertex pieces of
@@ -11,6 +11,9 @@ against every face plane), or an endpoint lies within ``r`` of a face whose inte
 comes within ``r`` of a hull edge. Those cases are complete for a segment against a convex polytope with triangular
 or polygonal faces. Where it overlaps, one contact is added on the face of least penetration (the separating-axis
 depth over the face normals), at the capsule's deepest point along that face normal.
+
+The grasp backends use it when ``GraspProtocol.mjx_capsule_fallback`` is set (``sdjax.sim._mjx_backend.
+contact_routines`` wraps their compilation); the presets leave it off.
 
 Shapes: ``cap`` is MJX's ``GeomInfo`` (pos (3,), mat (3, 3), size (3,) = [radius, half-length, -]); ``convex`` is
 ``ConvexInfo`` (pos, mat, face (F, V, 3) face vertices, face_normal (F, 3), vert, edge (E, 2), ...), all in metres.

@@ -66,7 +66,7 @@ from mujoco import mjx
 
 from sdjax.sim._common import phase_of_frame
 from sdjax.sim._mjx_backend import (INIT_MAP_BATCH, MjxProgram, _check_q30, _float, _Static, grasp_test_init,
-                                    model_fn, precision, protocol_substep)
+                                    contact_routines, model_fn, precision, protocol_substep)
 from sdjax.sim._protocol import DIRECTIONS
 
 N_PHASES = len(DIRECTIONS)
@@ -187,9 +187,10 @@ def _compiled_stream(prog: MjxProgram, slots: int, block_frames: int) -> _Stream
     state_spec = jax.tree_util.tree_map(lambda a: _spec(a, sh), state_shape)
     refill = jax.jit(_refill, **out)
     block = jax.jit(functools.partial(_block, static=prog.static, block_frames=block_frames), **out)
-    progs = _StreamPrograms(init=init.lower(*specs, idx_spec, q_spec).compile(),
-                            refill=refill.lower(state_spec, state_spec, _spec(np.zeros(slots, bool), sh)).compile(),
-                            block=block.lower(*specs, state_spec).compile())
+    with contact_routines(prog.static.protocol):
+        progs = _StreamPrograms(init=init.lower(*specs, idx_spec, q_spec).compile(),
+                                refill=refill.lower(state_spec, state_spec, _spec(np.zeros(slots, bool), sh)).compile(),
+                                block=block.lower(*specs, state_spec).compile())
     _COMPILED[key] = progs
     return progs
 

@@ -81,6 +81,9 @@ class GraspProtocol:
         object) K = 64 ran 1.07-1.11x faster (736 -> 64 contacts on a 16-piece object: every verdict kept; 184 -> 64
         on a 4-piece one: 2 of 16 changed), G = 6 1.2-1.45x, changing up to 1 in 16; GPU figures are not measured
         (``evals/device/caps_h100.sh``).
+      mjx_capsule_fallback: MJX only: compile the grasp programs with ``sdjax.sim._mjx_capsule``'s capsule-convex
+        routine, which adds the hand-object contacts MJX's own routine misses (``evals/mjx_contact_coverage.py``);
+        off in the presets until its verdicts are measured at scale.
     """
 
     name: str = "scenediffuser"
@@ -108,6 +111,7 @@ class GraspProtocol:
     mjx_float64: bool = False
     mjx_max_geom_pairs: int = -1
     mjx_max_contacts: int = -1
+    mjx_capsule_fallback: bool = False
 
     def __post_init__(self):
         if self.load not in ("push", "gravity"):
