@@ -1,6 +1,7 @@
 # One device call: MJX contact caps on the GPU (issue 3): MJX run time per grasp test and verdicts, per cap setting
-# G:K[:fb] (GraspProtocol.mjx_max_geom_pairs / mjx_max_contacts; -1 = none; :fb adds mjx_capsule_fallback; the first is the uncapped
-# reference), on a 1-, a 4- and a 16-piece library object, beside C MuJoCo verdicts on the host's 16 cores.
+# G:K[:fb] (GraspProtocol.mjx_max_geom_pairs / mjx_max_contacts; -1 = none; :fb adds mjx_capsule_fallback; the
+# first is the uncapped reference), on a 1-, a 4- and a 16-piece library object, beside C MuJoCo verdicts on the
+# host's 16 cores.
 # Carry [".whl", ".objbundle"]. PER grasps per object (a multiple of 4), CAPS the settings, CAPS_S the time limit.
 # Returns in $OUT: grasp_contact_caps.json (docs/results, merged with the CPU rows), caps.log.
 set -x -o pipefail
