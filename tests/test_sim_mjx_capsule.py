@@ -32,7 +32,7 @@ def test_overlap_test_on_closed_forms():
     import jax.numpy as jnp
     import trimesh
 
-    from sdjax.sim._mjx_capsule import _overlaps
+    from sdjax.sim._mjx_capsule import _overlaps, plane_distances
 
     box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
     faces = jnp.asarray(box.vertices[box.faces])
@@ -48,7 +48,9 @@ def test_overlap_test_on_closed_forms():
         ((0.61, -0.2, 0.61), (0.61, 0.2, 0.61)): False,  # 16 cm from that edge, 11 cm from both faces' planes
     }
     for (a, b), want in cases.items():
-        got = bool(_overlaps(jnp.asarray(a), jnp.asarray(b), r, faces, normals, edges))
+        pa, pb = jnp.asarray(a), jnp.asarray(b)
+        d = plane_distances(jnp.stack([pa, pb]), faces, normals)
+        got = bool(_overlaps(pa, pb, r, d, faces, normals, edges))
         assert got == want, f"segment {a} -> {b}: expected overlaps={want}"
 
 

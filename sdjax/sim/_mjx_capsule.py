@@ -31,11 +31,16 @@ from mujoco.mjx._src import collision_convex as _cc
 _ORIGINAL = _cc._capsule_convex
 
 
-def _overlaps(a, b, r, faces, normals, edges):
+def plane_distances(ends, faces, normals):
+    """(F, 2) signed distances of the points ``ends`` (2, 3) from the planes of ``faces`` (F, V, 3) with outward
+    ``normals`` (F, 3)."""
+    return jnp.einsum("efk,fk->fe", ends[:, None] - faces[None, :, 0], normals)
+
+
+def _overlaps(a, b, r, d, faces, normals, edges):
     """Whether segment [a, b] (convex frame) dilated by ``r`` overlaps the polytope (faces (F, V, 3), outward
-    normals (F, 3), edges (E, 2, 3))."""
-    d0 = jnp.einsum("fk,fk->f", a[None] - faces[:, 0], normals)  # plane distances of the endpoints, (F,)
-    d1 = jnp.einsum("fk,fk->f", b[None] - faces[:, 0], normals)
+    normals (F, 3), edges (E, 2, 3)); ``d`` (F, 2) = ``plane_distances([a, b], faces, normals)``."""
+    d0, d1 = d[:, 0], d[:, 1]
     # Cyrus-Beck: the parameter interval of the segment inside every half-space dot(x - f0, n) <= 0
     denom = jnp.where(jnp.abs(d0 - d1) < 1e-12, 1e-12, d0 - d1)
     t = d0 / denom
@@ -68,13 +73,14 @@ def capsule_convex_fallback(cap, convex):
     seg = (convex.mat.T @ cap.mat[:, 2]) * cap.size[1]
     a, b, r = c - seg, c + seg, cap.size[0]
     ends = jnp.stack([a, b])
-    sup = jnp.einsum("efk,fk->fe", ends[:, None] - faces[None, :, 0], normals) - r  # (F, 2) deepest-point distances
+    d = plane_distances(ends, faces, normals)
+    sup = d - r  # (F, 2) plane distances of the capsule's deepest points
     smin = sup.min(axis=1)
     best = jnp.argmax(smin)
     nrm, depth = normals[best], -smin[best]
     deep = ends[jnp.argmin(sup[best])] - nrm * r
     edges = jnp.take(convex.vert, convex.edge, axis=0)
-    add = jnp.all(dist >= 0) & (depth > 0) & _overlaps(a, b, r, faces, normals, edges)
+    add = jnp.all(dist >= 0) & (depth > 0) & _overlaps(a, b, r, d, faces, normals, edges)
     p_world = convex.pos + (deep + 0.5 * depth * nrm) @ convex.mat.T
     dist = jnp.where(add, dist.at[0].set(-depth), dist)
     pos = jnp.where(add, pos.at[0].set(p_world), pos)
