@@ -93,8 +93,9 @@ def main(argv=None) -> int:
     p.add_argument("--objects", default=DEFAULT_OBJECTS, help="comma-separated library objects of the dataset")
     p.add_argument("--per-object", type=int, default=16, help="grasps per object (a multiple of 4: 4 noise levels)")
     p.add_argument("--caps", default="-1:-1,-1:64,6:48",
-                   help="comma-separated max_geom_pairs:max_contacts settings (-1 = no cap); the first is the "
-                        "reference MJX run (pass it as --caps=... when it starts with -1)")
+                   help="comma-separated max_geom_pairs:max_contacts settings (-1 = no cap), each with an optional "
+                        ":fb (the capsule fallback too); the first is the reference MJX run (pass it as --caps=... "
+                        "when it starts with -1)")
     p.add_argument("--protocol", default="scenediffuser", help="grasp-test preset")
     p.add_argument("--data-dir", default=str(ROOT / "assets" / "grasps_small"), help="dataset with grasps.npz")
     p.add_argument("--seed", type=int, default=0, help="perturbation seed")
@@ -143,7 +144,7 @@ def main(argv=None) -> int:
 
 
 def save(path, rows: list[dict], ref: dict) -> None:
-    """Merge ``rows`` (by machine, object, grasps, G, K) and the C MuJoCo references into ``path``."""
+    """Merge ``rows`` (by machine, object, grasps, G, K, fallback) and the C MuJoCo references into ``path``."""
     from sdjax import results
 
     old = results.read_json(path, default={}) or {}
