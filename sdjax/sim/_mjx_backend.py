@@ -235,6 +235,23 @@ def protocol_substep(m, o: ObjectArrays, d, phase, static: _Static):
     return mjx.step(m, d)
 
 
+def _init_stage(model_of, object_of, d0, hand: HandArrays, obj_idx, q30, static: _Static):
+    """``grasp_test_init`` of every row, ``lax.map`` in slices of ``INIT_MAP_BATCH`` (each builds (P, N) distances)."""
+    def init_one(a):
+        return grasp_test_init(model_of(a[0]), object_of(a[0]), d0, hand, a[1], static)
+
+    return jax.lax.map(init_one, (obj_idx, q30), batch_size=min(INIT_MAP_BATCH, q30.shape[0]))
+
+
+@functools.partial(jax.jit, static_argnames=("static",))
+def _init(mx, obj_leaves, hand: HandArrays, objs: ObjectArrays, obj_idx, q30, *, static: _Static):
+    """The initial stage alone (the Warp route, ``sdjax.sim._mjx_warp``, rolls out from it): (B,) object rows +
+    (B, 30) hand DoF -> qpos (B, nq), ctrl (B, nu), init_pen (B,), targets (B, 30)."""
+    model_of, object_of = model_fn(mx, obj_leaves, objs, static)
+    d0 = mjx.make_data(mx)
+    return _init_stage(model_of, object_of, d0, hand, obj_idx, q30.astype(d0.qpos.dtype), static)
+
+
 @functools.partial(jax.jit, static_argnames=("static",))
 def _run(mx, obj_leaves, hand: HandArrays, objs: ObjectArrays, obj_idx, q30, *, static: _Static):
     """(B,) object rows + (B, 30) hand DoF -> frame_pos (B, F + 1, 3), init_pen (B,), targets (B, 30), finite (B,)."""
@@ -243,9 +260,6 @@ def _run(mx, obj_leaves, hand: HandArrays, objs: ObjectArrays, obj_idx, q30, *, 
     model_of, object_of = model_fn(mx, obj_leaves, objs, static)
     d0 = mjx.make_data(mx)
     q30 = q30.astype(d0.qpos.dtype)
-
-    def init_one(i, q):
-        return grasp_test_init(model_of(i), object_of(i), d0, hand, q, static)
 
     def rollout_one(i, qpos, ctrl):
         m, o = model_of(i), object_of(i)
@@ -261,8 +275,7 @@ def _run(mx, obj_leaves, hand: HandArrays, objs: ObjectArrays, obj_idx, q30, *, 
         pos = jnp.concatenate([pos0[None], pos], axis=0)
         return pos, jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(pos))
 
-    B = q30.shape[0]
-    qpos, ctrl, pen, targets = jax.lax.map(lambda a: init_one(*a), (obj_idx, q30), batch_size=min(INIT_MAP_BATCH, B))
+    qpos, ctrl, pen, targets = _init_stage(model_of, object_of, d0, hand, obj_idx, q30, static)
     pos, finite = jax.vmap(rollout_one)(obj_idx, qpos, ctrl)
     return pos, pen, targets, finite
 
@@ -425,8 +438,9 @@ def run_batch_mjx_multi(program: MjxProgram, obj_idx: np.ndarray, q30: np.ndarra
     B = len(q)
     if B == 0:
         return np.zeros((0, F + 1, 3)), np.zeros(0), np.zeros((0, 30)), np.zeros(0, bool)
+    run_chunks = _run_chunks_warp if program.static.protocol.mjx_impl == "warp" else _run_chunks
     with precision(program.static.protocol):
-        outs, compile_s, run_s = _run_chunks(program, oi, q, buckets)
+        outs, compile_s, run_s = run_chunks(program, oi, q, buckets)
     if timings is not None:
         timings["compile_s"] = timings.get("compile_s", 0.0) + compile_s
         timings["run_s"] = timings.get("run_s", 0.0) + run_s
@@ -452,6 +466,38 @@ def _run_chunks(program: MjxProgram, oi: np.ndarray, q: np.ndarray, buckets):
     return outs, compile_s, run_s
 
 
+def _run_chunks_warp(program: MjxProgram, oi: np.ndarray, q: np.ndarray, buckets):
+    """The Warp route (``GraspProtocol.mjx_impl == "warp"``): per object, per chunk, the JAX initial stage (with the
+    capsule fallback) and the Warp rollout (``sdjax.sim._mjx_warp.rollout``); one device. Returns one output list
+    in the ``_run_chunks`` layout, rows in their original order."""
+    from sdjax.sim import _mjx_warp
+
+    _mjx_warp.check_available()
+    if program.num_devices > 1:
+        raise ValueError("GraspProtocol(mjx_impl='warp') runs on one device; pass num_devices=1")
+    F, dt = program.static.protocol.num_frames, _float(program.static.protocol)
+    pos, pen = np.zeros((len(q), F + 1, 3)), np.zeros(len(q))
+    targets, finite = np.zeros((len(q), 30)), np.zeros(len(q), bool)
+    t = {"compile_s": 0.0, "run_s": 0.0}
+    for j in sorted(set(oi.tolist())):
+        rows = np.where(oi == j)[0]
+        for start, n, b in _chunks(len(rows), buckets, 1):
+            r = rows[start:start + n]
+            x = np.concatenate([q[r], np.repeat(q[r[:1]], b - n, axis=0)]).astype(dt)
+            ix = np.full(b, j, np.int32)
+            t0 = time.perf_counter()
+            compiled = _compiled(program, b, None, fn=_init, fallback=True)
+            t["compile_s"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            qpos, ctrl, p0, tg = jax.block_until_ready(compiled(program.mx, program.obj_leaves, program.hand,
+                                                                program.objs, jnp.asarray(ix), jnp.asarray(x)))
+            t["run_s"] += time.perf_counter() - t0
+            pos[r], finite[r] = _mjx_warp.rollout(program.scenes[j], np.asarray(qpos)[:n], np.asarray(ctrl)[:n], b,
+                                                  timings=t)
+            pen[r], targets[r] = np.asarray(p0)[:n], np.asarray(tg)[:n]
+    return [[pos, pen, targets, finite]], t["compile_s"], t["run_s"]
+
+
 def run_batch_mjx(scene: GraspScene, q30: np.ndarray, *, buckets=DEFAULT_BUCKETS, num_devices: int | None = None,
                   timings: dict | None = None):
     """Run the grasp test for ``q30`` (B, 30) simulator-convention hand DoF (``GraspScene.to_sim`` applied) of one
@@ -469,18 +515,21 @@ def _spec(a, sharding=None):
     return jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding)
 
 
-def _compiled(prog: MjxProgram, b: int, sharding):
-    """AOT-compiled program for batch ``b`` (cached by model structure, argument shapes and constants), so compile
-    time is measured apart from run time and programs of equal structure are compiled once."""
+def _compiled(prog: MjxProgram, b: int, sharding, fn=None, fallback: bool = False):
+    """AOT-compiled program ``fn`` (default ``_run``; ``_init``) for batch ``b`` (cached by model structure, argument
+    shapes and constants), so compile time is measured apart from run time and programs of equal structure are
+    compiled once. ``fallback``: trace under the capsule fallback whatever the protocol says."""
+    fn = _run if fn is None else fn
     args = (prog.mx, prog.obj_leaves, prog.hand, prog.objs)
     sig = jax.tree_util.tree_map(lambda a: (a.shape, str(a.dtype)), args)
     key = (jax.tree_util.tree_structure(args), str(jax.tree_util.tree_leaves(sig)), prog.static, b,
-           prog.num_devices)
+           prog.num_devices, fn.__name__, fallback)
     if key not in _COMPILED:
         rep = None if sharding is None else jax.sharding.NamedSharding(prog.mesh, jax.sharding.PartitionSpec())
         specs = jax.tree_util.tree_map(lambda a: _spec(a, rep), args)
-        with contact_routines(prog.static.protocol):
-            _COMPILED[key] = _run.lower(*specs, _spec(np.zeros(b, np.int32), sharding),
+        pr = dataclasses.replace(prog.static.protocol, mjx_capsule_fallback=True) if fallback else prog.static.protocol
+        with contact_routines(pr):
+            _COMPILED[key] = fn.lower(*specs, _spec(np.zeros(b, np.int32), sharding),
                                         _spec(np.zeros((b, 30), _float(prog.static.protocol)), sharding),
                                         static=prog.static).compile()
     return _COMPILED[key]

@@ -84,6 +84,12 @@ class GraspProtocol:
       mjx_capsule_fallback: MJX only: compile the grasp programs with ``sdjax.sim._mjx_capsule``'s capsule-convex
         routine, which adds the hand-object contacts MJX's own routine misses (``evals/mjx_contact_coverage.py``);
         off in the presets until its verdicts are measured at scale.
+      mjx_impl: MJX only: ``"jax"`` (MJX's JAX implementation) or ``"warp"`` (MuJoCo Warp through
+        ``mjx.put_model(..., impl='warp')``, needs ``warp-lang``; ``sdjax.sim._mjx_warp``): the rollout runs in
+        Warp, which collides like C MuJoCo (no missed capsule contacts), in float32 (``mjx_float64`` then applies to
+        the initial stage only).
+      mjx_warp_contacts: contact slots per grasp for ``mjx_impl="warp"`` (constraint rows: 4 per slot plus the
+        joint limits); a grasp that needs more raises an error naming this field.
     """
 
     name: str = "scenediffuser"
@@ -112,6 +118,8 @@ class GraspProtocol:
     mjx_max_geom_pairs: int = -1
     mjx_max_contacts: int = -1
     mjx_capsule_fallback: bool = False
+    mjx_impl: str = "jax"
+    mjx_warp_contacts: int = 128
 
     def __post_init__(self):
         if self.load not in ("push", "gravity"):
@@ -122,6 +130,10 @@ class GraspProtocol:
         for f in ("mjx_max_geom_pairs", "mjx_max_contacts"):
             if int(getattr(self, f)) < 1 and getattr(self, f) != -1:
                 raise ValueError(f"{f}: expected a positive integer or -1 (no cap), got {getattr(self, f)!r}")
+        if self.mjx_impl not in ("jax", "warp"):
+            raise ValueError(f"mjx_impl: expected 'jax' or 'warp', got {self.mjx_impl!r}")
+        if int(self.mjx_warp_contacts) < 1:
+            raise ValueError(f"mjx_warp_contacts: expected a positive integer, got {self.mjx_warp_contacts!r}")
         if self.frame_dt <= 0 or self.max_displacement <= 0 or self.friction < 0:
             raise ValueError(f"frame_dt, max_displacement must be > 0 and friction >= 0, got {self}")
 
