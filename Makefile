@@ -22,7 +22,7 @@ $(VENV)/.installed: pyproject.toml
 	@if [ -z "$(PYTHON)" ]; then echo "error: sdjax needs Python >= 3.12 (jax >= 0.11). Install one or pass PYTHON=/path/to/python3.12" >&2; exit 1; fi
 	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
-	$(VPY) -m pip install -q -e '.[dev,arm]'
+	$(VPY) -m pip install -q -e '.[dev,arm,warp]'
 	$(VPY) -m pip install -q --no-deps gymnasium-robotics==1.4.2
 	$(VPY) -m sdjax.robots.franka_assets
 	@touch $@

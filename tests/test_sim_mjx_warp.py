@@ -1,0 +1,67 @@
+"""MJX's Warp implementation (``GraspProtocol(mjx_impl="warp")``) against C MuJoCo on the hand-made grasp cases.
+
+MuJoCo Warp collides with C MuJoCo's routines, so its trajectories follow C MuJoCo's closely (float32 against
+float64), where MJX's JAX implementation differs by up to ~1 cm on held grasps (``test_sim_mjx.py``). A shortened
+protocol (60 settle frames, 6 x 40 load frames: drifts of released objects still pass 2 cm) keeps the CPU run to
+about a minute (the Warp kernels compile once per machine, cached on disk).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from _grasp_cases import away, close_grasp, cylinder_object, get_hand, opened
+
+from sdjax.sim import SCENEDIFFUSER, GraspProtocol, agreement_rate, build_grasp_scene, evaluate_grasps
+
+pytest.importorskip("warp", reason="warp-lang is part of the dev install (pip install -e '.[warp]')")
+
+SHORT = dataclasses.replace(SCENEDIFFUSER, settle_frames=60, phase_frames=40, mjx_impl="warp")
+
+
+@pytest.mark.mjx
+def test_warp_rollouts_follow_c_mujoco_on_hand_made_cases():
+    hand, obj = get_hand(), cylinder_object()
+    closed = close_grasp(hand, obj)
+    lifted = closed.copy()
+    lifted[:3] += np.array([0.0, 0.0, 0.012])
+    qs = np.stack([closed, opened(closed), away(closed), lifted])
+    scene = build_grasp_scene(hand, obj, SHORT)
+    vc = evaluate_grasps(hand, obj, qs, protocol=SHORT, scene=scene, backend="mujoco", workers=1)
+    timings = {}
+    vw = evaluate_grasps(hand, obj, qs, protocol=SHORT, scene=scene, backend="mjx", timings=timings)
+    print(f"Warp compile {timings['compile_s']:.1f} s, run {timings['run_s']:.1f} s; C {vc.success} "
+          f"Warp {vw.success}; max |disp diff| {np.abs(vw.displacement - vc.displacement).max(1)} m")
+    assert vc.success[:3].tolist() == [True, False, False], "reference verdicts changed (closed, opened, away)"
+    assert agreement_rate(vc, vw) == 1.0
+    assert vw.finite.all()
+    np.testing.assert_allclose(vw.targets, vc.targets, atol=1e-5)
+    np.testing.assert_allclose(vw.init_penetration, vc.init_penetration, atol=2e-4)
+    # held and released alike, every phase's displacement follows C MuJoCo's to 1 mm (the JAX implementation's held
+    # trajectories differ by up to ~1 cm)
+    np.testing.assert_allclose(vw.displacement, vc.displacement, atol=1e-4)
+    assert np.all(vw.displacement[1:3].max(axis=1) > SHORT.max_displacement)  # released: the objects drift off
+
+
+@pytest.mark.mjx
+def test_warp_contact_overflow_is_an_error_naming_the_field():
+    from sdjax.sim import _mjx_warp
+    from sdjax.sim import _mujoco_backend as mb
+    from sdjax.sim._common import qpos33_to_sim
+
+    hand, obj = get_hand(), cylinder_object()
+    pr = dataclasses.replace(SHORT, settle_frames=2, phase_frames=1, mjx_warp_contacts=1)
+    scene = build_grasp_scene(hand, obj, pr)
+    d = mb.initial_state(scene, scene.to_sim(qpos33_to_sim(close_grasp(hand, obj)[None]))[0])
+    assert d.ncon > 1, "the closed grasp touches in several places"
+    with pytest.raises(RuntimeError, match="mjx_warp_contacts"):
+        _mjx_warp.rollout(scene, d.qpos[None].copy(), d.ctrl[None].copy(), 4)
+
+
+def test_mjx_impl_is_validated():
+    with pytest.raises(ValueError, match="mjx_impl"):
+        GraspProtocol(mjx_impl="cuda")
+    with pytest.raises(ValueError, match="mjx_warp_contacts"):
+        GraspProtocol(mjx_warp_contacts=0)
