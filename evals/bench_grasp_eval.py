@@ -20,6 +20,7 @@ measurement on a set at least as large.
 Examples:
   python evals/bench_grasp_eval.py --quick                      # CPU: small MJX batch, 8-grasp agreement set
   python evals/bench_grasp_eval.py --backends mjx,mujoco --batches 1024,4096,8192 --workers 16   # GPU host
+  python evals/bench_grasp_eval.py --protocols scenediffuser --mjx-impls jax,warp --batches 4096   # + MuJoCo Warp
 """
 
 from __future__ import annotations
@@ -80,9 +81,12 @@ def merge_results(path: Path, runs: list[dict], agreement: dict | None) -> dict:
     old = results.read_json(path, default={}) or {}
     if isinstance(old, list):
         old = {"runs": old}
-    key = ("machine", "backend", "protocol", "batch", "ls_iterations")
-    new_keys = {tuple(r.get(k) for k in key) for r in runs}
-    kept = [r for r in old.get("runs", []) if tuple(r.get(k) for k in key) not in new_keys]
+    key = ("machine", "backend", "protocol", "batch", "ls_iterations", "mjx_impl")
+    def k_of(r):  # rows from before --mjx-impls carry no mjx_impl: they are JAX-implementation rows
+        return tuple(r.get(k, "jax" if k == "mjx_impl" and r.get("backend") == "mjx" else None) for k in key)
+
+    new_keys = {k_of(r) for r in runs}
+    kept = [r for r in old.get("runs", []) if k_of(r) not in new_keys]
     out = {k: v for k, v in old.items() if k != "runs"}
     out["runs"] = kept + runs
     if agreement is not None and agreement["agreement_set_size"] >= int(old.get("agreement_set_size") or 0):
@@ -98,6 +102,9 @@ def main(argv=None) -> int:
     p.add_argument("--protocols", default="scenediffuser,strict", help="comma-separated protocol presets")
     p.add_argument("--batches", default=None,
                    help="MJX batch sizes (default 1024,4096,8192 on an accelerator, 8 on CPU)")
+    p.add_argument("--mjx-impls", default="jax",
+                   help="comma-separated MJX implementations to run: jax (MJX's own), warp (MuJoCo Warp, needs "
+                        "warp-lang; GraspProtocol.mjx_impl)")
     p.add_argument("--agreement-size", type=int, default=None, help="grasps in the agreement set (default 64; 8 quick)")
     p.add_argument("--workers", type=int, default=2, help="C MuJoCo processes")
     p.add_argument("--object", default="cylinder_large", help="primitive (sdjax.data.primitives) to grasp")
@@ -162,7 +169,11 @@ def main(argv=None) -> int:
                                            env_steps_per_s=n_agree * steps / dt, **solver)))
             log(f"[{pr.name}] C MuJoCo: {n_agree / dt:.2f} grasp tests/s ({dt:.1f} s); "
                 f"success {v_c.success.mean():.2f}")
-        if "mjx" in backends:
+        for impl in ([x for x in a.mjx_impls.split(",") if x] if "mjx" in backends else []):
+            v_m = None
+            prm = dataclasses.replace(pr, mjx_impl=impl)
+            scene = build_grasp_scene(hand, obj, prm)
+            tag = pr.name if impl == "jax" else f"{pr.name}+{impl}"
             q30 = scene.to_sim(qpos33_to_sim(grasps))
             budget_t0 = time.perf_counter()
             last = None  # (batch, run seconds, compile seconds)
@@ -170,19 +181,19 @@ def main(argv=None) -> int:
                 if last is not None:
                     proj = last[1] * b / last[0] + last[2]
                     if time.perf_counter() - budget_t0 + proj > a.max_seconds:
-                        log(f"[{pr.name}] MJX batch {b}: skipped (projected {proj:.0f} s run exceeds "
+                        log(f"[{tag}] MJX batch {b}: skipped (projected {proj:.0f} s run exceeds "
                             f"--max-seconds {a.max_seconds:.0f})")
                         continue
                 reps = -(-b // n_agree)
                 qb = np.tile(q30, (reps, 1))[:b]
-                log(f"[{pr.name}] MJX batch {b}: compiling ...")
+                log(f"[{tag}] MJX batch {b}: compiling ...")
                 tm = {}
                 pos, pen, targets, finite = run_batch_mjx(scene, qb, buckets=(b,), timings=tm)
                 rate = b / tm["run_s"]
-                log(f"[{pr.name}] MJX batch {b}: compile {tm['compile_s']:.1f} s, run {tm['run_s']:.1f} s -> "
+                log(f"[{tag}] MJX batch {b}: compile {tm['compile_s']:.1f} s, run {tm['run_s']:.1f} s -> "
                     f"{rate:.1f} grasp tests/s ({b * steps / tm['run_s']:.3g} env-steps/s)")
                 runs.append(results.stamp(dict(machine=machine, backend="mjx", protocol=pr.name, batch=b,
-                                               grasp_tests_per_s=rate, compile_s=tm["compile_s"],
+                                               mjx_impl=impl, grasp_tests_per_s=rate, compile_s=tm["compile_s"],
                                                run_s=tm["run_s"], env_steps_per_s=b * steps / tm["run_s"],
                                                devices=len(jax.local_devices()), **solver)))
                 last = (b, tm["run_s"], tm["compile_s"])
@@ -190,31 +201,33 @@ def main(argv=None) -> int:
                     merge_results(Path(a.out), runs, None)
                 if v_m is None and b >= n_agree:
                     v_m = verdicts_from_trajectories(pos[:n_agree], pen[:n_agree], scene.from_sim(targets[:n_agree]),
-                                                     finite[:n_agree], pr, "mjx")
+                                                     finite[:n_agree], prm, "mjx")
             if v_m is None:
-                log(f"[{pr.name}] MJX: agreement set ({n_agree}) run ...")
-                v_m = evaluate_grasps(hand, obj, grasps, protocol=pr, scene=scene, backend="mjx",
+                log(f"[{tag}] MJX: agreement set ({n_agree}) run ...")
+                v_m = evaluate_grasps(hand, obj, grasps, protocol=prm, scene=scene, backend="mjx",
                                       buckets=(n_agree,))
-        if v_c is not None and v_m is not None:
-            rate = agreement_rate(v_c, v_m)
-            by_protocol[pr.name] = dict(agreement=rate, n=n_agree, success_mujoco=float(v_c.success.mean()),
+            if v_c is not None and v_m is not None:
+                rate = agreement_rate(v_c, v_m)
+                by_protocol[tag] = dict(agreement=rate, n=n_agree, success_mujoco=float(v_c.success.mean()),
                                         success_mjx=float(v_m.success.mean()))
-            differ = np.where(v_c.success != v_m.success)[0].tolist()
-            log(f"[{pr.name}] backend agreement {rate:.3f} on {n_agree} grasps (C success {v_c.success.mean():.2f}, "
-                f"MJX {v_m.success.mean():.2f}); differing rows {differ[:20]}")
+                differ = np.where(v_c.success != v_m.success)[0].tolist()
+                log(f"[{tag}] backend agreement {rate:.3f} on {n_agree} grasps (C success {v_c.success.mean():.2f}, "
+                    f"MJX {v_m.success.mean():.2f}); differing rows {differ[:20]}")
 
     agreement = None
     if by_protocol:
-        total = sum(v["agreement"] * v["n"] for v in by_protocol.values()) / sum(v["n"] for v in by_protocol.values())
+        jax_rows = {k: v for k, v in by_protocol.items() if "+" not in k} or by_protocol
+        total = sum(v["agreement"] * v["n"] for v in jax_rows.values()) / sum(v["n"] for v in jax_rows.values())
         agreement = results.stamp(dict(backend_agreement=total, agreement_set_size=n_agree,
                                        backend_agreement_by_protocol=by_protocol,
                                        agreement_set=dict(object=obj.name, base_grasps=n_base, seed=a.seed,
                                                           levels=list(LEVELS), hand=a.hand)))
         agreement = {("agreement_" + k if k in ("machine", "command", "date") else k): v for k, v in agreement.items()}
         print(f"backend agreement: {total:.3f} over {n_agree} grasps x {len(by_protocol)} protocol(s)")
-    print(f"{'backend':8s} {'protocol':14s} {'batch':>6s} {'grasp tests/s':>14s}")
+    print(f"{'backend':10s} {'protocol':14s} {'batch':>6s} {'grasp tests/s':>14s}")
     for r in runs:
-        print(f"{r['backend']:8s} {r['protocol']:14s} {r['batch']:6d} {r['grasp_tests_per_s']:14.2f}")
+        name = r["backend"] + (f"/{r['mjx_impl']}" if r.get("mjx_impl") else "")
+        print(f"{name:10s} {r['protocol']:14s} {r['batch']:6d} {r['grasp_tests_per_s']:14.2f}")
     if not a.no_save:
         merge_results(Path(a.out), runs, agreement)
         log(f"wrote {a.out}")

@@ -7,6 +7,10 @@
   (``pip download``), plus the gymnasium-robotics 1.4.2 wheel repacked with only its two ShadowHand MJCFs, the
   meshes and textures they load, and its metadata: ``sdjax.robots`` finds the MJCFs through the distribution's
   files, and the full wheel (13 MB) is too large to carry beside the rest.
+* ``.wp1/``, ``.wp2/`` (``--warp``): warp-lang 1.18.0 (the MuJoCo Warp runtime of ``GraspProtocol(mjx_impl="warp")``)
+  without its examples and tests, as one ``tar.xz`` (about 100 MB) cut in two parts, each under one call's limit:
+  the device machine gets them in two calls while it stays warm (``evals/device/warp_stage.sh``), the third call
+  installs them (``WARP=1`` in ``evals/device/setup.sh``).
 * ``.objbundle/``: every library object in compact form (``python -m sdjax.data.objects --export-bundle``); the
   first build of the objects (convex decomposition, SDF) takes a while on a CPU and is cached.
 """
@@ -79,11 +83,49 @@ def repack_gymnasium_robotics(src: Path, dest: Path) -> Path:
     return out
 
 
+WARP_PART_BYTES = 56 * 2**20
+
+
+def warp_parts(dest_root: Path) -> list[Path]:
+    """``.wp1/warp.tar.xz.part``, ``.wp2/...``: warp-lang 1.18.0 without ``warp/examples`` and ``warp/tests``,
+    tar + xz, cut into parts of ``WARP_PART_BYTES``."""
+    import lzma
+    import shutil
+    import tarfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        pip_download(Path(tmp), "warp-lang==1.18.0")
+        src = next(Path(tmp).glob("warp_lang-*.whl"))
+        pkg = Path(tmp) / "pkg"
+        with zipfile.ZipFile(src) as z:
+            z.extractall(pkg, [n for n in z.namelist() if not n.startswith(("warp/examples/", "warp/tests/"))])
+        blob = Path(tmp) / "warp.tar.xz"
+        with lzma.open(blob, "wb", preset=6) as f, tarfile.open(fileobj=f, mode="w") as tar:
+            for item in sorted(pkg.iterdir()):
+                tar.add(item, arcname=item.name)
+        data = blob.read_bytes()
+    out = []
+    for i in range(0, len(data), WARP_PART_BYTES):
+        d = dest_root / f".wp{i // WARP_PART_BYTES + 1}"
+        shutil.rmtree(d, ignore_errors=True)
+        d.mkdir()
+        (d / "warp.tar.xz.part").write_bytes(data[i:i + WARP_PART_BYTES])
+        out.append(d)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--arm", action="store_true", help="also build .whl_arm/ (ompl 2.0.1)")
     ap.add_argument("--no-bundle", action="store_true", help="skip .objbundle/")
+    ap.add_argument("--warp", action="store_true", help="also build .wp1/, .wp2/ (warp-lang in two parts)")
+    ap.add_argument("--warp-only", action="store_true", help="build only .wp1/, .wp2/")
     a = ap.parse_args(argv)
+    if a.warp or a.warp_only:
+        for d in warp_parts(ROOT):
+            print(f"{d.name}: {(d / 'warp.tar.xz.part').stat().st_size / 2**20:.1f} MiB")
+        if a.warp_only:
+            return 0
     whl = ROOT / ".whl"
     whl.mkdir(exist_ok=True)
     pip_download(whl, "mujoco==3.17.0", "mujoco-mjx==3.17.0", "trimesh", "websockets")

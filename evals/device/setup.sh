@@ -14,5 +14,13 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 SDJAX_CACHE=$PWD/runs/cache
 # programs (a resumed synthesis, an eval after training) skips their compiles.
 export JAX_COMPILATION_CACHE_DIR=$PWD/runs/cache/jax JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=2
 [ -d .objbundle ] && export SDJAX_OBJECT_BUNDLE=$PWD/.objbundle
+# MuJoCo Warp (warp-lang): parts carried now or staged in earlier calls (evals/device/warp_stage.sh) are unpacked
+# into /tmp/site_warp once both are there.
+for d in .wp*/; do [ -f "$d/warp.tar.xz.part" ] && mkdir -p /root/wp && cp "$d/warp.tar.xz.part" "/root/wp/${d%/}.part"; done
+if [ ! -d /tmp/site_warp/warp ] && [ -f /root/wp/.wp1.part ] && [ -f /root/wp/.wp2.part ]; then
+  mkdir -p /tmp/site_warp && cat /root/wp/.wp1.part /root/wp/.wp2.part | python3 -c \
+    "import lzma, sys, tarfile; tarfile.open(fileobj=lzma.open(sys.stdin.buffer), mode='r|').extractall('/tmp/site_warp')"
+fi
+[ -d /tmp/site_warp/warp ] && export PYTHONPATH=$PYTHONPATH:/tmp/site_warp
 mkdir -p runs/cache
 python3 -c "import jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)"
