@@ -303,6 +303,8 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--protocol", nargs="+", default=["scenediffuser"], choices=("scenediffuser", "strict"),
                         help="grasp test protocol(s)")
     parser.add_argument("--workers", type=int, default=None, help="processes for --sim mujoco (default: all cores)")
+    parser.add_argument("--mjx-impl", choices=("jax", "warp"), default="jax",
+                        help="--sim mjx: MJX's JAX implementation, or MuJoCo Warp (needs warp-lang)")
     parser.add_argument("--guidance-sweep", type=_scales, default=(0.5, 1.0), metavar="L1,L2,...",
                         help="further guidance scales evaluated beside 0 and --guidance-scale, with the same rotations "
                              "and noise, for the success-against-penetration figure (appendix Table A3's grid with "
@@ -400,6 +402,7 @@ def training_summary(cfg: ExperimentConfig) -> dict:
 
 def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     from sdjax.robots import build_kinematics, load_hand
+    from sdjax.sim import get_protocol
 
     _, unseen = _split_objects(cfg.data.split)
     names = args.objects or unseen
@@ -408,7 +411,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     mu = np.asarray(loaded.meta.get("joint_mean", np.zeros(24)))
     sd = np.asarray(loaded.meta.get("joint_std", np.ones(24)))
     out: dict = {"guidance_scale": args.guidance_scale, "objects": list(names), "per_object": args.per_object,
-                 "backend": args.sim, "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
+                 "backend": args.sim, "mjx_impl": getattr(args, "mjx_impl", "jax") if args.sim == "mjx" else None,
+                 "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
     out["sweep"] = [{"label": label, "lambda": lam} for label, lam in settings]
@@ -422,7 +426,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
         for proto in args.protocol:
             st: dict = {}
-            success, sim_s = physics_test(hand, names, g["qpos"], g["object_name"], proto, args.sim, args.workers,
+            pr = dataclasses.replace(get_protocol(proto), mjx_impl=getattr(args, "mjx_impl", "jax"))
+            success, sim_s = physics_test(hand, names, g["qpos"], g["object_name"], pr, args.sim, args.workers,
                                           timings=st)
             g.setdefault("success", success)  # verdicts of the first protocol, for figures and the viewer
             out.setdefault(proto, {})[label] = summarize(kin, g["qpos"], g["object_name"], success, names, mu, sd,

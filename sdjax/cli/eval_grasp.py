@@ -19,6 +19,7 @@ metrics of ``sdjax.tasks.grasp_metrics`` and the per-grasp verdicts.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pickle
 import sys
 import time
@@ -36,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim", choices=("mjx", "mujoco"), default="mujoco",
                         help="physics backend: mjx (jit + vmap on an accelerator) or mujoco (C MuJoCo process pool)")
     parser.add_argument("--protocol", choices=sorted(PRESETS), default="scenediffuser", help="grasp-test protocol")
+    parser.add_argument("--mjx-impl", choices=("jax", "warp"), default="jax",
+                        help="--sim mjx: MJX's JAX implementation, or MuJoCo Warp (needs warp-lang; collides like C "
+                             "MuJoCo, see docs/performance.md)")
     parser.add_argument("--hand", default="shadowhand", help="hand model (sdjax.robots.load_hand name)")
     parser.add_argument("--workers", type=int, default=None, help="processes for --sim mujoco (default: all cores)")
     parser.add_argument("--out", default=None, help="JSON output (default: GRASPS_FILE.<protocol>_<sim>.json)")
@@ -169,7 +173,7 @@ def evaluate_file(args) -> dict:
             raise ValueError(f"--objects {args.objects!r}: none of these names is in the file "
                              f"(file has {sorted(set(names))[:10]})")
         qpos, names = qpos[mask], names[mask]
-    protocol = get_protocol(args.protocol)
+    protocol = dataclasses.replace(get_protocol(args.protocol), mjx_impl=args.mjx_impl)
     hand = load_hand(args.hand)
     success = np.zeros(len(qpos), bool)
     pen = np.zeros(len(qpos))

@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk", type=int, default=None, help="rows per MJX physics batch (adaptive allocation)")
     p.add_argument("--no-mjx-stream", action="store_true",
                    help="MJX filter with full rollouts instead of the early-exit slot stream (same verdict rule)")
+    p.add_argument("--mjx-impl", choices=("jax", "warp"), default=None,
+                   help="MJX filter implementation: jax (default) or warp (MuJoCo Warp, needs warp-lang; full rollouts)")
     p.add_argument("--resume", action="store_true",
                    help="continue the shards in OUT/parts made with the same settings (finished objects are kept)")
     p.add_argument("--time-budget", type=float, default=None, metavar="S",
@@ -82,7 +84,7 @@ def config_from_args(args: argparse.Namespace):
     for flag, field in (("objects", "objects"), ("per_object", "per_object"), ("batch", "batch"),
                         ("max_candidates", "max_candidates"), ("seed", "seed"), ("sim", "sim_backend"),
                         ("workers", "workers"), ("strict_on", "strict_on"), ("allocation", "allocation"),
-                        ("chunk", "chunk"), ("round_size", "round_size")):
+                        ("chunk", "chunk"), ("round_size", "round_size"), ("mjx_impl", "mjx_impl")):
         v = getattr(args, flag)
         if v is not None:
             kw[field] = tuple(v) if field == "objects" else v

@@ -58,6 +58,8 @@ class PipelineConfig:
         bucket per round gets ``chunk`` rows, shared by need; see ``sdjax.synth._rounds``).
       chunk: rows per MJX physics batch (stream slots) and per synthesis call under the adaptive allocation.
       mjx_stream: run the MJX filter as the early-exit stream (``sdjax.sim._mjx_stream``) instead of full rollouts.
+      mjx_impl: the MJX filter's implementation (``GraspProtocol.mjx_impl``): ``"jax"`` or ``"warp"`` (MuJoCo Warp;
+        full rollouts, no early-exit stream).
       round_size: new candidates per unfinished object and round under the fixed allocation (None: ``batch``).
         Candidate keys are blocked by ``batch`` whatever the round size, so a small round size runs the same
         candidates in shorter rounds (a CPU run of a GPU preset that saves, and can be stopped, every few minutes).
@@ -83,6 +85,7 @@ class PipelineConfig:
     chunk: int = 1024
     mjx_stream: bool = True
     round_size: int | None = None
+    mjx_impl: str = "jax"
 
     def __post_init__(self):
         if self.round_size is not None and self.round_size < 1:
@@ -94,6 +97,8 @@ class PipelineConfig:
             raise ValueError(f"allocation: expected 'fixed' or 'adaptive', got {self.allocation!r}")
         if self.sim_backend not in ("mujoco", "mjx"):
             raise ValueError(f"sim_backend: expected 'mujoco' or 'mjx', got {self.sim_backend!r}")
+        if self.mjx_impl not in ("jax", "warp"):
+            raise ValueError(f"mjx_impl: expected 'jax' or 'warp', got {self.mjx_impl!r}")
         if self.strict_on not in ("all", "validated"):
             raise ValueError(f"strict_on: expected 'all' or 'validated', got {self.strict_on!r}")
         if self.surface_source not in ("visual", "collision"):
@@ -224,7 +229,7 @@ def settings_hash(cfg: PipelineConfig) -> str:
     physics backend (MJX and C MuJoCo verdicts agree to about 0.9, see ``sdjax.sim``)."""
     d = cfg.to_dict()
     for k in ("objects", "workers", "sim_backend", "allocation", "chunk", "per_object", "max_candidates",
-              "mjx_stream", "round_size"):
+              "mjx_stream", "round_size", "mjx_impl"):
         d.pop(k)
     for group, fields in _NEUTRAL.items():
         sub = d[group] if group else d

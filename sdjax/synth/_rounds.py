@@ -167,7 +167,7 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     Returns:
       {name: ObjectShard} for every name (unfinished ones when the budget ran out).
     """
-    from sdjax.sim import MujocoTestPool, build_grasp_scene, shared_padding
+    from sdjax.sim import MujocoTestPool, build_grasp_scene, get_protocol, shared_padding
 
     if get_object is None:
         from sdjax.data.objects import get_object
@@ -189,8 +189,9 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     stack = stack_objects([synth_object(o, n_points=cfg.object_points) for o in objs])
     mjx = cfg.sim_backend == "mjx"
     pads = [shared_padding(o) if mjx else None for o in objs]
-    scenes = {p: [build_grasp_scene(hand, o, p, padding=pad) for o, pad in zip(objs, pads)]
-              for p in ("scenediffuser", "strict")}
+    filt = dataclasses.replace(get_protocol("scenediffuser"), mjx_impl=cfg.mjx_impl)
+    scenes = {name: [build_grasp_scene(hand, o, p, padding=pad) for o, pad in zip(objs, pads)]
+              for name, p in (("scenediffuser", filt), ("strict", get_protocol("strict")))}
     buckets: dict = {}
     for i, pad in enumerate(pads):
         buckets.setdefault(pad if mjx else i, []).append(i)
@@ -349,7 +350,7 @@ def _filter(q, oi, alloc, buckets, scenes, programs, pool, cfg):
         local[members] = np.arange(len(members))
         q30 = rows_to_sim(scenes, q[rows], oi[rows])
         t = {}
-        if cfg.mjx_stream:  # early exit: a slot whose grasp failed a phase takes the next grasp
+        if cfg.mjx_stream and cfg.mjx_impl == "jax":  # early exit: a finished slot takes the next grasp
             from sdjax.sim._mjx_stream import run_stream_mjx
 
             r = run_stream_mjx(programs[key], local[oi[rows]], q30, slots=cfg.chunk, timings=t)
