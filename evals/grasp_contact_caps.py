@@ -22,7 +22,7 @@ measure of a cap is its agreement with C MuJoCo beside uncapped MJX's own.
       --caps=-1:-1,-1:64,6:48
 
 Writes ``--out`` (default docs/results/grasp_contact_caps.json): {runs: [{machine, object, pieces, grasps,
-max_geom_pairs, max_contacts, capsule_fallback, ncon, mjx_ms_per_test, compile_s, success, agree_mujoco,
+max_geom_pairs, max_contacts, capsule_fallback, mjx_impl, ncon, mjx_ms_per_test, compile_s, success, agree_mujoco,
 agree_uncapped, command,
 date}], mujoco: {"object/grasps": {success, grasps, seconds, machine}}}; rows are merged by (machine, object,
 grasps, G, K, fallback).
@@ -43,23 +43,24 @@ DEFAULT_OUT = ROOT / "docs" / "results" / "grasp_contact_caps.json"
 DEFAULT_OBJECTS = "contactdb+cylinder_small,ycb+tuna_fish_can,ycb+rubiks_cube"
 
 
-def parse_caps(text: str) -> list[tuple[int, int, bool]]:
-    """``"G:K,G:K:fb"`` -> [(G, K, fallback)]; each number a positive integer or -1 (no cap); a ``:fb`` suffix
-    also switches on ``GraspProtocol.mjx_capsule_fallback``."""
+def parse_caps(text: str) -> list[tuple[int, int, bool, str]]:
+    """``"G:K,G:K:fb,G:K:warp"`` -> [(G, K, fallback, mjx_impl)]; each number a positive integer or -1 (no cap); a
+    ``:fb`` suffix also switches on ``GraspProtocol.mjx_capsule_fallback``, ``:warp`` runs MuJoCo Warp
+    (``GraspProtocol.mjx_impl = "warp"``; its broad phase makes the caps moot, so use it with -1:-1)."""
     out = []
     for item in text.split(","):
         parts = item.split(":")
-        fb = len(parts) == 3 and parts[2] == "fb"
+        suffix = parts[2] if len(parts) == 3 else ""
         try:
-            if len(parts) != 2 and not fb:
+            if len(parts) not in (2, 3) or suffix not in ("", "fb", "warp"):
                 raise ValueError
             g, k = (int(x) for x in parts[:2])
         except ValueError:
-            raise SystemExit(f"--caps: expected G:K or G:K:fb items such as -1:-1,-1:64,-1:-1:fb, "
-                             f"got {item!r}") from None
+            raise SystemExit(f"--caps: expected G:K, G:K:fb or G:K:warp items such as -1:-1,-1:64,-1:-1:fb,"
+                             f"-1:-1:warp, got {item!r}") from None
         if (g < 1 and g != -1) or (k < 1 and k != -1):
             raise SystemExit(f"--caps: each of G, K must be >= 1 or -1 (no cap), got {item!r}")
-        out.append((g, k, fb))
+        out.append((g, k, suffix == "fb", "warp" if suffix == "warp" else "jax"))
     return out
 
 
@@ -121,14 +122,15 @@ def main(argv=None) -> int:
                                            seconds=time.perf_counter() - t0, machine=results.machine_name())
             log(f"{name}: C MuJoCo success {mj.success.mean():.3f} ({time.perf_counter() - t0:.0f} s)")
         first = None
-        for g, k, fb in caps:
-            pr = dataclasses.replace(base, mjx_max_geom_pairs=g, mjx_max_contacts=k, mjx_capsule_fallback=fb)
+        for g, k, fb, impl in caps:
+            pr = dataclasses.replace(base, mjx_max_geom_pairs=g, mjx_max_contacts=k, mjx_capsule_fallback=fb,
+                                     mjx_impl=impl)
             sc = build_grasp_scene(hand, obj, pr, padding=shared_padding(obj))
             t = {}
             v = evaluate_grasps_multi(hand, [obj], q, idx, protocol=pr, backend="mjx", timings=t)
             first = v if first is None else first
             row = dict(object=name, pieces=len(obj.hulls), padded_pieces=sc.padding.n_pieces, grasps=len(q),
-                       protocol=pr.name, max_geom_pairs=g, max_contacts=k, capsule_fallback=fb,
+                       protocol=pr.name, max_geom_pairs=g, max_contacts=k, capsule_fallback=fb, mjx_impl=impl,
                        ncon=int(len(make_condim(sc.model))),
                        mjx_ms_per_test=1e3 * t["run_s"] / len(q), compile_s=t["compile_s"],
                        success=float(v.success.mean()),
@@ -136,7 +138,7 @@ def main(argv=None) -> int:
                        agree_uncapped=float(np.mean(v.success == first.success)))
             rows.append(results.stamp(row))
             save(a.out, rows, ref)  # after every setting, so a run cut short keeps what it measured
-            log(f"{name} G={g} K={k}{' +fallback' if fb else ''}: ncon {row['ncon']}, "
+            log(f"{name} G={g} K={k}{' +fallback' if fb else ''}{' warp' if impl == 'warp' else ''}: ncon {row['ncon']}, "
                 f"{row['mjx_ms_per_test']:.0f} ms/test, success "
                 f"{row['success']:.3f}, agree C {row['agree_mujoco']}, agree uncapped {row['agree_uncapped']:.3f}")
     print(f"wrote {a.out}")
@@ -144,13 +146,15 @@ def main(argv=None) -> int:
 
 
 def save(path, rows: list[dict], ref: dict) -> None:
-    """Merge ``rows`` (by machine, object, grasps, G, K, fallback) and the C MuJoCo references into ``path``."""
+    """Merge ``rows`` (by machine, object, grasps, G, K, fallback, MJX implementation) and the C MuJoCo references
+    into ``path``."""
     from sdjax import results
 
     old = results.read_json(path, default={}) or {}
-    key = ("machine", "object", "grasps", "max_geom_pairs", "max_contacts", "capsule_fallback")
-    new = {tuple(r.get(k, False) for k in key) for r in rows}
-    keep = [r for r in old.get("runs", []) if tuple(r.get(k, False) for k in key) not in new]
+    key = ("machine", "object", "grasps", "max_geom_pairs", "max_contacts", "capsule_fallback", "mjx_impl")
+    k_of = lambda r: tuple(r.get(k, "jax" if k == "mjx_impl" else False) for k in key)  # noqa: E731
+    new = {k_of(r) for r in rows}
+    keep = [r for r in old.get("runs", []) if k_of(r) not in new]
     results.write_json(path, {"runs": keep + rows, "mujoco": {**old.get("mujoco", {}), **ref}})
 
 

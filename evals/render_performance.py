@@ -57,12 +57,15 @@ def _contact_caps_section(cc) -> str:
         return ""
     rows = sorted(cc["runs"], key=lambda r: (r.get("machine", ""), r.get("padded_pieces", 0), r["object"],
                                              r.get("max_geom_pairs", -1) != -1 or r.get("max_contacts", -1) != -1
-                                             or bool(r.get("capsule_fallback")),
-                                             r.get("max_geom_pairs", -1), r.get("max_contacts", -1)))
+                                             or bool(r.get("capsule_fallback")) or r.get("mjx_impl") == "warp",
+                                             r.get("mjx_impl", "jax"), r.get("max_geom_pairs", -1),
+                                             r.get("max_contacts", -1)))
     base = {(r["machine"], r["object"], r["grasps"]): r["mjx_ms_per_test"] for r in rows
-            if r["max_geom_pairs"] == -1 and r["max_contacts"] == -1 and not r.get("capsule_fallback")}
+            if r["max_geom_pairs"] == -1 and r["max_contacts"] == -1 and not r.get("capsule_fallback")
+            and r.get("mjx_impl", "jax") == "jax"}
     cap = lambda v: "none" if v == -1 else str(v)  # noqa: E731
     rows = [dict(r, G=cap(r["max_geom_pairs"]), K=cap(r["max_contacts"]), fb="yes" if r.get("capsule_fallback") else "",
+                 impl=r.get("mjx_impl", "jax"),
                  pieces_s=f"{r['pieces']} / {r['padded_pieces']}",
                  speedup=base.get((r["machine"], r["object"], r["grasps"]), float("nan")) / r["mjx_ms_per_test"],
                  c_success=_c_reference(cc, r).get("success", ""))
@@ -76,11 +79,15 @@ def _contact_caps_section(cc) -> str:
             "grasps of `assets/grasps_small`, perturbed at 4 noise levels; objects padded as in "
             "`evaluate_grasps_multi`. 'agree' columns: identical verdicts; speedup: against the uncapped row of the "
             "same object and machine (a cap at or above the contact count compiles the same program, so such a row "
-            "shows the timing noise).\n\n"
-            + _table(rows, ["machine", "object", "pieces_s", "grasps", "G", "K", "fb", "ncon", "mjx_ms_per_test",
+            "shows the timing noise). MJX implementation `warp`: MuJoCo Warp (`GraspProtocol.mjx_impl`), which has "
+            "a broad phase and C MuJoCo's collision routines (the caps do not apply; its contact column is the "
+            "JAX model's count).\n\n"
+            + _table(rows, ["machine", "object", "pieces_s", "grasps", "impl", "G", "K", "fb", "ncon",
+                            "mjx_ms_per_test",
                             "speedup",
                             "success", "c_success", "agree_mujoco", "agree_uncapped"],
-                     ["machine", "object", "pieces / padded", "grasps", "G", "K", "capsule fallback", "contacts",
+                     ["machine", "object", "pieces / padded", "grasps", "MJX impl", "G", "K", "capsule fallback",
+                      "contacts",
                       "MJX ms / test",
                       "speedup", "MJX success", "C MuJoCo success", "agree with C MuJoCo", "agree with uncapped MJX"])
             + "\n\nCommands:\n" + _commands(rows) + "\n")

@@ -71,8 +71,9 @@ def test_caps_grammar_and_rendered_speedup():
     from grasp_contact_caps import parse_caps
     from render_performance import _contact_caps_section
 
-    assert parse_caps("-1:-1,6:64,-1:-1:fb") == [(-1, -1, False), (6, 64, False), (-1, -1, True)]
-    for bad in ("6", "0:5", "a:b", "-2:4", "1:2:3"):
+    assert parse_caps("-1:-1,6:64,-1:-1:fb,-1:-1:warp") == [(-1, -1, False, "jax"), (6, 64, False, "jax"),
+                                                            (-1, -1, True, "jax"), (-1, -1, False, "warp")]
+    for bad in ("6", "0:5", "a:b", "-2:4", "1:2:3", "1:2:gpu"):
         with pytest.raises(SystemExit, match="--caps"):
             parse_caps(bad)
     row = dict(machine="cpu", object="o", pieces=4, padded_pieces=4, grasps=8, ncon=184, success=0.5,
@@ -82,5 +83,5 @@ def test_caps_grammar_and_rendered_speedup():
           "mujoco": {"o/8": {"success": 0.75, "grasps": 8}}}
     text = _contact_caps_section(cc)
     lines = [ln for ln in text.splitlines() if ln.startswith("| cpu")]
-    assert lines[0].split(" | ")[4:6] == ["none", "none"]  # the uncapped reference first
-    assert "| 6 | 64 |  | 64 | 50 | 4 | 0.5 | 0.75 |" in lines[1]  # 200 / 50 ms, C MuJoCo's success of the same set
+    assert lines[0].split(" | ")[4:7] == ["jax", "none", "none"]  # the uncapped reference first
+    assert "| jax | 6 | 64 |  | 64 | 50 | 4 | 0.5 | 0.75 |" in lines[1]  # 200 / 50 ms, C MuJoCo's success of the same set
