@@ -89,8 +89,12 @@ def merge_results(path: Path, runs: list[dict], agreement: dict | None) -> dict:
     kept = [r for r in old.get("runs", []) if k_of(r) not in new_keys]
     out = {k: v for k, v in old.items() if k != "runs"}
     out["runs"] = kept + runs
-    if agreement is not None and agreement["agreement_set_size"] >= int(old.get("agreement_set_size") or 0):
-        out.update(agreement)
+    if agreement is not None:  # per-protocol entries (a "+warp" tag for MuJoCo Warp) merge by tag
+        by_tag = {**(old.get("backend_agreement_by_protocol") or {}), **agreement["backend_agreement_by_protocol"]}
+        if (agreement.get("backend_agreement") is not None
+                and agreement["agreement_set_size"] >= int(old.get("agreement_set_size") or 0)):
+            out.update(agreement)
+        out["backend_agreement_by_protocol"] = by_tag
     results.write_json(path, out)
     return out
 
@@ -216,14 +220,16 @@ def main(argv=None) -> int:
 
     agreement = None
     if by_protocol:
-        jax_rows = {k: v for k, v in by_protocol.items() if "+" not in k} or by_protocol
-        total = sum(v["agreement"] * v["n"] for v in jax_rows.values()) / sum(v["n"] for v in jax_rows.values())
+        jax_rows = {k: v for k, v in by_protocol.items() if "+" not in k}  # the headline: MJX's JAX implementation
+        total = (sum(v["agreement"] * v["n"] for v in jax_rows.values()) / sum(v["n"] for v in jax_rows.values())
+                 if jax_rows else None)
         agreement = results.stamp(dict(backend_agreement=total, agreement_set_size=n_agree,
                                        backend_agreement_by_protocol=by_protocol,
                                        agreement_set=dict(object=obj.name, base_grasps=n_base, seed=a.seed,
                                                           levels=list(LEVELS), hand=a.hand)))
         agreement = {("agreement_" + k if k in ("machine", "command", "date") else k): v for k, v in agreement.items()}
-        print(f"backend agreement: {total:.3f} over {n_agree} grasps x {len(by_protocol)} protocol(s)")
+        for tag, v in by_protocol.items():
+            print(f"backend agreement [{tag}]: {v['agreement']:.3f} over {n_agree} grasps")
     print(f"{'backend':10s} {'protocol':14s} {'batch':>6s} {'grasp tests/s':>14s}")
     for r in runs:
         name = r["backend"] + (f"/{r['mjx_impl']}" if r.get("mjx_impl") else "")

@@ -305,12 +305,13 @@ def main() -> None:
     if g:
         runs = g["runs"] if isinstance(g, dict) else g
         parts.append("## Physics grasp tests (`evals/bench_grasp_eval.py`)\n")
-        rows = sorted(runs, key=lambda r: (r.get("machine", ""), r.get("backend", ""), r.get("protocol", ""),
-                                           r.get("batch", 0)))
-        parts.append(_table(rows, ["machine", "backend", "protocol", "batch", "ls_iterations", "grasp_tests_per_s",
-                                   "compile_s", "env_steps_per_s"],
-                            ["machine", "backend", "protocol", "batch", "line-search its", "grasp tests/s",
-                             "MJX compile (s)", "env steps/s"]))
+        runs = [dict(r, impl=r.get("mjx_impl", "jax") if r.get("backend") == "mjx" else "") for r in runs]
+        rows = sorted(runs, key=lambda r: (r.get("machine", ""), r.get("backend", ""), r["impl"],
+                                           r.get("protocol", ""), r.get("batch", 0)))
+        parts.append(_table(rows, ["machine", "backend", "impl", "protocol", "batch", "ls_iterations",
+                                   "grasp_tests_per_s", "compile_s", "env_steps_per_s"],
+                            ["machine", "backend", "MJX impl", "protocol", "batch", "line-search its",
+                             "grasp tests/s", "MJX compile (s)", "env steps/s"]))
         parts.append("\nOne grasp test is a whole protocol rollout (`scenediffuser`: 500 frames x 10 substeps = 5000 "
                      "physics steps of the hand + object model, up to 20 Newton iterations each), so grasp tests/s = "
                      "env steps/s / 5000. The line search was cut from 10 to 4 iterations after the sweep below.\n\n"
@@ -319,10 +320,19 @@ def main() -> None:
                      "object's collision hulls to a shared structure (pieces rounded up to 1 / 2 / 4 / 8 / 16, 64 "
                      "strictly convex vertices each, grown by at most 0.5 mm; `sdjax/sim/_padding.py`), so MJX "
                      "compiles once per piece bucket instead of once per object (about 50 s each on a GPU) and runs "
-                     "all grasps of a bucket in one batch, with per-row object data gathered inside the program.\n")
+                     "all grasps of a bucket in one batch, with per-row object data gathered inside the program.\n\n"
+                     "MJX impl `warp`: MuJoCo Warp (`GraspProtocol(mjx_impl=\"warp\")`, `sdjax/sim/_mjx_warp.py`; "
+                     "needs `warp-lang`): the rollout runs in Warp, which has a broad phase and collides with C "
+                     "MuJoCo's routines; the initial stage stays a JAX program; rows are grouped by object (one "
+                     "Warp model each).\n")
         if isinstance(g, dict) and "backend_agreement" in g:
             parts.append(f"\nBackend agreement (identical verdicts, MJX vs C MuJoCo): **{g['backend_agreement']:.3f}** "
                          f"over {g.get('agreement_set_size', '?')} grasps.\n")
+            for tag, v in sorted((g.get("backend_agreement_by_protocol") or {}).items()):
+                if "+" in tag:
+                    parts.append(f"\n{tag.split('+')[1]} implementation ({tag.split('+')[0]}): agreement with C "
+                                 f"MuJoCo **{v['agreement']:.3f}** over {v['n']} grasps (C MuJoCo success "
+                                 f"{v['success_mujoco']:.3f}, MJX {v['success_mjx']:.3f}).\n")
         parts.append("\nCommands:\n" + _commands(rows) + "\n")
         if isinstance(g, dict) and g.get("early_exit"):
             parts.append(_early_exit_section(g["early_exit"]))

@@ -65,3 +65,25 @@ def test_mjx_impl_is_validated():
         GraspProtocol(mjx_impl="cuda")
     with pytest.raises(ValueError, match="mjx_warp_contacts"):
         GraspProtocol(mjx_warp_contacts=0)
+
+
+def test_bench_merge_keeps_the_jax_headline_beside_warp_rows(tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
+    from bench_grasp_eval import merge_results
+
+    p = tmp_path / "b.json"
+    jax_row = dict(machine="h100", backend="mjx", protocol="scenediffuser", batch=1024, ls_iterations=4,
+                   grasp_tests_per_s=24.4)  # a row from before mjx_impl existed
+    merge_results(p, [jax_row], dict(backend_agreement=0.891, agreement_set_size=64,
+                                     backend_agreement_by_protocol={"scenediffuser": {"agreement": 0.891, "n": 64}}))
+    warp_row = dict(jax_row, mjx_impl="warp", grasp_tests_per_s=300.0)
+    out = merge_results(p, [warp_row, dict(jax_row, mjx_impl="jax", grasp_tests_per_s=25.0)],
+                        dict(backend_agreement=None, agreement_set_size=64,
+                             backend_agreement_by_protocol={"scenediffuser+warp": {"agreement": 1.0, "n": 64}}))
+    assert out["backend_agreement"] == 0.891  # the warp entry never replaces the JAX implementation's headline
+    assert set(out["backend_agreement_by_protocol"]) == {"scenediffuser", "scenediffuser+warp"}
+    rates = sorted(r["grasp_tests_per_s"] for r in out["runs"])
+    assert rates == [25.0, 300.0]  # the old JAX row (no mjx_impl) was replaced by the new JAX row, warp kept apart
