@@ -4,7 +4,8 @@
 # strict; writes docs/results/grasp_multidex.json + docs/results_grasp.md into $OUT (at home, `python
 # evals/render_grasp.py` redraws docs/img/grasp_guidance_sweep.png from the json).
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/grasps.npz"] (the dataset: `sdjax-synth --preset
-# multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle).
+# multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle). EVAL_ARGS: more
+# sdjax-eval flags, e.g. "--mjx-impl warp" (MuJoCo Warp; stage warp-lang first, evals/device/warp_stage.sh).
 set -x
 source evals/device/setup.sh || exit 1
 [ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (python evals/device/make_carry.py)"; exit 1; }
@@ -15,7 +16,7 @@ python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DA
   --train.time_limit_s $TRAIN_S --train.steps 200000 --train.log_every 200 --no-progress --resume 2>&1 | grep -v -i warn
 cp runs/grasp_h100/metrics.jsonl $OUT/grasp_metrics.jsonl
 python3 -m sdjax.cli.eval --exp grasp_multidex --ckpt runs/grasp_h100 --sim mjx --protocol scenediffuser strict \
-  --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" --out docs/results/grasp_multidex.json 2>&1 | grep -v -i warn
+  --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" --out docs/results/grasp_multidex.json $EVAL_ARGS 2>&1 | grep -v -i warn
 python3 evals/render_grasp.py
 cp docs/results/grasp_multidex.json docs/results_grasp.md $OUT/
 true

@@ -3,7 +3,8 @@
 # two with `python evals/device/make_carry.py`). Resumable: each call continues the shards the last one brought
 # back. SYNTH_S bounds the synthesis rounds (the dataset assembly and the strict backlog come after it), CHUNK is
 # the MJX batch (one compile per piece bucket: 5 buckets, ~40 s each). Should the early-exit MJX stream fail, the
-# rest of the budget runs with full rollouts (--no-mjx-stream).
+# rest of the budget runs with full rollouts (--no-mjx-stream). SYNTH_ARGS: more sdjax-synth flags, e.g.
+# "--mjx-impl warp" (MuJoCo Warp filter; stage warp-lang first, evals/device/warp_stage.sh).
 # Returns in $OUT: parts.tgz (every shard), stats.json, grasp_data.json (docs/results, with the steady-state rate),
 # synth.log, xla_cache.tgz (the persistent XLA cache, see the end).
 set -x -o pipefail
@@ -17,7 +18,7 @@ T0=$(date +%s)
 SAVER=$!
 synth() {
   python3 -m sdjax.cli.synth --preset multidex_like --out runs/data/multidex_like --resume --chunk $CHUNK \
-    --no-progress --results docs/results/grasp_data.json "$@" 2>&1 | grep -v -i "warn" | tee -a $OUT/synth.log
+    --no-progress --results docs/results/grasp_data.json $SYNTH_ARGS "$@" 2>&1 | grep -v -i "warn" | tee -a $OUT/synth.log
 }
 if ! synth --time-budget $SYNTH_S; then
   LEFT=$((SYNTH_S - $(date +%s) + T0))
