@@ -36,8 +36,10 @@ def _step_profile_section(pf) -> str:
             "(per-step cost would have to drop about 5x). The contact-rich route is MJX's Warp implementation "
             "(`mjx.put_model(m, impl='warp')`; mujoco-mjx 3.17 bundles `mujoco_warp`), which needs `warp-lang`: "
             "mujoco-mjx 3.17 pins warp-lang 1.18.0, whose manylinux wheel is 149 MB (`warp/bin/warp.so` 298 MB, "
-            "`warp/bin/warp-clang.so` 69 MB), beyond the 64 MiB a device call carries, and the device image has no "
-            "warp, so it is not measured here.\n\n"
+            "`warp/bin/warp-clang.so` 69 MB), beyond the 64 MiB one device call carries, and the device image has "
+            "no warp. sdjax now runs the grasp test there (`GraspProtocol(mjx_impl=\"warp\")`), and the device "
+            "scripts stage warp-lang in two calls (`evals/device/warp_stage.sh`); its rows are in the tables "
+            "above and below once measured.\n\n"
             + _table(rows, ["machine", "batch", "variant", "iterations", "ls_iterations", "ms_per_step",
                             "env_steps_per_s"],
                      ["machine", "batch", "variant", "Newton its", "line-search its", "ms / step", "env steps/s"])
