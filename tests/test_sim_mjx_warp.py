@@ -87,3 +87,27 @@ def test_bench_merge_keeps_the_jax_headline_beside_warp_rows(tmp_path):
     assert set(out["backend_agreement_by_protocol"]) == {"scenediffuser", "scenediffuser+warp"}
     rates = sorted(r["grasp_tests_per_s"] for r in out["runs"])
     assert rates == [25.0, 300.0]  # the old JAX row (no mjx_impl) was replaced by the new JAX row, warp kept apart
+
+
+@pytest.mark.mjx
+def test_warp_rows_of_several_objects_keep_their_order():
+    """``evaluate_grasps_multi`` with two padded objects of one bucket, rows interleaved: each row is simulated with
+    its own object's Warp model (rows are grouped by object and put back in order)."""
+    import trimesh
+    from _grasp_cases import make_object
+
+    from sdjax.sim import evaluate_grasps_multi
+
+    hand, cyl = get_hand(), cylinder_object()
+    box = make_object(trimesh.creation.box(extents=(0.12, 0.05, 0.05)), "box")
+    closed = close_grasp(hand, cyl)
+    qs = np.stack([closed, closed, away(closed), away(closed)])
+    idx = np.array([0, 1, 0, 1])
+    pr = dataclasses.replace(SHORT, settle_frames=20, phase_frames=2)
+    vc = evaluate_grasps_multi(hand, [cyl, box], qs, idx, protocol=pr, backend="mujoco", workers=1)
+    vw = evaluate_grasps_multi(hand, [cyl, box], qs, idx, protocol=pr, backend="mjx")
+    np.testing.assert_allclose(vw.init_penetration, vc.init_penetration, atol=2e-4)
+    np.testing.assert_allclose(vw.targets, vc.targets, atol=1e-5)
+    # held rows to 1e-5 m; the released rows' objects fly off fast, and agree to 0.5 %
+    np.testing.assert_allclose(vw.settle_displacement, vc.settle_displacement, rtol=5e-3, atol=1e-4)
+    assert abs(vc.settle_displacement[1] - vc.settle_displacement[0]) > 1e-3, "the two objects move differently"
