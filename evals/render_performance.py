@@ -214,6 +214,11 @@ The GPU host has JAX with CUDA but no mujoco and no meshes, so each call carries
   .objbundle --list all --compact`; the SDF grids are rebuilt on load); `setup.sh` points
   `$SDJAX_OBJECT_BUNDLE` at it.
 - `runs/cache/panda` (0.7 MB) for the arm.
+- `.wp1/`, `.wp2/` (56 + 40 MiB): warp-lang 1.18.0 for `GraspProtocol(mjx_impl="warp")`, too large for one call
+  (`python evals/device/make_carry.py --warp-only`). Two staging calls on the same warm machine (it is given back
+  ~30 s after a call), `bash evals/device/warp_stage.sh` with carry [".wp1"] and then [".wp2"], park the parts in
+  `/root/wp`; `setup.sh` unpacks them into `/tmp/site_warp` in any later call (`bash evals/device/warp_h100.sh`,
+  carry [".whl"]: MuJoCo Warp grasp tests/s at batches 1024 / 4096 / 8192 and agreement with C MuJoCo).
 
 Each `evals/device/*_h100.sh` script is one call of at most ~9 minutes (its header names its carries and budgets).
 """
