@@ -2,8 +2,9 @@
 
 MJX's JAX implementation runs every hand-piece pair's narrow phase each step and misses deep capsule contacts
 (``evals/mjx_contact_coverage.py``). MuJoCo Warp has a real broad phase and the C engine's collision routines
-(GJK / EPA / multi-contact), so its trajectories follow C MuJoCo's: on the CPU, 4 dataset grasps of
-``cylinder_small`` over 10 frames stay within 0.004 mm of C MuJoCo's object positions (float32 against float64).
+(GJK / EPA / multi-contact), so its trajectories follow C MuJoCo's: on the hand-made grasp cases every load phase's
+displacement stays within 0.1 mm of C MuJoCo's (float32 against float64; ``tests/test_sim_mjx_warp.py``), where the
+JAX implementation's held grasps differ by up to 1 cm.
 
 Used when ``GraspProtocol.mjx_impl == "warp"`` (needs the ``warp-lang`` package, which mujoco-mjx 3.17 pins at
 1.18.0). The initial stage (hand placement, squeeze targets, initial penetration) stays the JAX program of
@@ -13,7 +14,7 @@ Warp model's meshes are not batched over worlds, so rows are grouped by object; 
 and the Warp kernels compile once per process, cached on disk by Warp).
 
 Capacity: every world (grasp) gets ``protocol.mjx_warp_contacts`` contact slots and ``4 x`` as many constraint rows
-(pyramidal cone, condim 3) plus one per hand joint limit. A world that overflows them is reported through
+(pyramidal cone, condim 3) plus two per joint (limits). A world that overflows them is reported through
 ``RuntimeError`` (its contacts would silently drop), naming the protocol field to raise.
 """
 
