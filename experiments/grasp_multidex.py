@@ -410,8 +410,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     kin = build_kinematics(hand)
     mu = np.asarray(loaded.meta.get("joint_mean", np.zeros(24)))
     sd = np.asarray(loaded.meta.get("joint_std", np.ones(24)))
+    mjx_impl = getattr(args, "mjx_impl", "jax")
     out: dict = {"guidance_scale": args.guidance_scale, "objects": list(names), "per_object": args.per_object,
-                 "backend": args.sim, "mjx_impl": getattr(args, "mjx_impl", "jax") if args.sim == "mjx" else None,
+                 "backend": args.sim, "mjx_impl": mjx_impl if args.sim == "mjx" else None,
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
@@ -426,7 +427,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
         for proto in args.protocol:
             st: dict = {}
-            pr = dataclasses.replace(get_protocol(proto), mjx_impl=getattr(args, "mjx_impl", "jax"))
+            pr = dataclasses.replace(get_protocol(proto), mjx_impl=mjx_impl)
             success, sim_s = physics_test(hand, names, g["qpos"], g["object_name"], pr, args.sim, args.workers,
                                           timings=st)
             g.setdefault("success", success)  # verdicts of the first protocol, for figures and the viewer

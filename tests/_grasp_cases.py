@@ -83,3 +83,11 @@ def opened(closed: np.ndarray) -> np.ndarray:
     q[9:] = 0.0
     q[9:11] = closed[9:11]
     return q
+
+
+def four_cases(closed: np.ndarray) -> np.ndarray:
+    """(4, 33): the closed grasp, ``opened``, ``away`` and the closed grasp lifted 12 mm along the normal of the
+    cylinder's axis (a different contact set); the first three must pass, fail, fail."""
+    lifted = closed.copy()
+    lifted[:3] += np.array([0.0, 0.0, 0.012])
+    return np.stack([closed, opened(closed), away(closed), lifted])

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _grasp_cases import away, close_grasp, cylinder_object, get_hand, opened
+from _grasp_cases import close_grasp, cylinder_object, four_cases, get_hand
 
 from sdjax.sim import SCENEDIFFUSER, agreement_rate, build_grasp_scene, evaluate_grasps
 
@@ -18,10 +18,7 @@ from sdjax.sim import SCENEDIFFUSER, agreement_rate, build_grasp_scene, evaluate
 @pytest.mark.mjx
 def test_mjx_matches_c_mujoco_on_hand_made_cases():
     hand, obj = get_hand(), cylinder_object()
-    closed = close_grasp(hand, obj)
-    lifted = closed.copy()
-    lifted[:3] += np.array([0.0, 0.0, 0.012])  # shifted 12 mm along the cylinder axis' normal: a different contact set
-    qs = np.stack([closed, opened(closed), away(closed), lifted])
+    qs = four_cases(close_grasp(hand, obj))  # closed, opened, away, lifted 12 mm
     pr = SCENEDIFFUSER
     scene = build_grasp_scene(hand, obj, pr)
     vc = evaluate_grasps(hand, obj, qs, protocol=pr, scene=scene, backend="mujoco", workers=1)

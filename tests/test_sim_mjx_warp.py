@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import numpy as np
 import pytest
-from _grasp_cases import away, close_grasp, cylinder_object, get_hand, opened
+from _grasp_cases import away, close_grasp, cylinder_object, four_cases, get_hand
 
 from sdjax.sim import SCENEDIFFUSER, GraspProtocol, agreement_rate, build_grasp_scene, evaluate_grasps
 
@@ -24,10 +25,7 @@ SHORT = dataclasses.replace(SCENEDIFFUSER, settle_frames=60, phase_frames=40, mj
 @pytest.mark.mjx
 def test_warp_rollouts_follow_c_mujoco_on_hand_made_cases():
     hand, obj = get_hand(), cylinder_object()
-    closed = close_grasp(hand, obj)
-    lifted = closed.copy()
-    lifted[:3] += np.array([0.0, 0.0, 0.012])
-    qs = np.stack([closed, opened(closed), away(closed), lifted])
+    qs = four_cases(close_grasp(hand, obj))  # closed, opened, away, lifted 12 mm
     scene = build_grasp_scene(hand, obj, SHORT)
     vc = evaluate_grasps(hand, obj, qs, protocol=SHORT, scene=scene, backend="mujoco", workers=1)
     timings = {}
@@ -50,14 +48,17 @@ def test_warp_contact_overflow_is_an_error_naming_the_field():
     from sdjax.sim import _mjx_warp
     from sdjax.sim import _mujoco_backend as mb
     from sdjax.sim._common import qpos33_to_sim
+    from sdjax.sim._mjx_backend import program_for
 
     hand, obj = get_hand(), cylinder_object()
     pr = dataclasses.replace(SHORT, settle_frames=2, phase_frames=1, mjx_warp_contacts=1)
     scene = build_grasp_scene(hand, obj, pr)
     d = mb.initial_state(scene, scene.to_sim(qpos33_to_sim(close_grasp(hand, obj)[None]))[0])
     assert d.ncon > 1, "the closed grasp touches in several places"
+    prog = program_for(scene)
+    o = jax.tree_util.tree_map(lambda a: a[0], prog.objs)
     with pytest.raises(RuntimeError, match="mjx_warp_contacts"):
-        _mjx_warp.rollout(scene, d.qpos[None].copy(), d.ctrl[None].copy(), 4)
+        _mjx_warp.rollout(scene, d.qpos[None].copy(), d.ctrl[None].copy(), 4, o, prog.static)
 
 
 def test_mjx_impl_is_validated():

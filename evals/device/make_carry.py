@@ -9,8 +9,8 @@
   files, and the full wheel (13 MB) is too large to carry beside the rest.
 * ``.wp1/``, ``.wp2/`` (``--warp``): warp-lang 1.18.0 (the MuJoCo Warp runtime of ``GraspProtocol(mjx_impl="warp")``)
   without its examples and tests, as one ``tar.xz`` (about 100 MB) cut in two parts, each under one call's limit:
-  the device machine gets them in two calls while it stays warm (``evals/device/warp_stage.sh``), the third call
-  installs them (``WARP=1`` in ``evals/device/setup.sh``).
+  the device machine gets them in two calls while it stays warm (``evals/device/warp_stage.sh``), and
+  ``evals/device/setup.sh`` unpacks them in any later call once both are staged.
 * ``.objbundle/``: every library object in compact form (``python -m sdjax.data.objects --export-bundle``); the
   first build of the objects (convex decomposition, SDF) takes a while on a CPU and is cached.
 """

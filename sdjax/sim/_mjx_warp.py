@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from sdjax.sim._common import object_xfrc, phase_of_frame
+from sdjax.sim._common import phase_of_frame
 
 WARP_INSTALL_HINT = ("GraspProtocol(mjx_impl='warp') needs the warp-lang package (mujoco-mjx 3.17 pins "
                      "warp-lang==1.18.0): pip install warp-lang==1.18.0")
@@ -68,31 +68,26 @@ def _warp_model(scene):
 
 
 _ROLLOUTS: dict = {}
+"""(id(scene), b) -> (scene, compiled rollout)."""
 
 
-def _rollout_fn(scene, b: int):
-    """Compiled (b,) rollout of one object's grasps: (qpos (b, nq), ctrl (b, nu), mass, com, inertia, volume) ->
-    (frame_pos (b, F + 1, 3), finite (b,), overflow (b,) int)."""
-    key = (id(scene), b)
-    if key in _ROLLOUTS:
-        return _ROLLOUTS[key][1]
+def _rollout_fn(scene, b: int, static):
+    """Jitted (b,) rollout of one object's grasps: (qpos (b, nq), ctrl (b, nu), ObjectArrays) -> (frame_pos
+    (b, F + 1, 3), finite (b,), overflow (b,) int). Each substep is ``_mjx_backend.protocol_substep`` on the Warp
+    model."""
+    from sdjax.sim._mjx_backend import protocol_substep
+
     mw, mx = _warp_model(scene)
     pr = scene.protocol
     cap = int(pr.mjx_warp_contacts)
     d0 = mjx.make_data(mw, impl="warp", naconmax=b * cap, njmax=4 * cap + 2 * mw.njnt)
-    qa, va, ob = int(scene.obj_qpos_adr), int(scene.obj_dof_adr), int(scene.obj_body)
+    qa = int(scene.obj_qpos_adr)
 
-    def one(qpos, ctrl, mass, com, inertia, volume):
-        def sub(phase):
-            def body(_, d):
-                xf = object_xfrc(jnp, pr, d.qpos[qa:qa + 7], d.qvel[va:va + 6], phase, mass, com, inertia, volume)
-                d = d.replace(xfrc_applied=d.xfrc_applied.at[ob].set(xf.astype(d.xfrc_applied.dtype)))
-                return mjx.step(mx, d)
-            return body
-
+    def one(qpos, ctrl, o):
         def frame(carry, f):
             d, ovf = carry
-            d = jax.lax.fori_loop(0, pr.substeps, sub(phase_of_frame(f, pr)), d)
+            phase = phase_of_frame(f, pr)
+            d = jax.lax.fori_loop(0, pr.substeps, lambda _, x: protocol_substep(mx, o, x, phase, static), d)
             return (d, ovf | d._impl.overflow.reshape(-1)[0].astype(jnp.int32)), d.qpos[qa:qa + 3]
 
         d = d0.replace(qpos=qpos.astype(d0.qpos.dtype), ctrl=ctrl.astype(d0.ctrl.dtype))
@@ -101,14 +96,10 @@ def _rollout_fn(scene, b: int):
         pos = jnp.concatenate([pos0[None], pos], axis=0)
         return pos, jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(pos)), ovf
 
-    spec = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
-    fn = jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, None, None))).lower(
-        spec(b, mw.nq), spec(b, mw.nu), spec(), spec(3), spec(3, 3), spec()).compile()
-    _ROLLOUTS[key] = (scene, fn)  # the scene is kept alive so its id stays unique
-    return fn
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
 
 
-def rollout(scene, qpos: np.ndarray, ctrl: np.ndarray, b: int, timings: dict | None = None):
+def rollout(scene, qpos: np.ndarray, ctrl: np.ndarray, b: int, o, static, timings: dict | None = None):
     """Run the protocol's frames for the grasps of one object from their initial state.
 
     Args:
@@ -116,6 +107,8 @@ def rollout(scene, qpos: np.ndarray, ctrl: np.ndarray, b: int, timings: dict | N
       qpos: (n, nq) initial positions (hand at the grasp, object at the identity), n <= b.
       ctrl: (n, nu) PD targets (the squeezed grasp).
       b: static batch size (bucket) the rows are padded to.
+      o: the object's ``_mjx_backend.ObjectArrays`` (float32; not stacked).
+      static: the program's ``_mjx_backend._Static`` (protocol and object addresses).
       timings: optional dict; ``compile_s`` and ``run_s`` are added.
     Returns:
       frame_pos (n, F + 1, 3) float64, finite (n,) bool.
@@ -124,11 +117,13 @@ def rollout(scene, qpos: np.ndarray, ctrl: np.ndarray, b: int, timings: dict | N
     """
     n = len(qpos)
     pad = lambda a: np.concatenate([a, np.repeat(a[:1], b - n, axis=0)])  # noqa: E731
-    o = (np.float32(scene.obj_mass), np.asarray(scene.obj_com, np.float32),
-         np.asarray(scene.obj_inertia, np.float32), np.float32(scene.obj_volume))
+    args = (jnp.asarray(pad(qpos), jnp.float32), jnp.asarray(pad(ctrl), jnp.float32),
+            jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), o))
+    key = (id(scene), b)
     t0 = time.perf_counter()
-    compiled = _rollout_fn(scene, b)
-    args = (jnp.asarray(pad(qpos), jnp.float32), jnp.asarray(pad(ctrl), jnp.float32), *map(jnp.asarray, o))
+    if key not in _ROLLOUTS:
+        _ROLLOUTS[key] = (scene, _rollout_fn(scene, b, static).lower(*args).compile())  # scene kept: id stays unique
+    compiled = _ROLLOUTS[key][1]
     t1 = time.perf_counter()
     pos, finite, ovf = jax.block_until_ready(compiled(*args))
     t2 = time.perf_counter()
