@@ -1,12 +1,9 @@
 """evals/arm_plan_clearance.py: the setting grammar, and the chord clearance on a hand-made scene."""
 
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
 
 import arm_plan_clearance as apc  # noqa: E402
 

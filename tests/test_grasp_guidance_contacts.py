@@ -3,14 +3,10 @@ has hand points in the 5 mm band and squeezes finger joints; the same hand far f
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
 from tests._grasp_cases import close_grasp, cylinder_object, get_hand
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
 
 import grasp_guidance_contacts as ggc  # noqa: E402
 

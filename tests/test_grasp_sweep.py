@@ -4,16 +4,12 @@ success-against-penetration figure drawn from a results record."""
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from experiments import grasp_multidex as gm
 from sdjax.viz.figures import guidance_sweep
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
 
 
 def test_sweep_labels_order_dedupe_and_keep_both_main_rows():

@@ -64,10 +64,6 @@ def test_capped_buffer_holds_the_deepest_contacts():
 
 
 def test_caps_grammar_and_rendered_speedup():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
     from grasp_contact_caps import parse_caps
     from render_performance import _contact_caps_section
 

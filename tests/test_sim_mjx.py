@@ -45,10 +45,6 @@ def test_mjx_matches_c_mujoco_on_hand_made_cases():
 @pytest.mark.mjx
 def test_mjx_strict_protocol_runs_in_float64_and_holds_what_c_mujoco_holds():
     """``strict`` has no object damping; float32 MJX went non-finite on these grasps, float64 MJX holds them."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
     from bench_grasp_eval import grasp_set, make_object
 
     from sdjax.sim import STRICT

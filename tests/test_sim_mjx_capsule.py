@@ -4,12 +4,8 @@ fallback restores them without adding contacts C MuJoCo does not have (one colli
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
 
 
 @pytest.mark.mjx

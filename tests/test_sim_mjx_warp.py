@@ -69,10 +69,6 @@ def test_mjx_impl_is_validated():
 
 
 def test_bench_merge_keeps_the_jax_headline_beside_warp_rows(tmp_path):
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evals"))
     from bench_grasp_eval import merge_results
 
     p = tmp_path / "b.json"
