@@ -58,7 +58,7 @@ def test_warp_contact_overflow_is_an_error_naming_the_field():
     prog = program_for(scene)
     o = jax.tree_util.tree_map(lambda a: a[0], prog.objs)
     with pytest.raises(RuntimeError, match="mjx_warp_contacts"):
-        _mjx_warp.rollout(scene, d.qpos[None].copy(), d.ctrl[None].copy(), 4, o, prog.static)
+        _mjx_warp.rollout(scene, np.repeat(d.qpos[None], 4, 0), np.repeat(d.ctrl[None], 4, 0), 1, o, prog.static)
 
 
 def test_mjx_impl_is_validated():

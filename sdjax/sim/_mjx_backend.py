@@ -493,8 +493,7 @@ def _run_chunks_warp(program: MjxProgram, oi: np.ndarray, q: np.ndarray, buckets
                                                                 program.objs, jnp.asarray(ix), jnp.asarray(x)))
             t["run_s"] += time.perf_counter() - t0
             o = jax.tree_util.tree_map(lambda a: a[j], program.objs)
-            pos[r], finite[r] = _mjx_warp.rollout(program.scenes[j], np.asarray(qpos)[:n], np.asarray(ctrl)[:n], b,
-                                                  o, program.static, timings=t)
+            pos[r], finite[r] = _mjx_warp.rollout(program.scenes[j], qpos, ctrl, n, o, program.static, timings=t)
             pen[r], targets[r] = np.asarray(p0)[:n], np.asarray(tg)[:n]
     return [[pos, pen, targets, finite]], t["compile_s"], t["run_s"]
 

@@ -99,14 +99,15 @@ def _rollout_fn(scene, b: int, static):
     return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
 
 
-def rollout(scene, qpos: np.ndarray, ctrl: np.ndarray, b: int, o, static, timings: dict | None = None):
+def rollout(scene, qpos, ctrl, n: int, o, static, timings: dict | None = None):
     """Run the protocol's frames for the grasps of one object from their initial state.
 
     Args:
       scene: the object's ``GraspScene``.
-      qpos: (n, nq) initial positions (hand at the grasp, object at the identity), n <= b.
-      ctrl: (n, nu) PD targets (the squeezed grasp).
-      b: static batch size (bucket) the rows are padded to.
+      qpos: (b, nq) initial positions (hand at the grasp, object at the identity), float32, rows padded to the
+        static batch size (bucket) b; a jax array stays on the device.
+      ctrl: (b, nu) PD targets (the squeezed grasp), padded as ``qpos``.
+      n: the number of real rows (the first n; n <= b); only they are checked for overflow and returned.
       o: the object's ``_mjx_backend.ObjectArrays`` (float32; not stacked).
       static: the program's ``_mjx_backend._Static`` (protocol and object addresses).
       timings: optional dict; ``compile_s`` and ``run_s`` are added.
@@ -115,9 +116,10 @@ def rollout(scene, qpos: np.ndarray, ctrl: np.ndarray, b: int, o, static, timing
     Raises:
       RuntimeError: warp-lang missing, or a world overflowed its contact / constraint capacity.
     """
-    n = len(qpos)
-    pad = lambda a: np.concatenate([a, np.repeat(a[:1], b - n, axis=0)])  # noqa: E731
-    args = (jnp.asarray(pad(qpos), jnp.float32), jnp.asarray(pad(ctrl), jnp.float32),
+    b = qpos.shape[0]
+    if ctrl.shape[0] != b or not 0 < n <= b:
+        raise ValueError(f"rollout: qpos has {b} rows, ctrl {ctrl.shape[0]}, n = {n}; want equal rows and 0 < n <= b")
+    args = (jnp.asarray(qpos, jnp.float32), jnp.asarray(ctrl, jnp.float32),
             jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), o))
     key = (id(scene), b)
     t0 = time.perf_counter()
