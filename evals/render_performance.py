@@ -38,7 +38,7 @@ def _step_profile_section(pf) -> str:
             "mujoco-mjx 3.17 pins warp-lang 1.18.0, whose manylinux wheel is 149 MB (`warp/bin/warp.so` 298 MB, "
             "`warp/bin/warp-clang.so` 69 MB), beyond the 64 MiB one device call carries, and the device image has "
             "no warp. sdjax now runs the grasp test there (`GraspProtocol(mjx_impl=\"warp\")`), and the device "
-            "scripts stage warp-lang in two calls (`evals/device/warp_stage.sh`); its rows are in the tables "
+            "scripts stage warp-lang in two calls (`evals/device/warp_stage.sh`, then a run carrying the second part); its rows are in the tables "
             "above and below once measured.\n\n"
             + _table(rows, ["machine", "batch", "variant", "iterations", "ls_iterations", "ms_per_step",
                             "env_steps_per_s"],
@@ -214,11 +214,13 @@ The GPU host has JAX with CUDA but no mujoco and no meshes, so each call carries
   .objbundle --list all --compact`; the SDF grids are rebuilt on load); `setup.sh` points
   `$SDJAX_OBJECT_BUNDLE` at it.
 - `runs/cache/panda` (0.7 MB) for the arm.
-- `.wp1/`, `.wp2/` (56 + 40 MiB): warp-lang 1.18.0 for `GraspProtocol(mjx_impl="warp")`, too large for one call
-  (`python evals/device/make_carry.py --warp-only`). Two staging calls on the same warm machine (it is given back
-  ~30 s after a call), `bash evals/device/warp_stage.sh` with carry [".wp1"] and then [".wp2"], park the parts in
-  `/root/wp`; `setup.sh` unpacks them into `/tmp/site_warp` in any later call (`bash evals/device/warp_h100.sh`,
-  carry [".whl"]: MuJoCo Warp grasp tests/s at batches 1024 / 4096 / 8192 and agreement with C MuJoCo).
+- `.wp1/`, `.wp2/` (58 + 20 MiB): warp-lang 1.18.0 for `GraspProtocol(mjx_impl="warp")` without its examples,
+  tests and CPU-kernel compiler (`warp-clang.so`, which warp loads only if present), too large for one call
+  (`python evals/device/make_carry.py --warp-only`). A staging call, `bash evals/device/warp_stage.sh` with carry
+  [".wp1"], parks the first part in `/root/wp`; the next call on the same warm machine (it is given back ~30 s
+  after a call) carries the second part beside the wheels, and `setup.sh` unpacks both into `/tmp/site_warp`
+  (`bash evals/device/warp_h100.sh` with carry [".wp2", ".whl"]: MuJoCo Warp grasp tests/s at batches 1024 /
+  4096 / 8192 and agreement with C MuJoCo). Later calls on that machine find warp there.
 
 Each `evals/device/*_h100.sh` script is one call of at most ~9 minutes (its header names its carries and budgets).
 """

@@ -8,9 +8,9 @@
   meshes and textures they load, and its metadata: ``sdjax.robots`` finds the MJCFs through the distribution's
   files, and the full wheel (13 MB) is too large to carry beside the rest.
 * ``.wp1/``, ``.wp2/`` (``--warp``): warp-lang 1.18.0 (the MuJoCo Warp runtime of ``GraspProtocol(mjx_impl="warp")``)
-  without its examples and tests, as one ``tar.xz`` (about 100 MB) cut in two parts, each under one call's limit:
-  the device machine gets them in two calls while it stays warm (``evals/device/warp_stage.sh``), and
-  ``evals/device/setup.sh`` unpacks them in any later call once both are staged.
+  without its examples, tests and CPU-kernel compiler (warp-clang), as one ``tar.xz`` (about 84 MB) cut in two
+  parts (58 + 20 MiB): the first fills one staging call (``evals/device/warp_stage.sh``), the second rides with
+  ``.whl/`` in the next call on the same warm machine, whose ``evals/device/setup.sh`` unpacks both.
 * ``.objbundle/``: every library object in compact form (``python -m sdjax.data.objects --export-bundle``); the
   first build of the objects (convex decomposition, SDF) takes a while on a CPU and is cached.
 """
@@ -83,12 +83,16 @@ def repack_gymnasium_robotics(src: Path, dest: Path) -> Path:
     return out
 
 
-WARP_PART_BYTES = 56 * 2**20
+# A device call carries 64 MiB with the tree (~5.5 MB): the first part fills a call by itself, the second rides with
+# the mujoco, mujoco-mjx and trimesh wheels of .whl/ (34.7 MB).
+WARP_PART_BYTES = 58 * 2**20
+WARP_DROP = ("warp/examples/", "warp/tests/", "warp/bin/warp-clang.so")
 
 
 def warp_parts(dest_root: Path) -> list[Path]:
-    """``.wp1/warp.tar.xz.part``, ``.wp2/...``: warp-lang 1.18.0 without ``warp/examples`` and ``warp/tests``,
-    tar + xz, cut into parts of ``WARP_PART_BYTES``."""
+    """``.wp1/warp.tar.xz.part``, ``.wp2/...``: warp-lang 1.18.0 without ``warp/examples``, ``warp/tests`` and
+    ``warp/bin/warp-clang.so`` (the LLVM that compiles CPU kernels: warp loads it only if present, and the GPU
+    route never runs a CPU kernel), tar + xz, cut into parts of ``WARP_PART_BYTES``."""
     import lzma
     import shutil
     import tarfile
@@ -98,7 +102,7 @@ def warp_parts(dest_root: Path) -> list[Path]:
         src = next(Path(tmp).glob("warp_lang-*.whl"))
         pkg = Path(tmp) / "pkg"
         with zipfile.ZipFile(src) as z:
-            z.extractall(pkg, [n for n in z.namelist() if not n.startswith(("warp/examples/", "warp/tests/"))])
+            z.extractall(pkg, [n for n in z.namelist() if not n.startswith(WARP_DROP)])
         blob = Path(tmp) / "warp.tar.xz"
         with lzma.open(blob, "wb", preset=6) as f, tarfile.open(fileobj=f, mode="w") as tar:
             for item in sorted(pkg.iterdir()):
