@@ -38,8 +38,9 @@ if [ -z "$CKPT" ]; then
   echo "training done at $((SECONDS - T0)) s"
 fi
 cp $RUN/metrics.jsonl $OUT/arm_metrics.jsonl
-# 3. Closed-loop MJX evaluation of all 2560 cases in one batch (OMPL comes from step 2).
-python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES --data.data_dir $DATA \
+# 3. Closed-loop MJX evaluation of all 2560 cases in one batch (OMPL comes from step 2). PLAIN=0 skips it (with
+# COL_SCALE set, only the collision-guided evaluation of 3b runs).
+[ "${PLAIN:-1}" != 0 ] && python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES --data.data_dir $DATA \
   --sampler $SAMPLER --ddim-steps $DDIM_STEPS --max-steps $MAX_STEPS --ompl-cases-per-scene 0 \
   --out $OUT/arm_eval_h100.json 2>&1 | grep -v Warning | tail -6
 echo "eval done at $((SECONDS - T0)) s"
@@ -61,7 +62,8 @@ fi
 wait $OMPL_PID
 tail -2 $OUT/arm_ompl_log.txt
 RES=${RES:-docs/results/arm_franka.json}; MD=${MD:-docs/results_arm.md}
-python3 evals/arm_eval.py merge $OUT/arm_eval_h100.json --ompl $OUT/arm_ompl_h100.json --results $RES --markdown $MD
+[ -f $OUT/arm_eval_h100.json ] && python3 evals/arm_eval.py merge $OUT/arm_eval_h100.json --ompl $OUT/arm_ompl_h100.json \
+  --results $RES --markdown $MD
 [ -f $OUT/arm_eval_h100_col.json ] && python3 evals/arm_eval.py merge $OUT/arm_eval_h100_col.json \
   --ompl $OUT/arm_ompl_h100.json --results $RES --markdown $MD
 cp $RES $OUT/arm_franka.json
