@@ -66,7 +66,7 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
     old = results.read_json(path, default={}) or {}
     key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("planner", "diffusion"),  # noqa: E731
                      r.get("collision_scale") or 0.0, *(_col(r, k) for k in COLLISION_DEFAULTS), r.get("checkpoint"),
-                     (r.get("data") or {}).get("dir"))
+                     r.get("step"), (r.get("data") or {}).get("dir"))  # a later step of one run is another model
     runs = [r for r in old.get("runs", []) if key(r) != key(run)] + [run]
     # headline: the preferred machine, DDPM, the original's goal-only guidance
     runs.sort(key=lambda r: (_PREFERENCE.get(r.get("machine"), 2), r.get("sampler", "ddpm") != "ddpm",
@@ -75,6 +75,13 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
     top["runs"] = runs
     results.write_json(path, top)
     return top
+
+
+def _model_label(r: dict) -> str:
+    """``dir@step`` of a row's checkpoint (the last folder name), ``-`` for a planner without a model."""
+    if r.get("planner", "diffusion") != "diffusion" or not r.get("checkpoint"):
+        return "-"
+    return f"`{Path(str(r['checkpoint'])).name}@{r.get('step')}`"
 
 
 def _col(r: dict, name: str):
@@ -152,9 +159,9 @@ def render(rec: dict) -> str:
         "",
     ]
     cpu = [r for r in runs if r.get("machine") == "cpu"]
-    setups = list(dict.fromkeys((r.get("checkpoint"), (r.get("data") or {}).get("dir")) for r in cpu))
-    for ck, dd in setups:
-        r0 = next(r for r in cpu if (r.get("checkpoint"), (r.get("data") or {}).get("dir")) == (ck, dd))
+    setup = lambda r: (r.get("checkpoint"), r.get("step"), (r.get("data") or {}).get("dir"))  # noqa: E731
+    for ck, step, dd in dict.fromkeys(setup(r) for r in cpu):
+        r0 = next(r for r in cpu if setup(r) == (ck, step, dd))
         m, d = r0.get("model", {}), r0.get("data", {})
         lines += [
             f"**CPU rows of `{ck}` on `{dd}` are a small subset with a small model**: a {m.get('encoder')} / d_model "
@@ -165,9 +172,9 @@ def render(rec: dict) -> str:
             "",
         ]
     lines += [
-        "| machine | episodes | scenes | success | collision rate | success w/o collision | avg steps | wall s "
+        "| machine | model | episodes | scenes | success | collision rate | success w/o collision | avg steps | wall s "
         "| s / episode | sampler | guidance | OMPL cases | OMPL success | OMPL mean plan s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
         o = r.get("ompl", {}) or {}
@@ -176,7 +183,7 @@ def render(rec: dict) -> str:
         sampler = (f"DDIM {r.get('ddim_steps')}" if sampler == "ddim" else "straight line, no model"
                    if sampler == "straight_line" else f"DDPM {r.get('diffusion_steps', 30)}")
         lines.append(
-            f"| {r.get('machine')} | {r.get('episodes')} | {r.get('scenes')} | {_fmt(r.get('success'))} "
+            f"| {r.get('machine')} | {_model_label(r)} | {r.get('episodes')} | {r.get('scenes')} | {_fmt(r.get('success'))} "
             f"| {_fmt(r.get('collision_rate'))} | {_fmt(r.get('success_collision_free'))} "
             f"| {_fmt(r.get('avg_steps'), '.1f')} | {_fmt(r.get('wall_s'), '.1f')} "
             f"| {_fmt(r.get('wall_s_per_episode'), '.3f')} | {sampler} "

@@ -105,6 +105,17 @@ def _record(machine, success, episodes=4, **kw):
             "ompl": {"cases": episodes, "success": 1.0, "mean_plan_s": 0.4}, **kw}
 
 
+def test_merge_keeps_checkpoint_steps_apart(tmp_path):
+    path = tmp_path / "arm_franka.json"
+    arm_eval.merge(_record("cpu", 0.5, checkpoint="runs/arm_small", step=2925), None, path)
+    top = arm_eval.merge(_record("cpu", 0.75, checkpoint="runs/arm_small", step=6550), None, path)
+    assert sorted(r["step"] for r in top["runs"]) == [2925, 6550]
+    top = arm_eval.merge(_record("cpu", 0.625, checkpoint="runs/arm_small", step=6550), None, path)
+    assert sorted((r["step"], r["success"]) for r in top["runs"]) == [(2925, 0.5), (6550, 0.625)]
+    md = arm_eval.render(top)
+    assert "| cpu | `arm_small@2925` | 4 | 1 | 0.500 |" in md and "| cpu | `arm_small@6550` | 4 | 1 | 0.625 |" in md
+
+
 def test_merge_prefers_gpu_run_and_renders_numbers(tmp_path):
     path = tmp_path / "arm_franka.json"
     arm_eval.merge(_record("cpu", 0.5), None, path)
@@ -113,7 +124,7 @@ def test_merge_prefers_gpu_run_and_renders_numbers(tmp_path):
     top = arm_eval.merge(_record("cpu", 0.25), None, path)  # a newer CPU run replaces the older one
     assert top["machine"] == "h100" and [r["success"] for r in top["runs"]] == [0.75, 0.25]
     md = arm_eval.render(top)
-    assert "| h100 | 2560 | 1 | 0.750 | 0.250 |" in md and "| cpu | 4 | 1 | 0.250 |" in md
+    assert "| h100 | - | 2560 | 1 | 0.750 | 0.250 |" in md and "| cpu | - | 4 | 1 | 0.250 |" in md
     assert "small subset with a small model" in md and "4 cases of 1 unseen scenes" in md
     assert "2560 episodes in 41.5 s (meets all 2560 in < 60 s)" in md
     assert "below the 90% goal" in md
