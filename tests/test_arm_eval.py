@@ -49,6 +49,25 @@ def _write_part(out, i, trajs, problems):
         pickle.dump(r, f)
 
 
+def test_test_only_generation_makes_only_the_test_scenes(tmp_path, monkeypatch):
+    """``test_only`` runs the worker on the test scenes alone; a later full run adds the training scenes."""
+    cfg = fp.GenConfig(n_scenes=4, n_train_scenes=2, traj_per_scene=1, test_problems=2)
+    ran = []
+
+    def fake_worker(args):
+        i, _, out = args
+        ran.append(i)
+        _write_part(Path(out), i, [], np.zeros((2, 2, 7), np.float32))
+        return i
+
+    monkeypatch.setattr(fp, "_worker", fake_worker)
+    info = fp.generate_dataset(tmp_path, cfg, workers=1, progress=False, test_only=True)
+    assert ran == [2, 3] and info["test_scenes"] == [fp.scene_id(2), fp.scene_id(3)] and info["n_test_problems"] == 4
+    assert info["train_scenes"] == [] and info["missing_scenes"] == [fp.scene_id(0), fp.scene_id(1)]
+    info = fp.generate_dataset(tmp_path, cfg, workers=1, progress=False)
+    assert ran == [2, 3, 0, 1] and info["missing_scenes"] == []
+
+
 def test_partial_dataset_keeps_split_and_test_problems(tmp_path):
     """Scenes 0-2 train (scene 1 never finished), 3-4 test; scene 3 has problems, scene 4 only a trajectory."""
     cfg = fp.GenConfig(n_scenes=5, n_train_scenes=3, traj_per_scene=1, test_problems=2)

@@ -25,7 +25,8 @@ python3 -c "import ompl" || { echo "ompl missing: add its cp312 wheel to .whl (s
 CPU_ENV="env JAX_PLATFORMS=cpu XLA_FLAGS=--xla_cpu_multi_thread_eigen=false"
 # 1. Data: the 40 test scenes first (64 start/goal problems each, no planning), then train scenes until GEN_S.
 # GEN_S=0 skips generation and uses a carried $DATA (e.g. the test scenes made on the CPU with
-# `python -m sdjax.data.fk2plan --out runs/fk2plan_dev --preset device --time-limit-s 1`: the test scenes come first).
+# `python -m sdjax.data.fk2plan --out runs/fk2plan_dev --preset device --test-only`, 29 s on the 2-core CPU; carry
+# it without its parts/ folder, 4 MB).
 if [ "$GEN_S" != 0 ]; then
   $CPU_ENV python3 -m sdjax.data.fk2plan --out $DATA --preset device --workers $WORKERS --time-limit-s $GEN_S $DATA_ARGS \
     2>&1 | grep -v -e '^Info:' -e '^Debug:' -e Warning | tail -3

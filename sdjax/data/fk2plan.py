@@ -365,17 +365,20 @@ def _worker(args):
 
 
 def generate_dataset(
-    out_dir: str | Path, cfg: GenConfig, *, workers: int = 2, progress: bool = True, time_limit_s: float = 0.0
+    out_dir: str | Path, cfg: GenConfig, *, workers: int = 2, progress: bool = True, time_limit_s: float = 0.0,
+    test_only: bool = False,
 ) -> dict:
     """Generate (or resume) the whole dataset in ``out_dir`` in parallel, then write the FK2Plan files.
 
     Finished scenes are kept in ``parts/``; re-running skips them. Test scenes are generated first. With
     ``time_limit_s`` > 0 no scene is started after that budget, workers still running are stopped, and the files
-    are written from the finished scenes (``info["missing_scenes"]`` lists the others). Returns the ``info`` dict.
+    are written from the finished scenes (``info["missing_scenes"]`` lists the others). ``test_only`` generates
+    the test scenes alone (an evaluation set for a model trained elsewhere; a later run without it adds the
+    training scenes). Returns the ``info`` dict.
     """
     out = Path(out_dir)
     (out / "parts").mkdir(parents=True, exist_ok=True)
-    order = list(range(cfg.n_train_scenes, cfg.n_scenes)) + list(range(cfg.n_train_scenes))
+    order = list(range(cfg.n_train_scenes, cfg.n_scenes)) + ([] if test_only else list(range(cfg.n_train_scenes)))
     todo = [(i, cfg, str(out)) for i in order if not (out / "parts" / f"{scene_id(i)}.pkl").exists()]
     t0 = time.perf_counter()
     if todo:
@@ -595,6 +598,9 @@ def main(argv=None):
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--time-limit-s", type=float, default=0.0, help="stop starting scenes after this budget (0 off)")
+    p.add_argument("--test-only", action="store_true",
+                   help="generate only the test scenes (with their --test-problems), e.g. to evaluate a checkpoint "
+                        "trained on other data; rerunning without it adds the training scenes")
     for f in ("n_scenes", "n_train_scenes", "traj_per_scene", "test_traj_per_scene", "test_problems",
               "n_pose_candidates"):
         p.add_argument("--" + f.replace("_", "-"), dest=f, type=int, default=None, help="override the preset's value")
@@ -603,8 +609,11 @@ def main(argv=None):
     over = {k: getattr(a, k) for k in ("n_scenes", "n_train_scenes", "traj_per_scene", "test_traj_per_scene",
                                         "test_problems", "n_pose_candidates", "plan_time") if getattr(a, k) is not None}
     cfg = dataclasses.replace(GenConfig.preset(a.preset), seed=a.seed, **over)
-    info = generate_dataset(a.out, cfg, workers=a.workers, time_limit_s=a.time_limit_s)
-    print(json.dumps({k: v for k, v in info.items() if k not in ("config", "train_scenes", "test_scenes")}))
+    info = generate_dataset(a.out, cfg, workers=a.workers, time_limit_s=a.time_limit_s, test_only=a.test_only)
+    summary = {k: v for k, v in info.items() if k not in ("config", "train_scenes", "test_scenes", "missing_scenes")}
+    summary.update(train_scenes=len(info["train_scenes"]), test_scenes=len(info["test_scenes"]),
+                   missing_scenes=len(info["missing_scenes"]))
+    print(json.dumps(summary))
 
 
 if __name__ == "__main__":
