@@ -64,8 +64,8 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
         o["subset"] = bool(n_o and run.get("episodes") and n_o < run["episodes"])  # first cases of every scene
         run["ompl"] = o
     old = results.read_json(path, default={}) or {}
-    key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("planner", "diffusion"),  # noqa: E731
-                     r.get("collision_scale") or 0.0, *(_col(r, k) for k in COLLISION_DEFAULTS), r.get("checkpoint"),
+    key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("ddim_steps"),  # noqa: E731
+                     r.get("planner", "diffusion"), r.get("guidance_inner") or 1, r.get("collision_scale") or 0.0, *(_col(r, k) for k in COLLISION_DEFAULTS), r.get("checkpoint"),
                      r.get("step"), (r.get("data") or {}).get("dir"))  # a later step of one run is another model
     runs = [r for r in old.get("runs", []) if key(r) != key(run)] + [run]
     # headline: the preferred machine, DDPM, the original's goal-only guidance
@@ -96,6 +96,8 @@ def _guidance_label(r: dict) -> str:
     if r.get("planner") == "straight_line":
         return "none"
     guidance = f"{r.get('guidance')} x {r.get('guidance_scale')}"
+    if (r.get("guidance_inner") or 1) > 1:
+        guidance += f" (inner {r['guidance_inner']})"
     if r.get("collision_scale"):
         d = COLLISION_DEFAULTS
         extra = "".join([f", chord {r['collision_chord']}" if _col(r, "collision_chord") else "",

@@ -93,6 +93,9 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--batch-size", type=int, default=0, help="episodes per jitted batch (0: all at once)")
     parser.add_argument("--guidance", default="all_frame_exp", help="all_frame_exp | last_frame | all_frame | none")
     parser.add_argument("--guidance-scale", type=float, default=0.2)
+    parser.add_argument("--guidance-inner", type=int, default=1,
+                        help="clipped goal-guide steps per denoising step (1: the original); with --sampler ddim, "
+                             "T / --ddim-steps gives the goal guide the reach it has under DDPM")
     parser.add_argument("--collision-scale", type=float, default=0.0,
                         help="lambda of the scene-collision guide (sdjax addition; 0: off, as the original)")
     parser.add_argument("--collision-margin", type=float, default=COLLISION_DEFAULTS["collision_margin"],
@@ -155,14 +158,14 @@ def collision_options(**given) -> dict:
 
 
 def planning_guides(guidance: str = "all_frame_exp", guidance_scale: float = 0.2, collision_scale: float = 0.0,
-                    **collision) -> tuple:
-    """The planner's guides: the goal guide (``guidance`` "none" for none), then the scene-collision guide when
-    ``collision_scale`` > 0, set by ``collision`` (the names and defaults of :data:`COLLISION_DEFAULTS`, the
-    ``--collision-*`` options of ``sdjax-eval --exp arm_franka``)."""
+                    guidance_inner: int = 1, **collision) -> tuple:
+    """The planner's guides: the goal guide (``guidance`` "none" for none; ``guidance_inner`` clipped steps per
+    denoising step), then the scene-collision guide when ``collision_scale`` > 0, set by ``collision`` (the names
+    and defaults of :data:`COLLISION_DEFAULTS`, the ``--collision-*`` options of ``sdjax-eval --exp arm_franka``)."""
     from sdjax.tasks.arm.objectives import collision_guide, goal_guide
 
     c = collision_options(**collision)
-    guides = () if guidance == "none" else (goal_guide(guidance, scale=guidance_scale),)
+    guides = () if guidance == "none" else (goal_guide(guidance, scale=guidance_scale, inner_steps=guidance_inner),)
     if collision_scale > 0:
         guides += (collision_guide(collision_scale, c["collision_margin"], c["collision_frames"],
                                    chord=c["collision_chord"], clip=c["collision_clip"],
@@ -215,7 +218,7 @@ def make_plan_fn(loaded, guide, horizon: int, *, sampler: str = "ddpm", ddim_ste
 def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance: str = "all_frame_exp",
                  guidance_scale: float = 0.2, sampler: str = "ddpm", ddim_steps: int = 5,
                  clip_x0: float | None = 1.0, seed: int = 0, collision_scale: float = 0.0,
-                 near_frames: int = 16, **collision) -> dict:
+                 near_frames: int = 16, guidance_inner: int = 1, **collision) -> dict:
     """One open-loop plan (the model's ``horizon`` frames from the start, frame 0 inpainted) per problem, scored
     kinematically against the scene's primitives; no physics (``evaluate`` runs the closed loop in MJX).
 
@@ -237,7 +240,7 @@ def plan_motions(cfg: ExperimentConfig, loaded, data, sids, q0, qg, *, guidance:
     from sdjax.robots import franka
 
     sids, q0, qg = np.asarray(sids), np.asarray(q0, np.float32), np.asarray(qg, np.float32)
-    guide = planning_guides(guidance, guidance_scale, collision_scale, **collision)
+    guide = planning_guides(guidance, guidance_scale, collision_scale, guidance_inner, **collision)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=clip_x0)
     _, st = nnx.split(module)
@@ -314,7 +317,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     kind = opt("guidance", "all_frame_exp")
     col_scale = opt("collision_scale", 0.0)
     col_opts = {k: opt(k, v) for k, v in COLLISION_DEFAULTS.items()}
-    guide = planning_guides(kind, opt("guidance_scale", 0.2), col_scale, **col_opts)
+    guide = planning_guides(kind, opt("guidance_scale", 0.2), col_scale, opt("guidance_inner", 1), **col_opts)
     sampler, ddim_steps = opt("sampler", "ddpm"), opt("ddim_steps", 5)
     module, plan_fn = make_plan_fn(loaded, guide, cfg.model.horizon, sampler=sampler, ddim_steps=ddim_steps,
                                    clip_x0=opt("clip_x0", 1.0))
@@ -358,8 +361,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         planner=planner, wall_s=wall, wall_s_per_episode=wall / n, compile_s=compile_s, batch_size=bs, scenes=int(len(set(sids))),
         cases_per_scene=opt("cases_per_scene", 64), max_steps=max_steps, sampler=sampler,
         ddim_steps=ddim_steps if sampler == "ddim" else None, diffusion_steps=cfg.diffusion.steps,
-        guidance=kind, guidance_scale=opt("guidance_scale", 0.2), collision_scale=col_scale,
-        **{k: v if col_scale > 0 else None for k, v in col_opts.items()}, clip_x0=opt("clip_x0", 1.0),
+        guidance=kind, guidance_scale=opt("guidance_scale", 0.2), guidance_inner=opt("guidance_inner", 1),
+        collision_scale=col_scale, **{k: v if col_scale > 0 else None for k, v in col_opts.items()}, clip_x0=opt("clip_x0", 1.0),
         schedule=cfg.diffusion.schedule,
         mean_min_clearance_m=float(np.mean(res["min_clearance"])),
         mean_start_dist_rad=float(np.mean(np.linalg.norm(q0 - qg, axis=-1))),
@@ -379,7 +382,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         first = np.array([int(np.flatnonzero(sids == s)[0]) for s in uniq[:4]])
         out["_plans"] = plan_motions(cfg, loaded, data, sids[first], q0[first], qg[first], guidance=kind,
                                      guidance_scale=opt("guidance_scale", 0.2), sampler=sampler, ddim_steps=ddim_steps,
-                                     clip_x0=opt("clip_x0", 1.0), seed=opt("seed", 0))
+                                     clip_x0=opt("clip_x0", 1.0), seed=opt("seed", 0),
+                                     guidance_inner=opt("guidance_inner", 1))
     # OMPL baseline on the same problems (the first --ompl-cases-per-scene of each scene).
     per = opt("ompl_cases_per_scene", -1)
     if per != 0:
@@ -403,7 +407,9 @@ def print_table(rec: dict) -> None:
     sampler = (f"DDIM {rec.get('ddim_steps')}" if rec.get("sampler") == "ddim" else "straight-line planner (no model)"
                if rec.get("planner") == "straight_line" else f"DDPM {rec.get('diffusion_steps')}")
     print(f"arm_franka on {rec.get('machine')}: {rec['episodes']} episodes in {rec['scenes']} unseen scenes, {sampler}, "
-          f"guidance {rec.get('guidance')} x {rec.get('guidance_scale')}")
+          f"guidance {rec.get('guidance')} x {rec.get('guidance_scale')}"
+          + (f" (inner {rec['guidance_inner']})" if (rec.get("guidance_inner") or 1) > 1 else "")
+          + (f" + collision x {rec['collision_scale']}" if rec.get("collision_scale") else ""))
     print(f"  success {rec['success']:.3f}  collision rate {rec['collision_rate']:.3f}  success w/o collision "
           f"{rec['success_collision_free']:.3f}  avg steps {rec['avg_steps']:.1f}")
     col = rec.get("collisions") or {}

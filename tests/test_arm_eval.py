@@ -209,7 +209,7 @@ def test_plan_fn_inpaints_state_clips_x0_and_guidance_pulls_to_goal(tiny_loaded)
     goal = jnp.asarray(rng.uniform(-0.5, 0.5, (3, 7)), jnp.float32)
     key = jax.random.PRNGKey(0)
     dists, plans = [], []
-    for guide in (None, goal_guide("last_frame", scale=50.0)):
+    for guide in (None, goal_guide("last_frame", scale=50.0), goal_guide("last_frame", scale=50.0, inner_steps=3)):
         module, plan_fn = arm_franka.make_plan_fn(tiny_loaded, guide, 65, sampler="ddim", ddim_steps=4, clip_x0=1.0)
         gd, st = nnx.split(module)
 
@@ -225,3 +225,4 @@ def test_plan_fn_inpaints_state_clips_x0_and_guidance_pulls_to_goal(tiny_loaded)
     # x0 clipped to [-1, 1]; the last steps add at most the guidance clip and a small noise.
     assert np.abs(plans[0]).max() <= 1.05 and np.abs(plans[1]).max() <= 1.5
     assert dists[1] < dists[0] - 0.1  # the same noise, steered towards the goal
+    assert dists[2] < dists[1] - 0.2  # three clipped steps per denoising step reach further than one

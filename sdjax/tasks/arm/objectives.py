@@ -77,13 +77,19 @@ OBJECTIVES = {"all_frame_exp": a11_stable, "all_frame_exp_naive": a11_naive, "la
               "all_frame": l1_all_frames}
 
 
-def goal_guide(kind: str = "all_frame_exp", scale: float = 0.2, clip: float = 0.1):
-    """A ``sdjax.diffusion.Guide`` with the original's ordering: Delta = clip(scale * grad phi, +-clip)."""
+def goal_guide(kind: str = "all_frame_exp", scale: float = 0.2, clip: float = 0.1, inner_steps: int = 1):
+    """A ``sdjax.diffusion.Guide`` with the original's ordering: Delta = clip(scale * grad phi, +-clip), taken
+    ``inner_steps`` times per denoising step (1: the original). The goal enters the planner through this guide
+    only, and each step moves a joint by at most ``clip``, so a sampler with fewer denoising steps (DDIM) pulls
+    less far unless it takes more steps per denoising step: T / num_steps restores the DDPM sampler's reach."""
     from sdjax.diffusion import Guide
 
     if kind not in OBJECTIVES:
         raise ValueError(f"goal guidance kind {kind!r}: expected one of {sorted(OBJECTIVES)}")
-    return Guide(OBJECTIVES[kind], scale=scale, mode="div_var", clip=clip, clip_order="after_scale")
+    if inner_steps < 1:
+        raise ValueError(f"goal guidance inner steps: expected >= 1, got {inner_steps!r}")
+    return Guide(OBJECTIVES[kind], scale=scale, mode="div_var", clip=clip, clip_order="after_scale",
+                 inner_steps=int(inner_steps))
 
 
 # ----------------------------------------------------------------------------------------------------------------
