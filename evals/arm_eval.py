@@ -66,7 +66,8 @@ def merge(run: dict, ompl: dict | None, path: Path) -> dict:
     old = results.read_json(path, default={}) or {}
     key = lambda r: (r.get("machine"), r.get("sampler", "ddpm"), r.get("ddim_steps"),  # noqa: E731
                      r.get("planner", "diffusion"), r.get("guidance_inner") or 1, r.get("collision_scale") or 0.0, *(_col(r, k) for k in COLLISION_DEFAULTS), r.get("checkpoint"),
-                     r.get("step"), (r.get("data") or {}).get("dir"))  # a later step of one run is another model
+                     r.get("step"), (r.get("data") or {}).get("dir"),  # a later step of one run is another model
+                     (r.get("compaction") or {}).get("segment", 0))  # same dynamics, another wall time
     runs = [r for r in old.get("runs", []) if key(r) != key(run)] + [run]
     # headline: the preferred machine, DDPM, the original's goal-only guidance
     runs.sort(key=lambda r: (_PREFERENCE.get(r.get("machine"), 2), r.get("sampler", "ddpm") != "ddpm",
@@ -109,6 +110,16 @@ def _guidance_label(r: dict) -> str:
                          ", relaxed margin" if _col(r, "collision_relax") else ""])
         guidance += f" + collision x {r['collision_scale']} (margin {r.get('collision_margin')} m{extra})"
     return guidance
+
+
+def _loop_label(r: dict) -> str:
+    """'one program' or 'compacting: 25-step segments, batch 2560 -> 640 -> 160' (the sizes the first batch used)."""
+    c = r.get("compaction")
+    if not c:
+        return "one program"
+    sizes = (c.get("sizes_steps") or [[]])[0]
+    return f"compacting: {c['segment']}-step segments" + (
+        ", batch " + " -> ".join(str(b) for b, _ in sizes) if sizes else "")
 
 
 def _fmt(v, spec=".3f"):
@@ -175,8 +186,8 @@ def render(rec: dict) -> str:
         ]
     lines += [
         "| machine | model | episodes | scenes | success | collision rate | success w/o collision | avg steps | wall s "
-        "| s / episode | sampler | guidance | OMPL cases | OMPL success | OMPL mean plan s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| s / episode | loop | sampler | guidance | OMPL cases | OMPL success | OMPL mean plan s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
         o = r.get("ompl", {}) or {}
@@ -188,7 +199,7 @@ def render(rec: dict) -> str:
             f"| {r.get('machine')} | {_model_label(r)} | {r.get('episodes')} | {r.get('scenes')} | {_fmt(r.get('success'))} "
             f"| {_fmt(r.get('collision_rate'))} | {_fmt(r.get('success_collision_free'))} "
             f"| {_fmt(r.get('avg_steps'), '.1f')} | {_fmt(r.get('wall_s'), '.1f')} "
-            f"| {_fmt(r.get('wall_s_per_episode'), '.3f')} | {sampler} "
+            f"| {_fmt(r.get('wall_s_per_episode'), '.3f')} | {_loop_label(r)} | {sampler} "
             f"| {guidance} | {o.get('cases', 'n/a')} | {_fmt(o.get('success'))} "
             f"| {_fmt(o.get('mean_plan_s'))} |"
         )

@@ -116,6 +116,13 @@ def add_eval_arguments(parser) -> None:
                         help="lower each arm sphere's margin to its clearance at the goal and at the current state, "
                              "so goals beside an obstacle are not pushed away from")
     parser.add_argument("--max-steps", type=int, default=300)
+    parser.add_argument("--compact-segment", type=int, default=25,
+                        help="run the closed loop in segments of this many planning steps and drop the arrived "
+                             "episodes between them, so the last hard cases do not keep the whole batch planning "
+                             "(0: one program for all steps; same dynamics, other random draws)")
+    parser.add_argument("--compact-factor", type=int, default=4,
+                        help="the batch shrinks by this factor at a time (each size compiles once)")
+    parser.add_argument("--compact-min", type=int, default=64, help="the smallest batch the rollout shrinks to")
     parser.add_argument("--ompl-time", type=float, default=2.0, help="RRT-Connect time limit per problem (s)")
     parser.add_argument("--ompl-cases-per-scene", type=int, default=-1,
                         help="OMPL baseline on the first N cases of each scene (-1 all, 0 skip)")
@@ -328,16 +335,28 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         plan_fn = ar.straight_line_planner(cfg.model.horizon - 1)
         sampler = kind = "straight_line"
 
-    def episode(st, points_u, scene_idx, q0, qg, geoms, key):
-        if planner == "straight_line":
-            return ar.rollout(mx, model, plan_fn, None, q0, qg, geoms, key, max_steps=max_steps)
-        net = nnx.merge(graphdef, st)
-        ctx = jax.lax.map(net.condition, points_u.reshape((-1, chunk) + points_u.shape[1:]))  # once per episode
-        context = ctx.reshape((-1,) + ctx.shape[2:])[scene_idx]
-        state = (st, context, geoms) if col_scale > 0 else (st, context)
-        return ar.rollout(mx, model, plan_fn, state, q0, qg, geoms, key, max_steps=max_steps)
-
     bs, spans = _chunks(n, opt("batch_size", 0))
+    seg = opt("compact_segment", 25)
+    compaction = dict(segment=seg, factor=opt("compact_factor", 4), min_batch=min(opt("compact_min", 64), bs))
+    if planner == "straight_line":
+        shared, pf = None, (lambda s, x, g, k: plan_fn(None, x, g, k))  # noqa: E731
+    else:
+        shared = st
+        pf = lambda s, x, g, k: plan_fn((s[0],) + tuple(s[1]), x, g, k)  # noqa: E731
+
+    @jax.jit
+    def encode(st, points_u, scene_idx):  # each unique scene once, its tokens gathered per world
+        net = nnx.merge(graphdef, st)
+        ctx = jax.lax.map(net.condition, points_u.reshape((-1, chunk) + points_u.shape[1:]))
+        return ctx.reshape((-1,) + ctx.shape[2:])[scene_idx]
+
+    def episode(st, points_u, scene_idx, q0, qg, geoms, key):  # one program, all steps (--compact-segment 0)
+        if planner == "straight_line":
+            per_world = None
+        else:
+            context = encode(st, points_u, scene_idx)
+            per_world = (context, geoms) if col_scale > 0 else (context,)
+        return ar.rollout(mx, model, pf, (shared, per_world), q0, qg, geoms, key, max_steps=max_steps)
 
     def batch_args(a, b, key):
         idx = np.arange(a, a + bs).clip(max=b - 1)  # pad the last batch by repeating its last case
@@ -345,20 +364,41 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                 {k: jnp.asarray(v[idx]) for k, v in geoms_all.items()}, key)
 
     base_key = jax.random.PRNGKey(opt("seed", 0))
-    t0 = time.perf_counter()
-    compiled = jax.jit(episode).lower(*batch_args(*spans[0], base_key)).compile()
-    compile_s = time.perf_counter() - t0
-    parts, wall = [], 0.0
+    parts, wall, compile_s, sizes = [], 0.0, 0.0, []
+    if seg <= 0:
+        t0 = time.perf_counter()
+        compiled = jax.jit(episode).lower(*batch_args(*spans[0], base_key)).compile()
+        compile_s = time.perf_counter() - t0
     for k, (a, b) in enumerate(spans):
         args_ = batch_args(a, b, jax.random.fold_in(base_key, k))
-        t0 = time.perf_counter()
-        res = jax.block_until_ready(compiled(*args_))
-        wall += time.perf_counter() - t0
+        if seg <= 0:
+            t0 = time.perf_counter()
+            res = jax.block_until_ready(compiled(*args_))
+            wall += time.perf_counter() - t0
+        else:
+            st_, pts, sidx, q0_, qg_, geoms, key = args_
+            per_world = None
+            if planner != "straight_line":
+                if k == 0:
+                    t0 = time.perf_counter()
+                    encode.lower(st_, pts, sidx).compile()
+                    compile_s += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                context = jax.block_until_ready(encode(st_, pts, sidx))
+                wall += time.perf_counter() - t0
+                per_world = (context, geoms) if col_scale > 0 else (context,)
+            timings = {}
+            res = ar.rollout_compacting(mx, model, pf, shared, per_world, q0_, qg_, geoms, key,
+                                        max_steps=max_steps, timings=timings, **compaction)
+            wall += timings["run_s"]
+            compile_s += timings["compile_s"]
+            sizes.append(timings["sizes"])
         parts.append({key: np.asarray(v)[: b - a] for key, v in res.items() if np.ndim(v) >= 1})
     res = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     out = ar.summarize(res, max_steps)
     out.update(
         planner=planner, wall_s=wall, wall_s_per_episode=wall / n, compile_s=compile_s, batch_size=bs, scenes=int(len(set(sids))),
+        compaction=(compaction | {"sizes_steps": sizes}) if seg > 0 else None,
         cases_per_scene=opt("cases_per_scene", 64), max_steps=max_steps, sampler=sampler,
         ddim_steps=ddim_steps if sampler == "ddim" else None, diffusion_steps=cfg.diffusion.steps,
         guidance=kind, guidance_scale=opt("guidance_scale", 0.2), guidance_inner=opt("guidance_inner", 1),
@@ -418,6 +458,9 @@ def print_table(rec: dict) -> None:
               f"{col['plan']}, clear in {col['execution']} (PD execution); median first-contact step "
               f"{col['first_step_median']:.0f}")
     print(f"  wall {rec['wall_s']:.2f} s ({rec['wall_s_per_episode']:.4f} s / episode), compile {rec['compile_s']:.1f} s")
+    c = rec.get("compaction")
+    if c:
+        print(f"  loop: {c['segment']}-step segments; (batch, steps) of each batch: {c['sizes_steps']}")
     if o:
         print(f"  OMPL RRT-Connect on {o['cases']} of the same problems: success {o['success']:.3f}, mean plan "
               f"{o['mean_plan_s']:.3f} s")
