@@ -112,6 +112,16 @@ def _guidance_label(r: dict) -> str:
     return guidance
 
 
+def _trained_on(m: dict, d: dict) -> str:
+    """'the first 8 scenes of `runs/fk2plan_small` (its file holds 160 trajectories)': a model's training data, from
+    the record's ``model.trained_on`` (the checkpoint's own data config), else the evaluation data's split."""
+    t = m.get("trained_on")
+    if t:
+        return (f"the first {t.get('train_scenes')} scenes of `{t.get('data_dir')}` (its file holds "
+                f"{t.get('trajectories')} trajectories)")
+    return f"{d.get('train_scenes')} training scenes (the file holds {d.get('trajectories')} trajectories)"
+
+
 def _loop_label(r: dict) -> str:
     """'one program' or 'compacting: 25-step segments, batch 2560 -> 640 -> 160' (the sizes the first batch used)."""
     c = r.get("compaction")
@@ -179,8 +189,7 @@ def render(rec: dict) -> str:
         lines += [
             f"**CPU rows of `{ck}` on `{dd}` are a small subset with a small model**: a {m.get('encoder')} / d_model "
             f"{m.get('d_model')} model trained for {m.get('train_steps')} steps (batch {m.get('batch_size')}) on the "
-            f"shared 2-core CPU on {d.get('train_scenes')} training scenes (the file holds "
-            f"{d.get('trajectories')} trajectories), evaluated on {r0.get('episodes')} cases of "
+            f"shared 2-core CPU on {_trained_on(m, d)}, evaluated on {r0.get('episodes')} cases of "
             f"{r0.get('scenes')} unseen scenes, not the 40 x 64 of the issue.",
             "",
         ]

@@ -122,7 +122,9 @@ def add_eval_arguments(parser) -> None:
                              "(0: one program for all steps; same dynamics, other random draws)")
     parser.add_argument("--compact-factor", type=int, default=4,
                         help="the batch shrinks by this factor at a time (each size compiles once)")
-    parser.add_argument("--compact-min", type=int, default=64, help="the smallest batch the rollout shrinks to")
+    parser.add_argument("--compact-min", type=int, default=-1,
+                        help="the smallest batch the rollout shrinks to (-1: batch / 32, between 8 and 64; a GPU "
+                             "gains little below 64, a CPU's cost keeps falling with the batch)")
     parser.add_argument("--ompl-time", type=float, default=2.0, help="RRT-Connect time limit per problem (s)")
     parser.add_argument("--ompl-cases-per-scene", type=int, default=-1,
                         help="OMPL baseline on the first N cases of each scene (-1 all, 0 skip)")
@@ -337,7 +339,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
 
     bs, spans = _chunks(n, opt("batch_size", 0))
     seg = opt("compact_segment", 25)
-    compaction = dict(segment=seg, factor=opt("compact_factor", 4), min_batch=min(opt("compact_min", 64), bs))
+    cmin = opt("compact_min", -1)
+    cmin = min(64, max(8, bs // 32)) if cmin < 0 else cmin
+    compaction = dict(segment=seg, factor=opt("compact_factor", 4), min_batch=min(cmin, bs))
     if planner == "straight_line":
         shared, pf = None, (lambda s, x, g, k: plan_fn(None, x, g, k))  # noqa: E731
     else:
@@ -396,6 +400,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         parts.append({key: np.asarray(v)[: b - a] for key, v in res.items() if np.ndim(v) >= 1})
     res = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     out = ar.summarize(res, max_steps)
+    trained = getattr(loaded, "trained_data", None) or cfg.data
     out.update(
         planner=planner, wall_s=wall, wall_s_per_episode=wall / n, compile_s=compile_s, batch_size=bs, scenes=int(len(set(sids))),
         compaction=(compaction | {"sizes_steps": sizes}) if seg > 0 else None,
@@ -413,7 +418,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                   "final_dist_rad": np.round(res["final_dist"], 4).tolist(),
                   "min_clearance_m": np.round(res["min_clearance"], 4).tolist()},
         model={"encoder": cfg.model.encoder, "d_model": cfg.model.d_model, "nblocks": cfg.model.nblocks,
-               "n_points": cfg.data.n_points, "train_steps": int(loaded.step), "batch_size": cfg.train.batch_size},
+               "n_points": cfg.data.n_points, "train_steps": int(loaded.step), "batch_size": cfg.train.batch_size,
+               "trained_on": {"data_dir": trained.data_dir, "train_scenes": trained.n_train_scenes,
+                              "trajectories": loaded.meta.get("trajectories")}},
         data={"dir": cfg.data.data_dir, "train_scenes": len(data.split(cfg.data.n_train_scenes)[0]),
               "trajectories": len(data.trajs), "test_problems": "test_problems.pkl" if data.problems else
               "start/goal of test trajectories"},

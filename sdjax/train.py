@@ -299,6 +299,7 @@ class LoadedModel:
     step: int
     meta: dict = dataclasses.field(default_factory=dict)  # the TrainData's metadata() saved with the checkpoint
     command: str = ""  # the command line that trained it ("" for checkpoints written before it was saved)
+    trained_data: Any = None  # the data config it was trained with, where sdjax-eval overrode ``data.*`` (else cfg.data)
 
     def module(self) -> nnx.Module:
         m = self.model.module(self.params, self.stats)

@@ -226,3 +226,20 @@ def test_plan_fn_inpaints_state_clips_x0_and_guidance_pulls_to_goal(tiny_loaded)
     assert np.abs(plans[0]).max() <= 1.05 and np.abs(plans[1]).max() <= 1.5
     assert dists[1] < dists[0] - 0.1  # the same noise, steered towards the goal
     assert dists[2] < dists[1] - 0.2  # three clipped steps per denoising step reach further than one
+
+
+def test_merge_keeps_compacting_and_one_program_loops_apart(tmp_path):
+    """The same planner with and without the compacting loop: two rows (their wall times differ), the loop and
+    the batch sizes named in the table, and the model's training data taken from its own config."""
+    path = tmp_path / "arm_franka.json"
+    model = {"encoder": "pointnet", "d_model": 128, "train_steps": 2700, "batch_size": 16,
+             "trained_on": {"data_dir": "runs/fk2plan_small", "train_scenes": 8, "trajectories": 160}}
+    kw = dict(checkpoint="runs/arm_small", step=2700, model=model, data={"dir": "runs/fk2plan_dev"})
+    arm_eval.merge(_record("cpu", 0.5, wall_s=900.0, compaction=None, **kw), None, path)
+    comp = {"segment": 25, "factor": 4, "min_batch": 8, "sizes_steps": [[[96, 75], [24, 25], [8, 200]]]}
+    top = arm_eval.merge(_record("cpu", 0.5, wall_s=400.0, compaction=comp, **kw), None, path)
+    assert sorted(r["wall_s"] for r in top["runs"]) == [400.0, 900.0]
+    md = arm_eval.render(top)
+    assert "| 900.0 | 3.000 | one program | DDPM 30 |" in md
+    assert "| 400.0 | 3.000 | compacting: 25-step segments, batch 96 -> 24 -> 8 | DDPM 30 |" in md
+    assert "on the first 8 scenes of `runs/fk2plan_small` (its file holds 160 trajectories)" in md

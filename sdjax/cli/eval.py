@@ -55,7 +55,7 @@ def with_data_overrides(mod, loaded, args):
     if cfg.model != loaded.cfg.model:
         sys.exit(f"sdjax-eval: checkpoint {args.ckpt} has a model with d_x={loaded.cfg.model.d_x}, but these data "
                  f"settings need d_x={cfg.model.d_x}; evaluate a checkpoint trained with the same data flags")
-    return dataclasses.replace(loaded, cfg=cfg)
+    return dataclasses.replace(loaded, cfg=cfg, trained_data=loaded.trained_data or loaded.cfg.data)
 
 
 def main(argv=None) -> None:
