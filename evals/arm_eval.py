@@ -214,6 +214,12 @@ def render(rec: dict) -> str:
         )
     lines += [
         "",
+        "*Loop*: `one program` runs every planning step of a batch in one `lax.while_loop`, so all its episodes plan "
+        "until the last one arrives (or 300 steps); `compacting` (`--compact-segment 25`, the default since "
+        "2026-12-19) runs 25-step segments and gathers the episodes still running into a batch a quarter the size "
+        "when they fit (`sdjax.sim.arm_rollout.rollout_compacting`). Per-episode dynamics are the same (a test checks "
+        "it world by world against the one-program loop); only the sampler's random draws differ.",
+        "",
         "Reproduce (CPU): `python -m sdjax.data.fk2plan --out runs/fk2plan_small --preset small`, "
         "`sdjax-train --exp arm_franka --preset small --out runs/arm_small_cos --train.time_limit_s 900`, then each "
         "run's `sdjax-eval` command below and `python evals/arm_eval.py merge <its --out json>`. GPU: one device call of "
@@ -262,6 +268,7 @@ def render(rec: dict) -> str:
         ok_s = r.get("success", 0) >= GOAL_SUCCESS
         ok_c = r.get("collision_rate", 1) < GOAL_COLLISION
         subset = "" if r.get("episodes") == GOAL_EPISODES else f", {r.get('episodes')}-episode subset"
+        subset += ", compacting loop" if r.get("compaction") else ""
         line = (f"- {r.get('machine')} ({label}, {_guidance_label(r)}{subset}): success {_fmt(r.get('success'))} "
                 f"({'meets' if ok_s else 'below'} the {GOAL_SUCCESS:.0%} goal), collision rate "
                 f"{_fmt(r.get('collision_rate'))} ({'meets' if ok_c else 'above'} the {GOAL_COLLISION:.0%} goal)")
@@ -282,7 +289,7 @@ def render(rec: dict) -> str:
             f"- command: `{r.get('command')}`",
             f"- checkpoint: `{r.get('checkpoint')}` at step {r.get('step')}; model: {m.get('encoder')} encoder, "
             f"d_model {m.get('d_model')}, {m.get('nblocks')} blocks, {m.get('n_points')} points, batch "
-            f"{m.get('batch_size')}",
+            f"{m.get('batch_size')}" + (f"; trained on {_trained_on(m, d)}" if m.get("trained_on") else ""),
             f"- data: `{d.get('dir')}`, {d.get('train_scenes')} training scenes, {d.get('trajectories')} trajectories "
             f"in the file; test problems: {d.get('test_problems')}",
             f"- diffusion: T = {r.get('diffusion_steps')}, {r.get('schedule', 'linear')} schedule, x0 clip "
@@ -290,7 +297,9 @@ def render(rec: dict) -> str:
             f"{_fmt(r.get('mean_final_dist_rad'))} rad",
             f"- rollout: {r.get('cases_per_scene')} cases per scene, max {r.get('max_steps')} steps, batch "
             f"{r.get('batch_size')}, compile {_fmt(r.get('compile_s'), '.1f')} s (excluded from wall s), mean "
-            f"minimum clearance {_fmt(r.get('mean_min_clearance_m'), '.4f')} m",
+            f"minimum clearance {_fmt(r.get('mean_min_clearance_m'), '.4f')} m"
+            + (f"; {_loop_label(r)}, min batch {r['compaction'].get('min_batch')}, steps run at each size "
+               f"{[n for _, n in r['compaction']['sizes_steps'][0]]}" if r.get("compaction") else ""),
         ]
         col = r.get("collisions")
         if col and col.get("collided"):
