@@ -383,12 +383,12 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
             st_, pts, sidx, q0_, qg_, geoms, key = args_
             per_world = None
             if planner != "straight_line":
-                if k == 0:
+                if k == 0:  # every batch has the same shapes (the last one is padded)
                     t0 = time.perf_counter()
-                    encode.lower(st_, pts, sidx).compile()
+                    encode_c = encode.lower(st_, pts, sidx).compile()
                     compile_s += time.perf_counter() - t0
                 t0 = time.perf_counter()
-                context = jax.block_until_ready(encode(st_, pts, sidx))
+                context = jax.block_until_ready(encode_c(st_, pts, sidx))
                 wall += time.perf_counter() - t0
                 per_world = (context, geoms) if col_scale > 0 else (context,)
             timings = {}
