@@ -159,6 +159,34 @@ def _early_exit_section(ee: dict) -> str:
             + _commands(rows) + "\n")
 
 
+def _arm_loop_section(a) -> str:
+    """Closed-loop arm planning wall times (``docs/results/arm_franka.json``): one-program against compacting."""
+    runs = [r for r in (a or {}).get("runs", []) if r.get("planner", "diffusion") == "diffusion"]
+    if not runs:
+        return ""
+    rows = []
+    for r in runs:
+        c = r.get("compaction")
+        sizes = " -> ".join(str(b) for b, _ in (c.get("sizes_steps") or [[]])[0]) if c else ""
+        rows.append({"machine": r.get("machine"), "model": f"{Path(str(r.get('checkpoint'))).name}@{r.get('step')}",
+                     "episodes": r.get("episodes"),
+                     "sampler": f"DDIM {r.get('ddim_steps')}" if r.get("sampler") == "ddim" else "DDPM 30",
+                     "guides": "goal + collision" if r.get("collision_scale") else "goal",
+                     "loop": f"compacting ({sizes})" if c else "one program", "wall_s": r.get("wall_s"),
+                     "per_ep": r.get("wall_s_per_episode"), "compile_s": r.get("compile_s"),
+                     "avg_steps": r.get("avg_steps"), "success": f"{r.get('success', float('nan')):.3f}"})
+    head = ("## Arm planning closed loop (`sdjax-eval --exp arm_franka --sim mjx`)\n\n"
+            "Each planning step samples a whole plan (30 guided denoising steps) for every episode of the batch and "
+            "runs 3 MJX substeps. *one program*: a single `lax.while_loop` runs until the last episode arrives, so the "
+            "whole batch pays for the slowest; *compacting* (the default, `--compact-segment 25`): the episodes still "
+            "running are gathered into a smaller batch between 25-step segments (sizes in brackets). Wall time "
+            "excludes compilation. Success and the rest: `docs/results_arm.md`.\n\n")
+    return head + _table(rows, ["machine", "model", "episodes", "sampler", "guides", "loop", "wall_s", "per_ep",
+                                "compile_s", "avg_steps", "success"],
+                         ["machine", "model", "episodes", "sampler", "guides", "loop", "wall (s)", "s / episode",
+                          "compile (s)", "avg steps", "success"]) + "\n"
+
+
 def _table(rows, cols, headers):
     out = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for r in rows:
@@ -354,6 +382,7 @@ def main() -> None:
         parts.append("## Grasp synthesis (`evals/bench_synth.py`)\n")
         parts.append(_table([{"machine": k, "validated_per_s": v} for k, v in d["synth_validated_per_s"].items()],
                             ["machine", "validated_per_s"], ["machine", "physics-validated grasps/s"]) + "\n")
+    parts.append(_arm_loop_section(_load("arm_franka.json")))
     parts.append(_multi_gpu_section(_load("bench_multi_gpu.json")))
     parts.append(DEVICE_HOWTO)
     (ROOT / "docs" / "performance.md").write_text("\n".join(parts))
