@@ -354,49 +354,31 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         ctx = jax.lax.map(net.condition, points_u.reshape((-1, chunk) + points_u.shape[1:]))
         return ctx.reshape((-1,) + ctx.shape[2:])[scene_idx]
 
-    def episode(st, points_u, scene_idx, q0, qg, geoms, key):  # one program, all steps (--compact-segment 0)
-        if planner == "straight_line":
-            per_world = None
-        else:
-            context = encode(st, points_u, scene_idx)
-            per_world = (context, geoms) if col_scale > 0 else (context,)
-        return ar.rollout(mx, model, pf, (shared, per_world), q0, qg, geoms, key, max_steps=max_steps)
-
-    def batch_args(a, b, key):
-        idx = np.arange(a, a + bs).clip(max=b - 1)  # pad the last batch by repeating its last case
-        return (st, jnp.asarray(pts_u), jnp.asarray(scene_idx[idx]), jnp.asarray(q0[idx]), jnp.asarray(qg[idx]),
-                {k: jnp.asarray(v[idx]) for k, v in geoms_all.items()}, key)
-
     base_key = jax.random.PRNGKey(opt("seed", 0))
     parts, wall, compile_s, sizes = [], 0.0, 0.0, []
-    if seg <= 0:
-        t0 = time.perf_counter()
-        compiled = jax.jit(episode).lower(*batch_args(*spans[0], base_key)).compile()
-        compile_s = time.perf_counter() - t0
+    pts_dev = jnp.asarray(pts_u)
     for k, (a, b) in enumerate(spans):
-        args_ = batch_args(a, b, jax.random.fold_in(base_key, k))
-        if seg <= 0:
-            t0 = time.perf_counter()
-            res = jax.block_until_ready(compiled(*args_))
-            wall += time.perf_counter() - t0
-        else:
-            st_, pts, sidx, q0_, qg_, geoms, key = args_
-            per_world = None
-            if planner != "straight_line":
-                if k == 0:  # every batch has the same shapes (the last one is padded)
-                    t0 = time.perf_counter()
-                    encode_c = encode.lower(st_, pts, sidx).compile()
-                    compile_s += time.perf_counter() - t0
+        idx = np.arange(a, a + bs).clip(max=b - 1)  # pad the last batch by repeating its last case
+        geoms = {name: jnp.asarray(v[idx]) for name, v in geoms_all.items()}
+        per_world = None
+        if planner != "straight_line":
+            sidx = jnp.asarray(scene_idx[idx])
+            if k == 0:  # every batch has the same shapes (the last one is padded)
                 t0 = time.perf_counter()
-                context = jax.block_until_ready(encode_c(st_, pts, sidx))
-                wall += time.perf_counter() - t0
-                per_world = (context, geoms) if col_scale > 0 else (context,)
-            timings = {}
-            res = ar.rollout_compacting(mx, model, pf, shared, per_world, q0_, qg_, geoms, key,
-                                        max_steps=max_steps, timings=timings, **compaction)
-            wall += timings["run_s"]
-            compile_s += timings["compile_s"]
-            sizes.append(timings["sizes"])
+                encode_c = encode.lower(st, pts_dev, sidx).compile()
+                compile_s += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            context = jax.block_until_ready(encode_c(st, pts_dev, sidx))
+            wall += time.perf_counter() - t0
+            per_world = (context, geoms) if col_scale > 0 else (context,)
+        timings = {}
+        # --compact-segment 0: one while_loop runs every planning step of the batch
+        res = ar.rollout_compacting(mx, model, pf, shared, per_world, jnp.asarray(q0[idx]), jnp.asarray(qg[idx]),
+                                    geoms, jax.random.fold_in(base_key, k), max_steps=max_steps, timings=timings,
+                                    **compaction)
+        wall += timings["run_s"]
+        compile_s += timings["compile_s"]
+        sizes.append(timings["sizes"])
         parts.append({key: np.asarray(v)[: b - a] for key, v in res.items() if np.ndim(v) >= 1})
     res = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     out = ar.summarize(res, max_steps)
