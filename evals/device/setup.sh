@@ -4,7 +4,10 @@
 # becomes $SDJAX_OBJECT_BUNDLE. Usage: `source evals/device/setup.sh`
 # installed once per set of wheels: a script sourced after another in the same call (grasp_chain_h100.sh) skips it
 WHEELS=$(ls .whl/*.whl .whl_*/*.whl 2>/dev/null)
-if [ "$(cat /tmp/site/.sdjax_wheels 2>/dev/null)" != "$(echo $WHEELS | md5sum)" ]; then
+# a later call on the same warm machine may carry none (to make room for other carries) and reuses /tmp/site
+if [ -z "$WHEELS" ] && [ -f /tmp/site/.sdjax_wheels ]; then
+  echo "no wheels carried: using those installed in /tmp/site by an earlier call"
+elif [ "$(cat /tmp/site/.sdjax_wheels 2>/dev/null)" != "$(echo $WHEELS | md5sum)" ]; then
   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
     $WHEELS || return 1
   echo $WHEELS | md5sum > /tmp/site/.sdjax_wheels
