@@ -38,12 +38,32 @@ def _step_profile_section(pf) -> str:
             "mujoco-mjx 3.17 pins warp-lang 1.18.0, whose manylinux wheel is 149 MB (`warp/bin/warp.so` 298 MB, "
             "`warp/bin/warp-clang.so` 69 MB), beyond the 64 MiB one device call carries, and the device image has "
             "no warp. sdjax now runs the grasp test there (`GraspProtocol(mjx_impl=\"warp\")`), and the device "
-            "scripts stage warp-lang in two calls (`evals/device/warp_stage.sh`, then a run carrying the second part); its rows are in the tables "
-            "above and below once measured.\n\n"
+            "scripts stage warp-lang in two calls (`evals/device/warp_stage.sh`, then a run carrying the second "
+            "part). " + _warp_verdict(_load("bench_grasp_eval.json")) + "\n\n"
             + _table(rows, ["machine", "batch", "variant", "iterations", "ls_iterations", "ms_per_step",
                             "env_steps_per_s"],
                      ["machine", "batch", "variant", "Newton its", "line-search its", "ms / step", "env steps/s"])
             + "\n\nCommands:\n" + _commands(rows) + "\n")
+
+
+def _warp_verdict(g) -> str:
+    """One sentence comparing the accelerator rows of MuJoCo Warp with the JAX implementation's (grasp tests/s)."""
+    rows = [r for r in (g or {}).get("runs", []) if r.get("backend") == "mjx" and r.get("machine") != "cpu"
+            and r.get("protocol") == "scenediffuser"]
+    warp = [r for r in rows if r.get("mjx_impl") == "warp"]
+    if not warp:
+        return "Its accelerator rows are not measured yet."
+    out = []
+    for w in sorted(warp, key=lambda r: (r["machine"], r["batch"])):
+        jax_same = [r for r in rows if r.get("mjx_impl", "jax") == "jax" and r["machine"] == w["machine"]]
+        best = max(jax_same, key=lambda r: r["grasp_tests_per_s"], default=None)
+        vs = (f" against {best['grasp_tests_per_s']:.1f}/s for the JAX implementation's best batch ({best['batch']}) "
+              f"on the same card" if best else "")
+        out.append(f"Measured on {w['machine']}: MuJoCo Warp runs {w['grasp_tests_per_s']:.1f} grasp tests/s at "
+                   f"batch {w['batch']} ({w['run_s'] / 5000 * 1e3:.0f} ms per physics step of the whole batch){vs}, "
+                   "so on this model it is the slower route (its verdicts agree with C MuJoCo more often, see "
+                   "above).")
+    return " ".join(out)
 
 
 def _c_reference(cc, row) -> dict:
