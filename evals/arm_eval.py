@@ -228,7 +228,14 @@ def render(rec: dict) -> str:
         "training, `OMPL_CASES=k` gives OMPL the first k cases of each scene). The h100 rows: `CKPT=runs/arm_cpu GEN_S=60 "
         "OMPL_CASES=16 COL_SCALE=1.0 bash evals/device/arm_h100.sh`, where `runs/arm_cpu` holds step 1775 of "
         "`runs/arm_small_cos` (the CPU model above, trained on 8 scenes of the small preset), so on the device "
-        "preset's 40 test scenes it meets scenes of a new dataset.",
+        "preset's 40 test scenes it meets scenes of a new dataset. The h200 row (the device tool served an H200 for "
+        "that call): `python -m sdjax.data.fk2plan --out runs/fk2plan_small --preset small`, `sdjax-train --exp "
+        "arm_franka --preset small --out runs/arm_small --train.time_limit_s 900` (2700 steps), step 2700 and "
+        "`metrics.jsonl` copied into `runs/arm_cpu`, the test scenes made with `python -m sdjax.data.fk2plan --out "
+        "runs/fk2plan_dev --preset device --test-only` (carried without `parts/`), then `GEN_S=0 CKPT=runs/arm_cpu "
+        "PLAIN=0 COL_SCALE=1.0 OMPL_CASES=16 bash evals/device/arm_h100.sh` with carry `.whl`, `.whl_arm`, "
+        "`runs/cache/panda`, `runs/arm_cpu`, `runs/fk2plan_dev` (`python evals/device/make_carry.py --arm "
+        "--no-bundle`).",
     ]
     for r in runs:
         if r.get("machine") == "cpu":
