@@ -181,7 +181,8 @@ def bucket_sizes(b: int, factor: int = 4, min_batch: int = 64) -> list[int]:
 
 def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms, key, *, max_steps: int = 300,
                        segment: int = 25, factor: int = 4, min_batch: int = 64, substeps: int = 3, frame: int = 10,
-                       tol: float = 0.2, target_lag: bool = True, timings: dict | None = None) -> dict:
+                       tol: float = 0.2, target_lag: bool = True, precompile: bool = True,
+                       timings: dict | None = None) -> dict:
     """:func:`rollout` in segments of ``segment`` planning steps that drops the finished worlds between segments.
 
     A batched rollout pays for every world until the last one arrives (or ``max_steps``): with one hard case
@@ -196,6 +197,10 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
       plan_fn: static ``plan_fn((shared, per_world), x_now, goal, key) -> (B, L, 7)``.
       shared: a pytree every world shares (network parameters). per_world: a pytree whose leaves have a leading
         B axis (scene tokens, scene arrays), gathered with the worlds; None for none.
+      precompile: compile the segment program of every size of :func:`bucket_sizes` right after the initial
+        state, in parallel threads (XLA compiles without holding the GIL, so on a many-core host all sizes cost
+        about one compile; sizes the rollout never reaches are compiled too). False compiles each size when the
+        batch first shrinks to it.
       The rest as :func:`rollout`.
     Returns:
       :func:`rollout`'s dict as numpy arrays, in the order of ``q0``; ``n_steps`` is the planning steps run.
@@ -225,6 +230,8 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
 
     world = (per_world, q_goal, geoms)
     carry = call("init", init, mx, model, q0, q_goal, geoms, key)
+    if precompile:
+        _precompile(compiled, t, adv, sizes, B, (mx, model), shared, world, carry)
     rows = np.arange(B)  # the original index of each batch row; -1 for padding
     out: dict = {}
 
@@ -269,6 +276,39 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
     t["sizes"].append((len(rows), j - j_at))
     out["n_steps"] = np.int32(store(carry, world[1]))
     return out
+
+
+def _at_size(tree, B: int, size: int):
+    """Abstract values of ``tree`` (every leaf with a leading B axis) with that axis set to ``size``."""
+    def f(a):
+        shape = tuple(np.shape(a))
+        assert shape and shape[0] == B, f"expected a leading axis of {B}, got {shape}"
+        return jax.ShapeDtypeStruct((size,) + shape[1:], a.dtype, weak_type=getattr(a, "weak_type", False))
+    return jax.tree.map(f, tree)
+
+
+def _precompile(compiled: dict, t: dict, adv, sizes, B: int, models, shared, world, carry) -> None:
+    """Lower the segment program at every size of ``sizes`` (tracing holds the GIL: one by one), then compile
+    them in threads; fills ``compiled`` under the keys ``rollout_compacting``'s ``call`` looks up and adds the
+    wall time to ``t["compile_s"]``."""
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    scalars = {k: carry[k] for k in ("j", "key")}
+    batched = {k: v for k, v in carry.items() if k not in scalars}
+    t0 = time.perf_counter()
+    todo = []
+    for size in sizes:
+        w = world if size == B else _at_size(world, B, size)
+        c = batched if size == B else _at_size(batched, B, size)
+        args = (*models, (shared, w[0]), c | scalars, w[1], w[2], jnp.int32(0))
+        k = ("advance", jax.tree.structure(args), tuple(np.shape(x) for x in jax.tree.leaves(args)))
+        if k not in compiled:
+            todo.append((k, adv.lower(*args)))
+    with ThreadPoolExecutor(max(1, len(todo))) as ex:
+        for (k, _), exe in zip(todo, ex.map(lambda kl: kl[1].compile(), todo)):
+            compiled[k] = exe
+    t["compile_s"] += time.perf_counter() - t0
 
 
 def straight_line_planner(horizon: int = 64, speed: float = 1.0):
