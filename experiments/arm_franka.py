@@ -128,8 +128,9 @@ def add_eval_arguments(parser) -> None:
                              "gains little below 64, a CPU's cost keeps falling with the batch)")
     parser.add_argument("--compact-precompile", action=argparse.BooleanOptionalAction, default=True,
                         help="compile every batch size of the compacting loop at the start, in parallel threads "
-                             "(about one compile's time on a many-core host; --no-compact-precompile compiles a "
-                             "size when the batch first shrinks to it, never compiling sizes it does not reach)")
+                             "(XLA compiles without holding the GIL, so the sizes compile side by side on a "
+                             "many-core host; --no-compact-precompile compiles a size when the batch first shrinks "
+                             "to it, never compiling sizes it does not reach)")
     parser.add_argument("--ompl-time", type=float, default=2.0, help="RRT-Connect time limit per problem (s)")
     parser.add_argument("--ompl-cases-per-scene", type=int, default=-1,
                         help="OMPL baseline on the first N cases of each scene (-1 all, 0 skip)")

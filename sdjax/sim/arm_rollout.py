@@ -198,8 +198,8 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
       shared: a pytree every world shares (network parameters). per_world: a pytree whose leaves have a leading
         B axis (scene tokens, scene arrays), gathered with the worlds; None for none.
       precompile: compile the segment program of every size of :func:`bucket_sizes` right after the initial
-        state, in parallel threads (XLA compiles without holding the GIL, so on a many-core host all sizes cost
-        about one compile; sizes the rollout never reaches are compiled too). False compiles each size when the
+        state, in parallel threads (XLA compiles without holding the GIL, so the sizes compile side by side on a
+        many-core host; sizes the rollout never reaches are compiled too). False compiles each size when the
         batch first shrinks to it.
       The rest as :func:`rollout`.
     Returns:
