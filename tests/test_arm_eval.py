@@ -171,6 +171,13 @@ def test_merge_prefers_gpu_run_and_renders_numbers(tmp_path):
     md = arm_eval.render(top)
     assert "(margin 0.015 m, chord 8, inner 4, t <= 0, clip 0.2)" in md
     assert "(margin 0.015 m, chord 8, inner 4, t <= 0, clip 0.2, relaxed margin)" in md
+    # The headline is a run that meets the goals where one exists: here the collision-guided GPU run
+    # (collision 0.03) over the goal-only one (0.25), though goal-only runs come first otherwise.
+    assert not arm_eval.meets_goals(top["runs"][0])
+    top = arm_eval.merge(_record("h200", 0.95, episodes=2560, wall_s=33.8, collision_rate=0.03, collision_scale=1.0),
+                         None, path)
+    assert top["machine"] == "h200" and top["collision_rate"] == 0.03 and arm_eval.meets_goals(top)
+    assert top["runs"][1]["machine"] == "h100" and not arm_eval.meets_goals(top["runs"][1])
 
 
 def test_plan_clearance_section_renders_the_sweep(tmp_path):
