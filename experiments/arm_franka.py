@@ -126,11 +126,11 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--compact-min", type=int, default=-1,
                         help="the smallest batch the rollout shrinks to (-1: batch / 32, between 8 and 64; a GPU "
                              "gains little below 64, a CPU's cost keeps falling with the batch)")
-    parser.add_argument("--compact-precompile", action=argparse.BooleanOptionalAction, default=True,
-                        help="compile every batch size of the compacting loop at the start, in parallel threads "
-                             "(XLA compiles without holding the GIL, so the sizes compile side by side on a "
-                             "many-core host; --no-compact-precompile compiles a size when the batch first shrinks "
-                             "to it, never compiling sizes it does not reach)")
+    parser.add_argument("--compact-precompile", action=argparse.BooleanOptionalAction, default=False,
+                        help="compile every batch size of the compacting loop at the start, in parallel threads, "
+                             "sizes the loop never reaches included (default: compile a size when the batch first "
+                             "shrinks to it; on the 2-core CPU precompiling was slower, a many-core GPU host is "
+                             "not measured yet)")
     parser.add_argument("--ompl-time", type=float, default=2.0, help="RRT-Connect time limit per problem (s)")
     parser.add_argument("--ompl-cases-per-scene", type=int, default=-1,
                         help="OMPL baseline on the first N cases of each scene (-1 all, 0 skip)")
@@ -348,7 +348,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     cmin = opt("compact_min", -1)
     cmin = min(64, max(8, bs // 32)) if cmin < 0 else cmin
     compaction = dict(segment=seg, factor=opt("compact_factor", 4), min_batch=min(cmin, bs),
-                      precompile=opt("compact_precompile", True))
+                      precompile=opt("compact_precompile", False))
     if planner == "straight_line":
         shared, pf = None, (lambda s, x, g, k: plan_fn(None, x, g, k))  # noqa: E731
     else:

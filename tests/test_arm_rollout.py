@@ -98,12 +98,14 @@ def test_compacting_rollout_matches_the_plain_loop(eight_worlds):
     pf = lambda state, x, g, k: plan(None, x, g, k)  # noqa: E731
     timings = {}
     got = ar.rollout_compacting(w["mx"], w["model"], pf, None, None, *w["args"], max_steps=80, segment=10,
-                                factor=4, min_batch=2, timings=timings)
+                                factor=4, min_batch=2, precompile=True, timings=timings)
     assert ar.bucket_sizes(8, 4, 2) == [8, 2] and ar.bucket_sizes(2560, 4, 64) == [2560, 640, 160, 64]
     assert ar.bucket_sizes(8, 2, 2) == [8, 4, 2] and ar.bucket_sizes(8, 1, 2) == [8]
     # the batch shrank to 2 rows once only the slowest and the unreachable world were left
     assert [s for s, _ in timings["sizes"]] == [8, 2], (timings["sizes"], ref["steps"])
     assert sum(n for _, n in timings["sizes"]) == 80
+    # both sizes' segment programs were compiled ahead, once each, and the loop used them (no second compile)
+    assert timings["compiles"] == {"init": 1, "advance": 2, "finish": 2}, timings["compiles"]
     assert len(set(ref["steps"].tolist())) >= 6  # the worlds really finish apart
     for k in ("success", "steps", "collided", "first_collision_step"):
         np.testing.assert_array_equal(got[k], ref[k], err_msg=k)

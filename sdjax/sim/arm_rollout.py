@@ -181,7 +181,7 @@ def bucket_sizes(b: int, factor: int = 4, min_batch: int = 64) -> list[int]:
 
 def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms, key, *, max_steps: int = 300,
                        segment: int = 25, factor: int = 4, min_batch: int = 64, substeps: int = 3, frame: int = 10,
-                       tol: float = 0.2, target_lag: bool = True, precompile: bool = True,
+                       tol: float = 0.2, target_lag: bool = True, precompile: bool = False,
                        timings: dict | None = None) -> dict:
     """:func:`rollout` in segments of ``segment`` planning steps that drops the finished worlds between segments.
 
@@ -189,8 +189,8 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
     left, all B worlds keep planning. Here, after each segment, when the worlds still running fit a smaller size
     of :func:`bucket_sizes` (b, b/``factor``, ..., ``min_batch``), they are gathered into a batch of that size
     (padded with frozen copies) and the loop goes on there. Each size is compiled once (``timings["compile_s"]``
-    adds the compilations; ``timings["run_s"]`` the segments, host gathers included; ``timings["sizes"]`` lists
-    (size, steps run at that size)). Per-world dynamics are the same as :func:`rollout`'s; only the random draws
+    adds the compilations, ``timings["compiles"]`` counts them by program; ``timings["run_s"]`` the segments,
+    host gathers included; ``timings["sizes"]`` lists (size, steps run at that size)). Per-world dynamics are the same as :func:`rollout`'s; only the random draws
     of a stochastic planner differ, because the batch they are drawn for changes.
 
     Args:
@@ -198,9 +198,10 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
       shared: a pytree every world shares (network parameters). per_world: a pytree whose leaves have a leading
         B axis (scene tokens, scene arrays), gathered with the worlds; None for none.
       precompile: compile the segment program of every size of :func:`bucket_sizes` right after the initial
-        state, in parallel threads (XLA compiles without holding the GIL, so the sizes compile side by side on a
-        many-core host; sizes the rollout never reaches are compiled too). False compiles each size when the
-        batch first shrinks to it.
+        state, in parallel threads (XLA compiles without holding the GIL; sizes the rollout never reaches are
+        compiled too). Off by default: on the 2-core CPU two sizes took 91.7 s side by side against 44.4 s for
+        the one size the loop reached (docs/results/arm_precompile_cpu/); a many-core GPU host
+        is not measured yet. False compiles each size when the batch first shrinks to it.
       The rest as :func:`rollout`.
     Returns:
       :func:`rollout`'s dict as numpy arrays, in the order of ``q0``; ``n_steps`` is the planning steps run.
@@ -215,13 +216,14 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
     fin = jax.jit(finish)
     compiled: dict = {}
     t = timings if timings is not None else {}
-    t.update(compile_s=0.0, run_s=0.0, sizes=[])
+    t.update(compile_s=0.0, run_s=0.0, sizes=[], compiles={})
 
     def call(name, fn, *args):
-        k = (name, jax.tree.structure(args), tuple(np.shape(x) for x in jax.tree.leaves(args)))
+        k = _program_key(name, args)
         if k not in compiled:
             t0 = time.perf_counter()
             compiled[k] = fn.lower(*args).compile()
+            t["compiles"][name] = t["compiles"].get(name, 0) + 1
             t["compile_s"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         out = jax.block_until_ready(compiled[k](*args))
@@ -278,6 +280,12 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
     return out
 
 
+def _program_key(name: str, args) -> tuple:
+    """The cache key of one of ``rollout_compacting``'s compiled programs: its name, the arguments' tree structure
+    and their shapes (concrete arrays and abstract values of the same shapes share a key)."""
+    return name, jax.tree.structure(args), tuple(np.shape(x) for x in jax.tree.leaves(args))
+
+
 def _at_size(tree, B: int, size: int):
     """Abstract values of ``tree`` (every leaf with a leading B axis) with that axis set to ``size``."""
     def f(a):
@@ -302,12 +310,13 @@ def _precompile(compiled: dict, t: dict, adv, sizes, B: int, models, shared, wor
         w = world if size == B else _at_size(world, B, size)
         c = batched if size == B else _at_size(batched, B, size)
         args = (*models, (shared, w[0]), c | scalars, w[1], w[2], jnp.int32(0))
-        k = ("advance", jax.tree.structure(args), tuple(np.shape(x) for x in jax.tree.leaves(args)))
+        k = _program_key("advance", args)
         if k not in compiled:
             todo.append((k, adv.lower(*args)))
     with ThreadPoolExecutor(max(1, len(todo))) as ex:
         for (k, _), exe in zip(todo, ex.map(lambda kl: kl[1].compile(), todo)):
             compiled[k] = exe
+            t["compiles"]["advance"] = t["compiles"].get("advance", 0) + 1
     t["compile_s"] += time.perf_counter() - t0
 
 
