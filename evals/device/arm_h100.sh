@@ -8,7 +8,8 @@
 # `cp -r ~/.cache/sdjax/panda runs/cache/panda`, 0.7 MB). Budgets: GEN_S, TRAIN_S (s), SAMPLER=ddpm|ddim, DDIM_STEPS,
 # GOAL_INNER (goal-guide steps per denoising step, --guidance-inner; 3 with DDIM_STEPS=10 keeps DDPM 30's reach).
 # COMPACT (--compact-segment, default 25: arrived episodes leave the batch between 25-step segments; 0: one program),
-# COMPACT_FACTOR (--compact-factor, default 4; 8 compiles fewer batch sizes), COMPACT_MIN (--compact-min, default -1).
+# COMPACT_FACTOR (--compact-factor, default 4; 8 compiles fewer batch sizes), COMPACT_MIN (--compact-min, default -1);
+# EVAL_ARGS: more sdjax-eval flags for both evaluations, e.g. "--compact-precompile".
 # CKPT=runs/<dir> (carried) skips training and evaluates that checkpoint on the same 40 x 64 cases (its data.* settings
 # are pointed at the generated data); OMPL_CASES (default CASES) solves the first OMPL_CASES problems of each scene.
 # Local logic test (CPU, tiny): ARM_LOCAL=1 PATH=.venv/bin:$PATH OUT=/tmp/out GEN_S=.. TRAIN_S=.. CASES=2
@@ -50,7 +51,7 @@ cp $RUN/metrics.jsonl $OUT/arm_metrics.jsonl
 # 3. Closed-loop MJX evaluation of all 2560 cases in one batch (OMPL comes from step 2). PLAIN=0 skips it (with
 # COL_SCALE set, only the collision-guided evaluation of 3b runs).
 [ "${PLAIN:-1}" != 0 ] && python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES --data.data_dir $DATA \
-  --sampler $SAMPLER --ddim-steps $DDIM_STEPS --guidance-inner $GOAL_INNER --max-steps $MAX_STEPS --compact-segment ${COMPACT:-25} --compact-factor ${COMPACT_FACTOR:-4} --compact-min ${COMPACT_MIN:--1} --ompl-cases-per-scene 0 \
+  --sampler $SAMPLER --ddim-steps $DDIM_STEPS --guidance-inner $GOAL_INNER --max-steps $MAX_STEPS --compact-segment ${COMPACT:-25} --compact-factor ${COMPACT_FACTOR:-4} --compact-min ${COMPACT_MIN:--1} $EVAL_ARGS --ompl-cases-per-scene 0 \
   --out $OUT/arm_eval_h100.json 2>&1 | grep -v Warning | tail -6
 echo "eval done at $((SECONDS - T0)) s"
 # 3b. Optional: the same cases with the scene-collision guide added (COL_SCALE, e.g. 1.0; COL_CHORD points of the
@@ -63,7 +64,7 @@ echo "eval done at $((SECONDS - T0)) s"
 # evals/arm_plan_clearance.py measured these open-loop).
 if [ -n "$COL_SCALE" ]; then
   python3 -m sdjax.cli.eval --exp arm_franka --ckpt $RUN --sim mjx --cases-per-scene $CASES --data.data_dir $DATA \
-    --sampler $SAMPLER --ddim-steps $DDIM_STEPS --guidance-inner $GOAL_INNER --max-steps $MAX_STEPS --compact-segment ${COMPACT:-25} --compact-factor ${COMPACT_FACTOR:-4} --compact-min ${COMPACT_MIN:--1} --ompl-cases-per-scene 0 \
+    --sampler $SAMPLER --ddim-steps $DDIM_STEPS --guidance-inner $GOAL_INNER --max-steps $MAX_STEPS --compact-segment ${COMPACT:-25} --compact-factor ${COMPACT_FACTOR:-4} --compact-min ${COMPACT_MIN:--1} $EVAL_ARGS --ompl-cases-per-scene 0 \
     --collision-scale $COL_SCALE --collision-chord ${COL_CHORD:-8} --collision-margin ${COL_MARGIN:-0.015} \
     --collision-inner ${COL_INNER:-8} --collision-t-max ${COL_TMAX:-2} --collision-clip ${COL_CLIP:-0.1} ${COL_RELAX:+--collision-relax} --out $OUT/arm_eval_h100_col.json 2>&1 | grep -v Warning | tail -6
   echo "collision-guided eval done at $((SECONDS - T0)) s"
