@@ -47,24 +47,33 @@ def _step_profile_section(pf) -> str:
 
 
 def _warp_verdict(g) -> str:
-    """One sentence comparing the accelerator rows of MuJoCo Warp with the JAX implementation's (grasp tests/s)."""
-    rows = [r for r in (g or {}).get("runs", []) if r.get("backend") == "mjx" and r.get("machine") != "cpu"
+    """Sentences comparing the accelerator rows of MuJoCo Warp with the JAX implementation's (grasp tests/s) and
+    their verdict agreement with C MuJoCo, all from ``bench_grasp_eval.json``."""
+    g = g or {}
+    rows = [r for r in g.get("runs", []) if r.get("backend") == "mjx" and r.get("machine") != "cpu"
             and r.get("protocol") == "scenediffuser"]
     warp = [r for r in rows if r.get("mjx_impl") == "warp"]
     if not warp:
         return "Its accelerator rows are not measured yet."
+    agree = g.get("backend_agreement_by_protocol") or {}
+    a_w, a_j = (agree.get(k, {}).get("agreement") for k in ("scenediffuser+warp", "scenediffuser"))
     out = []
     for w in sorted(warp, key=lambda r: (r["machine"], r["batch"])):
         jax_same = [r for r in rows if r.get("mjx_impl", "jax") == "jax" and r["machine"] == w["machine"]]
         best = max(jax_same, key=lambda r: r["grasp_tests_per_s"], default=None)
-        vs = (f" against {best['grasp_tests_per_s']:.1f}/s for the JAX implementation's best batch ({best['batch']}) "
-              f"on the same card" if best else "")
-        out.append(f"Measured on {w['machine']}: MuJoCo Warp runs {w['grasp_tests_per_s']:.1f} grasp tests/s at "
-                   f"batch {w['batch']} ({w['run_s'] / 5000 * 1e3:.0f} ms per physics step of the whole batch){vs}, "
-                   "so on this model it is the slower route (its verdicts agree with C MuJoCo more often, see "
-                   "above).")
+        ms = w["batch"] / w["env_steps_per_s"] * 1e3  # env steps/s counts every world's steps
+        s = (f"Measured on {w['machine']}: MuJoCo Warp runs {w['grasp_tests_per_s']:.1f} grasp tests/s at batch "
+             f"{w['batch']} ({ms:.0f} ms per physics step of the whole batch)")
+        if best:
+            faster = w["grasp_tests_per_s"] > best["grasp_tests_per_s"]
+            s += (f" against {best['grasp_tests_per_s']:.1f}/s for the JAX implementation's best batch "
+                  f"({best['batch']}) on the same card, so on this model it is the "
+                  f"{'faster' if faster else 'slower'} route")
+        out.append(s + ".")
+    if a_w is not None and a_j is not None:
+        out.append(f"Verdict agreement with C MuJoCo: {a_w:.3f} for Warp, {a_j:.3f} for the JAX implementation "
+                   "(above).")
     return " ".join(out)
-
 
 def _c_reference(cc, row) -> dict:
     """C MuJoCo reference of a contact-caps row: keyed ``object/grasps`` (older files: ``object``, same set size)."""

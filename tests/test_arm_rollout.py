@@ -90,7 +90,8 @@ def test_free_space_reaches_goal_and_blocked_case_collides(eight_worlds):
 
 
 @pytest.mark.mjx
-def test_compacting_rollout_matches_the_plain_loop(eight_worlds):
+@pytest.mark.parametrize("precompile", [False, True], ids=["lazy", "precompile"])
+def test_compacting_rollout_matches_the_plain_loop(eight_worlds, precompile):
     """Dropping finished worlds between segments changes nothing for a deterministic planner: same arrival
     steps, collisions, clearances and final states as the one-program loop, in the caller's order."""
     w = eight_worlds
@@ -98,13 +99,13 @@ def test_compacting_rollout_matches_the_plain_loop(eight_worlds):
     pf = lambda state, x, g, k: plan(None, x, g, k)  # noqa: E731
     timings = {}
     got = ar.rollout_compacting(w["mx"], w["model"], pf, None, None, *w["args"], max_steps=80, segment=10,
-                                factor=4, min_batch=2, precompile=True, timings=timings)
+                                factor=4, min_batch=2, precompile=precompile, timings=timings)
     assert ar.bucket_sizes(8, 4, 2) == [8, 2] and ar.bucket_sizes(2560, 4, 64) == [2560, 640, 160, 64]
     assert ar.bucket_sizes(8, 2, 2) == [8, 4, 2] and ar.bucket_sizes(8, 1, 2) == [8]
     # the batch shrank to 2 rows once only the slowest and the unreachable world were left
     assert [s for s, _ in timings["sizes"]] == [8, 2], (timings["sizes"], ref["steps"])
     assert sum(n for _, n in timings["sizes"]) == 80
-    # both sizes' segment programs were compiled ahead, once each, and the loop used them (no second compile)
+    # each size's segment program compiled once (ahead or when the batch shrank), and the loop used it
     assert timings["compiles"] == {"init": 1, "advance": 2, "finish": 2}, timings["compiles"]
     assert len(set(ref["steps"].tolist())) >= 6  # the worlds really finish apart
     for k in ("success", "steps", "collided", "first_collision_step"):

@@ -190,8 +190,9 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
     of :func:`bucket_sizes` (b, b/``factor``, ..., ``min_batch``), they are gathered into a batch of that size
     (padded with frozen copies) and the loop goes on there. Each size is compiled once (``timings["compile_s"]``
     adds the compilations, ``timings["compiles"]`` counts them by program; ``timings["run_s"]`` the segments,
-    host gathers included; ``timings["sizes"]`` lists (size, steps run at that size)). Per-world dynamics are the same as :func:`rollout`'s; only the random draws
-    of a stochastic planner differ, because the batch they are drawn for changes.
+    host gathers included; ``timings["sizes"]`` lists (size, steps run at that size)). Per-world dynamics are
+    the same as :func:`rollout`'s; only the random draws of a stochastic planner differ, because the batch they
+    are drawn for changes.
 
     Args:
       plan_fn: static ``plan_fn((shared, per_world), x_now, goal, key) -> (B, L, 7)``.
@@ -200,8 +201,8 @@ def rollout_compacting(mx, model, plan_fn, shared, per_world, q0, q_goal, geoms,
       precompile: compile the segment program of every size of :func:`bucket_sizes` right after the initial
         state, in parallel threads (XLA compiles without holding the GIL; sizes the rollout never reaches are
         compiled too). Off by default: on the 2-core CPU two sizes took 91.7 s side by side against 44.4 s for
-        the one size the loop reached (docs/results/arm_precompile_cpu/); a many-core GPU host
-        is not measured yet. False compiles each size when the batch first shrinks to it.
+        the one size the loop reached (docs/results/arm_precompile_cpu/); a many-core GPU host is not measured
+        yet. False compiles each size when the batch first shrinks to it.
       The rest as :func:`rollout`.
     Returns:
       :func:`rollout`'s dict as numpy arrays, in the order of ``q0``; ``n_steps`` is the planning steps run.
