@@ -103,7 +103,10 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--backends", default="mujoco,mjx", help="comma-separated: mujoco, mjx")
-    p.add_argument("--protocols", default="scenediffuser,strict", help="comma-separated protocol presets")
+    p.add_argument("--protocols", default="scenediffuser,strict",
+                   help="comma-separated protocols: presets, or variants PRESET:FIELD=VALUE[:...] such as "
+                        "scenediffuser:substeps=4 (sdjax.sim.get_protocol); a variant's verdicts are also compared "
+                        "with C MuJoCo's under its preset (agreement_with_preset)")
     p.add_argument("--batches", default=None,
                    help="MJX batch sizes (default 1024,4096,8192 on an accelerator, 8 on CPU)")
     p.add_argument("--mjx-impls", default="jax",
@@ -157,7 +160,17 @@ def main(argv=None) -> int:
     log(f"grasp set: {n_agree} grasps from {n_base} closed grasps around {obj.name} "
         f"(half width {1000 * half_width:.1f} mm), built in {time.perf_counter() - t0:.1f} s")
 
-    runs, by_protocol = [], {}
+    runs, by_protocol, preset_verdicts = [], {}, {}
+
+    def preset_mujoco(name):
+        """C MuJoCo verdicts of preset ``name`` on the agreement set (the reference for a variant), cached."""
+        if name not in preset_verdicts:
+            ref = get_protocol(name)
+            log(f"[{name}] C MuJoCo reference for the variants: {n_agree} grasps on {a.workers} processes ...")
+            preset_verdicts[name] = evaluate_grasps(hand, obj, grasps, protocol=ref, scene=build_grasp_scene(
+                hand, obj, ref), backend="mujoco", workers=a.workers)
+        return preset_verdicts[name]
+
     for pr in protocols:
         scene = build_grasp_scene(hand, obj, pr)
         steps = pr.num_frames * pr.substeps
@@ -168,6 +181,8 @@ def main(argv=None) -> int:
             t = time.perf_counter()
             v_c = evaluate_grasps(hand, obj, grasps, protocol=pr, scene=scene, backend="mujoco", workers=a.workers)
             dt = time.perf_counter() - t
+            if ":" not in pr.name:
+                preset_verdicts[pr.name] = v_c
             runs.append(results.stamp(dict(machine=machine, backend="mujoco", protocol=pr.name, batch=n_agree,
                                            grasp_tests_per_s=n_agree / dt, workers=a.workers, seconds=dt,
                                            env_steps_per_s=n_agree * steps / dt, **solver)))
@@ -214,13 +229,22 @@ def main(argv=None) -> int:
                 rate = agreement_rate(v_c, v_m)
                 by_protocol[tag] = dict(agreement=rate, n=n_agree, success_mujoco=float(v_c.success.mean()),
                                         success_mjx=float(v_m.success.mean()))
+                if ":" in pr.name:  # a variant: how its verdicts compare with the preset it changes
+                    v_ref = preset_mujoco(pr.name.split(":")[0])
+                    by_protocol[tag].update(agreement_with_preset_mjx=agreement_rate(v_ref, v_m),
+                                            agreement_with_preset_mujoco=agreement_rate(v_ref, v_c),
+                                            success_preset_mujoco=float(v_ref.success.mean()))
+                    log(f"[{tag}] verdicts equal to C MuJoCo's under {pr.name.split(':')[0]}: MJX "
+                        f"{by_protocol[tag]['agreement_with_preset_mjx']:.3f}, C MuJoCo "
+                        f"{by_protocol[tag]['agreement_with_preset_mujoco']:.3f}")
                 differ = np.where(v_c.success != v_m.success)[0].tolist()
                 log(f"[{tag}] backend agreement {rate:.3f} on {n_agree} grasps (C success {v_c.success.mean():.2f}, "
                     f"MJX {v_m.success.mean():.2f}); differing rows {differ[:20]}")
 
     agreement = None
     if by_protocol:
-        jax_rows = {k: v for k, v in by_protocol.items() if "+" not in k}  # the headline: MJX's JAX implementation
+        # the headline: MJX's JAX implementation under the presets (not their variants)
+        jax_rows = {k: v for k, v in by_protocol.items() if "+" not in k and ":" not in k}
         total = (sum(v["agreement"] * v["n"] for v in jax_rows.values()) / sum(v["n"] for v in jax_rows.values())
                  if jax_rows else None)
         agreement = results.stamp(dict(backend_agreement=total, agreement_set_size=n_agree,

@@ -130,3 +130,20 @@ def test_protocol_validation():
         get_protocol("isaac")
     assert get_protocol("strict").max_init_penetration == 0.005
     assert SCENEDIFFUSER.num_frames == 500 and abs(SCENEDIFFUSER.timestep - 1 / 600) < 1e-12
+
+
+def test_protocol_variant_spec():
+    """``PRESET:FIELD=VALUE...`` replaces exactly those fields, typed like the preset's, and names the variant."""
+    v = get_protocol("scenediffuser:substeps=4:mjx_max_geom_pairs=6:solref=0.004/1:mjx_float64=true")
+    assert v == dataclasses.replace(SCENEDIFFUSER, name="scenediffuser:substeps=4:mjx_max_geom_pairs=6:solref=0.004/1"
+                                    ":mjx_float64=true", substeps=4, mjx_max_geom_pairs=6, solref=(0.004, 1.0),
+                                    mjx_float64=True)
+    assert abs(v.timestep - 1 / 240) < 1e-12 and isinstance(v.substeps, int)
+    assert get_protocol("strict:max_init_penetration=none").max_init_penetration is None
+    assert get_protocol("scenediffuser:max_init_penetration=0.005").max_init_penetration == 0.005
+    for bad, msg in (("scenediffuser:substeps", "FIELD=VALUE"), ("scenediffuser:bogus=1", "FIELD=VALUE"),
+                     ("scenediffuser:name=x", "FIELD=VALUE"), ("scenediffuser:substeps=four", "cannot read substeps"),
+                     ("scenediffuser:solref=0.1", "cannot read solref"), ("scenediffuser:substeps=0", "substeps"),
+                     ("isaac:substeps=4", "protocol: expected one of")):
+        with pytest.raises(ValueError, match=msg):
+            get_protocol(bad)

@@ -62,6 +62,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MJX filter with full rollouts instead of the early-exit slot stream (same verdict rule)")
     p.add_argument("--mjx-impl", choices=("jax", "warp"), default=None,
                    help="MJX filter implementation: jax (default) or warp (MuJoCo Warp, needs warp-lang; full rollouts)")
+    p.add_argument("--filter-protocol", default=None, metavar="SPEC",
+                   help="the filter's grasp test: scenediffuser (default) or a variant with other simulation "
+                        "settings, e.g. scenediffuser:substeps=4 (docs/performance.md compares their verdicts); "
+                        "stored in the dataset's settings")
     p.add_argument("--resume", action="store_true",
                    help="continue the shards in OUT/parts made with the same settings (finished objects are kept)")
     p.add_argument("--time-budget", type=float, default=None, metavar="S",
@@ -84,7 +88,8 @@ def config_from_args(args: argparse.Namespace):
     for flag, field in (("objects", "objects"), ("per_object", "per_object"), ("batch", "batch"),
                         ("max_candidates", "max_candidates"), ("seed", "seed"), ("sim", "sim_backend"),
                         ("workers", "workers"), ("strict_on", "strict_on"), ("allocation", "allocation"),
-                        ("chunk", "chunk"), ("round_size", "round_size"), ("mjx_impl", "mjx_impl")):
+                        ("chunk", "chunk"), ("round_size", "round_size"), ("mjx_impl", "mjx_impl"),
+                        ("filter_protocol", "filter_protocol")):
         v = getattr(args, flag)
         if v is not None:
             kw[field] = tuple(v) if field == "objects" else v

@@ -167,10 +167,50 @@ PRESETS = {"scenediffuser": SCENEDIFFUSER, "strict": STRICT}
 
 
 def get_protocol(name_or_protocol: str | GraspProtocol) -> GraspProtocol:
-    """Return a preset by name (``"scenediffuser"`` / ``"strict"``) or pass a ``GraspProtocol`` through."""
+    """Return a preset by name, a preset with overrides, or pass a ``GraspProtocol`` through.
+
+    A string is ``PRESET`` (``"scenediffuser"`` / ``"strict"``) or ``PRESET:FIELD=VALUE[:FIELD=VALUE...]``, e.g.
+    ``"scenediffuser:substeps=4:mjx_max_geom_pairs=6"``: the preset with those ``GraspProtocol`` fields replaced
+    (numbers and booleans parsed by the field's type; ``solref`` / ``solimp`` as ``/``-separated numbers, e.g.
+    ``solref=0.004/1``). The returned protocol's ``name`` is the whole spec, so results record the variant.
+    """
     if isinstance(name_or_protocol, GraspProtocol):
         return name_or_protocol
+    base, *overrides = str(name_or_protocol).split(":")
     try:
-        return PRESETS[name_or_protocol]
+        preset = PRESETS[base]
     except KeyError:
-        raise ValueError(f"protocol: expected one of {sorted(PRESETS)}, got {name_or_protocol!r}") from None
+        raise ValueError(f"protocol: expected one of {sorted(PRESETS)} (optionally followed by :FIELD=VALUE "
+                         f"overrides), got {name_or_protocol!r}") from None
+    if not overrides:
+        return preset
+    fields = {f.name: f for f in dataclasses.fields(GraspProtocol)}
+    changes = {}
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        if not sep or key not in fields or key == "name":
+            raise ValueError(f"protocol {name_or_protocol!r}: override {item!r} must be FIELD=VALUE with FIELD one "
+                             f"of {sorted(k for k in fields if k != 'name')}")
+        changes[key] = _parse_field(key, getattr(preset, key), text, name_or_protocol)
+    return dataclasses.replace(preset, name=str(name_or_protocol), **changes)
+
+
+def _parse_field(key: str, default, text: str, spec: str):
+    """One override value, typed like the preset's value of that field."""
+    try:
+        if isinstance(default, bool):
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(text)
+            return text.lower() in ("true", "1")
+        if isinstance(default, tuple):
+            vals = tuple(float(x) for x in text.split("/"))
+            if len(vals) != len(default):
+                raise ValueError(text)
+            return vals
+        if default is None or isinstance(default, float):
+            return None if text.lower() == "none" else float(text)
+        if isinstance(default, int):
+            return int(text)
+        return text
+    except ValueError:
+        raise ValueError(f"protocol {spec!r}: cannot read {key}={text!r} (the preset has {key}={default!r})") from None

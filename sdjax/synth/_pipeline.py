@@ -60,6 +60,9 @@ class PipelineConfig:
       mjx_stream: run the MJX filter as the early-exit stream (``sdjax.sim._mjx_stream``) instead of full rollouts.
       mjx_impl: the MJX filter's implementation (``GraspProtocol.mjx_impl``): ``"jax"`` or ``"warp"`` (MuJoCo Warp;
         full rollouts, no early-exit stream).
+      filter_protocol: the filter's grasp-test protocol: ``"scenediffuser"`` or a variant of it,
+        ``"scenediffuser:FIELD=VALUE..."`` (``sdjax.sim.get_protocol``), e.g. ``"scenediffuser:substeps=4"``; part of
+        the settings hash, since it changes verdicts. ``success_scenediffuser`` then holds that variant's verdicts.
       round_size: new candidates per unfinished object and round under the fixed allocation (None: ``batch``).
         Candidate keys are blocked by ``batch`` whatever the round size, so a small round size runs the same
         candidates in shorter rounds (a CPU run of a GPU preset that saves, and can be stopped, every few minutes).
@@ -86,6 +89,7 @@ class PipelineConfig:
     mjx_stream: bool = True
     round_size: int | None = None
     mjx_impl: str = "jax"
+    filter_protocol: str = "scenediffuser"
 
     def __post_init__(self):
         if self.round_size is not None and self.round_size < 1:
@@ -99,6 +103,12 @@ class PipelineConfig:
             raise ValueError(f"sim_backend: expected 'mujoco' or 'mjx', got {self.sim_backend!r}")
         if self.mjx_impl not in ("jax", "warp"):
             raise ValueError(f"mjx_impl: expected 'jax' or 'warp', got {self.mjx_impl!r}")
+        if self.filter_protocol.split(":")[0] != "scenediffuser":
+            raise ValueError(f"filter_protocol: expected 'scenediffuser' or a variant 'scenediffuser:FIELD=VALUE...', "
+                             f"got {self.filter_protocol!r}")
+        from sdjax.sim import get_protocol
+
+        get_protocol(self.filter_protocol)  # a bad override raises here, naming it
         if self.strict_on not in ("all", "validated"):
             raise ValueError(f"strict_on: expected 'all' or 'validated', got {self.strict_on!r}")
         if self.surface_source not in ("visual", "collision"):
@@ -215,7 +225,7 @@ def object_key(seed: int, name: str) -> jax.Array:
 # the hash at these values, so shards made before the option existed stay valid (any other value is hashed).
 # Group "" holds top-level PipelineConfig fields.
 _NEUTRAL = {
-    "": {"surface_source": "visual"},
+    "": {"surface_source": "visual", "filter_protocol": "scenediffuser"},
     "synth": {"init_distance": "radius", "init_roll": "uniform", "close_steps": 0, "close_step": 0.02,
               "close_margin": 0.002},
     "weights": {"fc_first_force": 1.0},

@@ -189,7 +189,7 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     stack = stack_objects([synth_object(o, n_points=cfg.object_points) for o in objs])
     mjx = cfg.sim_backend == "mjx"
     pads = [shared_padding(o) if mjx else None for o in objs]
-    filt = dataclasses.replace(get_protocol("scenediffuser"), mjx_impl=cfg.mjx_impl)
+    filt = dataclasses.replace(get_protocol(cfg.filter_protocol), mjx_impl=cfg.mjx_impl)
     scenes = {name: [build_grasp_scene(hand, o, p, padding=pad) for o, pad in zip(objs, pads)]
               for name, p in (("scenediffuser", filt), ("strict", get_protocol("strict")))}
     buckets: dict = {}
