@@ -227,8 +227,8 @@ def main(argv=None) -> int:
                                       buckets=(n_agree,))
             if v_c is not None and v_m is not None:
                 rate = agreement_rate(v_c, v_m)
-                by_protocol[tag] = dict(agreement=rate, n=n_agree, success_mujoco=float(v_c.success.mean()),
-                                        success_mjx=float(v_m.success.mean()))
+                by_protocol[tag] = dict(agreement=rate, n=n_agree, machine=machine,
+                                        success_mujoco=float(v_c.success.mean()), success_mjx=float(v_m.success.mean()))
                 if ":" in pr.name:  # a variant: how its verdicts compare with the preset it changes
                     v_ref = preset_mujoco(pr.name.split(":")[0])
                     by_protocol[tag].update(agreement_with_preset_mjx=agreement_rate(v_ref, v_m),

@@ -9,6 +9,10 @@ constant is kept at ``max(protocol solref, 2 x timestep)`` (MuJoCo's own safety 
 
   python evals/grasp_solver_sweep.py --n 64 --settings 20:20:10,10:20:10,5:20:10,10:20:4,10:8:4
   python evals/grasp_solver_sweep.py --n 64 --settings 10:20:10,20:20:10 --out docs/results/grasp_solver_sweep.json
+  python evals/grasp_solver_sweep.py --dataset assets/grasps_small/grasps.npz --per-object 24 --settings 10:20:4,4:20:4
+
+``--dataset``: the grasps are instead the first ``--per-object`` candidates (passing and failing) of each object of a
+synthesized dataset (``--objects``, default all of its objects), each tested against its own library object.
 
 Results (``--out``): {machine, command, date, n, rows: [{protocol, substeps, iterations, ls_iterations, success,
 agree_with_reference, seconds}]}.
@@ -45,6 +49,23 @@ def protocol_with(base, substeps: int, iterations: int, ls_iterations: int):
     return dataclasses.replace(pr, solref=(tc, base.solref[1]))
 
 
+def dataset_sets(path: str, objects: str | None, per_object: int) -> list:
+    """[(SimObject, qpos33 (N, 33))]: the first ``per_object`` candidates of each object of a grasp dataset."""
+    from sdjax.data import grasp_dataset as gd
+    from sdjax.data.objects import get_object
+
+    ds = gd.load_grasp_dataset(path)
+    names = np.asarray(ds.object_name)
+    wanted = objects.split(",") if objects else list(dict.fromkeys(names.tolist()))
+    sets = []
+    for name in wanted:
+        rows = np.where(names == name)[0][:per_object]
+        if not len(rows):
+            raise SystemExit(f"--objects: {name!r} is not in {path} (it has {sorted(set(names.tolist()))})")
+        sets.append((get_object(name), np.asarray(ds.qpos)[rows]))
+    return sets
+
+
 def main(argv=None) -> int:
     from bench_grasp_eval import grasp_set, make_object
 
@@ -59,28 +80,37 @@ def main(argv=None) -> int:
     p.add_argument("--protocols", default="scenediffuser,strict", help="comma-separated protocol presets")
     p.add_argument("--workers", type=int, default=2, help="C MuJoCo processes")
     p.add_argument("--seed", type=int, default=0, help="grasp-set seed")
+    p.add_argument("--dataset", default=None, help="test this dataset's candidates instead of the bench set")
+    p.add_argument("--objects", default=None, help="comma-separated objects of --dataset (default: all)")
+    p.add_argument("--per-object", type=int, default=16, help="candidates per object of --dataset")
     p.add_argument("--out", default=None, help="optional JSON results file")
     a = p.parse_args(argv)
     settings = [parse_setting(x) for x in a.settings.split(",") if x]
     hand = load_hand("shadowhand")
-    obj, half_width = make_object("cylinder_large", 0.625)
-    grasps, _ = grasp_set(hand, obj, half_width, a.n, a.seed)
+    if a.dataset:
+        sets = dataset_sets(a.dataset, a.objects, a.per_object)
+    else:
+        obj, half_width = make_object("cylinder_large", 0.625)
+        sets = [(obj, grasp_set(hand, obj, half_width, a.n, a.seed)[0])]
+    n = sum(len(g) for _, g in sets)
     rows = []
     for name in a.protocols.split(","):
         ref = None
         for s, it, ls in settings:
             pr = protocol_with(get_protocol(name), s, it, ls)
             t = time.perf_counter()
-            v = evaluate_grasps(hand, obj, grasps, protocol=pr, workers=a.workers)
-            ref = v.success if ref is None else ref
+            success = np.concatenate([evaluate_grasps(hand, obj, g, protocol=pr, workers=a.workers).success
+                                      for obj, g in sets])
+            ref = success if ref is None else ref
             row = dict(protocol=name, substeps=s, iterations=it, ls_iterations=ls, timestep=pr.timestep,
-                       solref_timeconst=pr.solref[0], success=float(v.success.mean()),
-                       agree_with_reference=float(np.mean(v.success == ref)), seconds=time.perf_counter() - t)
+                       solref_timeconst=pr.solref[0], success=float(success.mean()),
+                       agree_with_reference=float(np.mean(success == ref)), seconds=time.perf_counter() - t)
             rows.append(row)
             print(f"{name}: substeps {s:2d} iterations {it:2d} ls {ls:2d}: success {row['success']:.3f}, verdicts "
                   f"equal to the reference {row['agree_with_reference']:.3f} ({row['seconds']:.1f} s)", flush=True)
     if a.out:
-        results.write_json(a.out, results.stamp({"n": a.n, "reference": a.settings.split(",")[0], "rows": rows}))
+        results.write_json(a.out, results.stamp({"n": n, "reference": a.settings.split(",")[0], "rows": rows,
+                                                 "grasps": a.dataset or "bench_grasp_eval set"}))
         print(f"wrote {a.out}")
     return 0
 

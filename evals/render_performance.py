@@ -157,13 +157,49 @@ def _contact_coverage_section(cv) -> str:
             + "\n\nCommands:\n" + _commands(rows) + "\n")
 
 
-def _solver_sweep_section(sw) -> str:
+def _variants_section(g) -> str:
+    """MJX throughput of protocol variants (``PRESET:FIELD=VALUE...``) against their preset, with their verdicts."""
+    if not isinstance(g, dict):
+        return ""
+    runs = [r for r in g.get("runs", []) if r.get("backend") == "mjx" and ":" in r.get("protocol", "")]
+    if not runs:
+        return ""
+    base = {(r["machine"], r["protocol"], r["batch"], r.get("mjx_impl", "jax")): r["grasp_tests_per_s"]
+            for r in g["runs"] if r.get("backend") == "mjx"}
+    agree = g.get("backend_agreement_by_protocol") or {}
+    rows = []
+    for r in sorted(runs, key=lambda r: (r["machine"], r["batch"], r["protocol"])):
+        ref = base.get((r["machine"], r["protocol"].split(":")[0], r["batch"], r.get("mjx_impl", "jax")))
+        a = agree.get(r["protocol"], {})
+        rows.append(dict(r, variant="`" + r["protocol"].split(":", 1)[1].replace(":", " ") + "`",
+                         speedup=r["grasp_tests_per_s"] / ref if ref else None, **{
+                             k: a.get(k) for k in ("agreement", "agreement_with_preset_mjx",
+                                                   "agreement_with_preset_mujoco", "success_mujoco", "success_mjx")}))
+    n = next((v["n"] for v in agree.values() if "agreement_with_preset_mjx" in v), "?")
+    return ("### Protocol variants (`evals/bench_grasp_eval.py --protocols PRESET:FIELD=VALUE...`)\n\n"
+            "The `scenediffuser` preset with cheaper simulation settings (`sdjax.sim.get_protocol`): fewer substeps per "
+            "1/60 s frame (MuJoCo and MJX both keep the contact time constant at >= 2 timesteps), MJX contact caps. "
+            "Speedup: against the preset's row of the same machine and batch. Verdicts on the "
+            f"{n}-grasp agreement set: MJX vs C MuJoCo under the variant, and each against C MuJoCo under the preset. "
+            "C MuJoCo's own verdicts at 10 vs 20 substeps agree on 0.828 of this set (solver sweep below), so that "
+            "is the scale of the preset's own discretisation error.\n\n"
+            + _table(rows, ["machine", "variant", "batch", "grasp_tests_per_s", "speedup", "compile_s",
+                            "success_mjx", "success_mujoco", "agreement", "agreement_with_preset_mjx",
+                            "agreement_with_preset_mujoco"],
+                     ["machine", "variant", "batch", "grasp tests/s", "speedup", "MJX compile (s)", "MJX success",
+                      "C MuJoCo success", "MJX = C MuJoCo", "MJX = C MuJoCo preset", "C MuJoCo = C MuJoCo preset"])
+            + "\n\nCommands:\n" + _commands(runs) + "\n")
+
+
+def _solver_sweep_section(sw, title="Solver settings vs verdicts") -> str:
     """Which solver settings keep the grasp verdicts (``evals/grasp_solver_sweep.py``)."""
     if not sw:
         return ""
     rows = [dict(r, setting=f"{r['substeps']} / {r['iterations']} / {r['ls_iterations']}") for r in sw["rows"]]
-    return ("### Solver settings vs verdicts (`evals/grasp_solver_sweep.py`)\n\n"
-            f"C MuJoCo on the {sw['n']}-grasp set of `bench_grasp_eval.py`; reference setting {sw['reference']} "
+    what = (f"the {sw['n']} candidates of `{sw['grasps']}` (passing and failing)" if sw.get("grasps", "").endswith(
+        ".npz") else f"the {sw['n']}-grasp set of `bench_grasp_eval.py`")
+    return (f"### {title} (`evals/grasp_solver_sweep.py`)\n\n"
+            f"C MuJoCo on {what}; reference setting {sw['reference']} "
             "(substeps / Newton iterations / line-search iterations). The presets use 10 / 20 / 4.\n\n"
             + _table(rows, ["protocol", "setting", "success", "agree_with_reference", "seconds"],
                      ["protocol", "substeps / Newton / line search", "success", "verdicts equal to the reference",
@@ -222,6 +258,7 @@ def _table(rows, cols, headers):
         cells = []
         for c in cols:
             v = r.get(c, "")
+            v = "" if v is None else v
             if isinstance(v, float):
                 v = f"{v:,.1f}" if abs(v) >= 100 else f"{v:.3g}"
             cells.append(str(v))
@@ -402,7 +439,10 @@ def main() -> None:
         parts.append("\nCommands:\n" + _commands(rows) + "\n")
         if isinstance(g, dict) and g.get("early_exit"):
             parts.append(_early_exit_section(g["early_exit"]))
+    parts.append(_variants_section(g))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
+    parts.append(_solver_sweep_section(_load("grasp_solver_sweep_dataset.json"),
+                                       "Solver settings vs verdicts on synthesized candidates"))
     parts.append(_step_profile_section(_load("grasp_step_profile.json")))
     parts.append(_contact_caps_section(_load("grasp_contact_caps.json")))
     parts.append(_contact_coverage_section(_load("mjx_contact_coverage.json")))

@@ -1,15 +1,22 @@
-# One device call: MJX grasp-test throughput of the scenediffuser preset and of variants with cheaper simulation
-# settings (issue 3), each beside C MuJoCo verdicts on the host's cores: per variant, the agreement of its MJX and
-# C MuJoCo verdicts with C MuJoCo's under the preset (bench_grasp_eval.py, agreement_with_preset_*).
-# Carry [".whl"]. VARIANTS: comma-separated protocol specs (sdjax.sim.get_protocol), run in order; BATCHES the MJX
-# batch sizes; BENCH_S the time limit. Returns in $OUT: bench_grasp_eval.json (docs/results, merged), variants.log.
+# One device call: MJX grasp-test throughput (issue 3) of the presets (PROTOCOLS at BATCHES) and of protocol variants
+# with cheaper simulation settings (VARIANTS at VARIANT_BATCHES, comma-separated specs for sdjax.sim.get_protocol,
+# run in order), each beside C MuJoCo verdicts on the host's cores: per variant, the agreement of its MJX and C MuJoCo
+# verdicts with C MuJoCo's under the preset (bench_grasp_eval.py, agreement_with_preset_*). BENCH_S bounds the whole.
+# Carry [".whl"]. Returns in $OUT: bench_grasp_eval.json (docs/results, merged), variants.log.
 set -x -o pipefail
 source evals/device/setup.sh || exit 1
-VARIANTS=${VARIANTS:-scenediffuser,scenediffuser:substeps=4,scenediffuser:substeps=4:mjx_max_geom_pairs=6}
-BATCHES=${BATCHES:-4096}; BENCH_S=${BENCH_S:-540}
+PROTOCOLS=${PROTOCOLS:-scenediffuser}; BATCHES=${BATCHES:-4096,8192}
+VARIANTS=${VARIANTS:-scenediffuser:substeps=4}; VARIANT_BATCHES=${VARIANT_BATCHES:-4096}; BENCH_S=${BENCH_S:-540}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
-timeout $BENCH_S python3 evals/bench_grasp_eval.py --backends mujoco,mjx --protocols $VARIANTS --batches $BATCHES \
-  --workers 16 --agreement-size 64 --max-seconds $BENCH_S --out docs/results/bench_grasp_eval.json 2>&1 \
-  | grep -v -i "warn" | tee $OUT/variants.log
+T0=$(date +%s)
+bench() {  # PROTOCOLS BATCHES SECONDS
+  timeout $3 python3 evals/bench_grasp_eval.py --backends mujoco,mjx --protocols $1 --batches $2 --workers 16 \
+    --agreement-size 64 --max-seconds $3 --out docs/results/bench_grasp_eval.json 2>&1 | grep -v -i "warn" \
+    | tee -a $OUT/variants.log
+}
+RESERVE=0; [ -n "$VARIANTS" ] && RESERVE=${VARIANT_S:-100}  # seconds kept for the variants
+[ -n "$PROTOCOLS" ] && bench $PROTOCOLS $BATCHES $((BENCH_S - RESERVE))
+LEFT=$((BENCH_S - $(date +%s) + T0))
+[ -n "$VARIANTS" ] && [ $LEFT -gt 60 ] && bench $VARIANTS $VARIANT_BATCHES $LEFT
 cp docs/results/bench_grasp_eval.json $OUT/
 true
