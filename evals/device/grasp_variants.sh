@@ -5,8 +5,8 @@
 # Carry [".whl"]. Returns in $OUT: bench_grasp_eval.json (docs/results, merged), variants.log.
 set -x -o pipefail
 source evals/device/setup.sh || exit 1
-PROTOCOLS=${PROTOCOLS:-scenediffuser}; BATCHES=${BATCHES:-4096,8192}
-VARIANTS=${VARIANTS:-scenediffuser:substeps=4}; VARIANT_BATCHES=${VARIANT_BATCHES:-4096}; BENCH_S=${BENCH_S:-540}
+PROTOCOLS=${PROTOCOLS-scenediffuser}; BATCHES=${BATCHES:-4096,8192}  # PROTOCOLS= (empty): variants only
+VARIANTS=${VARIANTS-scenediffuser:substeps=4}; VARIANT_BATCHES=${VARIANT_BATCHES:-4096}; BENCH_S=${BENCH_S:-540}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
 T0=$(date +%s)
 bench() {  # PROTOCOLS BATCHES SECONDS
