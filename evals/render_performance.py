@@ -445,6 +445,8 @@ def main() -> None:
                                        "Solver settings vs verdicts on synthesized candidates"))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep_dataset_soft.json"),
                                        "The same with the contact time constant fixed at 8.4 ms"))
+    parts.append(_solver_sweep_section(_load("grasp_solver_sweep_dataset_fine.json"),
+                                       "The same candidates at 20 and 40 substeps"))
     parts.append(_step_profile_section(_load("grasp_step_profile.json")))
     parts.append(_contact_caps_section(_load("grasp_contact_caps.json")))
     parts.append(_contact_coverage_section(_load("mjx_contact_coverage.json")))
