@@ -14,8 +14,10 @@ constant is kept at ``max(protocol solref, 2 x timestep)`` (MuJoCo's own safety 
 ``--dataset``: the grasps are instead the first ``--per-object`` candidates (passing and failing) of each object of a
 synthesized dataset (``--objects``, default all of its objects), each tested against its own library object.
 
-Results (``--out``): {machine, command, date, n, rows: [{protocol, substeps, iterations, ls_iterations, success,
-agree_with_reference, seconds}]}.
+Results (``--out``): {machine, command, date, n, grasps, rows: [{protocol, substeps, iterations, ls_iterations, success,
+agree_with_reference, seconds, held_below_1cm, moved_over_3cm, flips_hold_vs_release}]}: the last three are fractions of
+the grasps whose largest per-phase object displacement is below 1 cm, above 3 cm, and whose verdict differs from the
+reference's with the object held (< 1 cm) under one setting and moved over 3 cm under the other.
 """
 
 from __future__ import annotations
@@ -99,12 +101,21 @@ def main(argv=None) -> int:
         for s, it, ls in settings:
             pr = protocol_with(get_protocol(name), s, it, ls)
             t = time.perf_counter()
-            success = np.concatenate([evaluate_grasps(hand, obj, g, protocol=pr, workers=a.workers).success
-                                      for obj, g in sets])
-            ref = success if ref is None else ref
+            vs = [evaluate_grasps(hand, obj, g, protocol=pr, workers=a.workers) for obj, g in sets]
+            success = np.concatenate([v.success for v in vs])
+            # the largest per-phase displacement of the object (m; a non-finite rollout counts as 1 m)
+            disp = np.nan_to_num(np.concatenate([v.displacement for v in vs]), nan=1.0, posinf=1.0).max(1)
+            if ref is None:
+                ref, ref_disp = success, disp
+            flips = success != ref
             row = dict(protocol=name, substeps=s, iterations=it, ls_iterations=ls, timestep=pr.timestep,
                        solref_timeconst=pr.solref[0], success=float(success.mean()),
-                       agree_with_reference=float(np.mean(success == ref)), seconds=time.perf_counter() - t)
+                       agree_with_reference=float(np.mean(success == ref)), seconds=time.perf_counter() - t,
+                       held_below_1cm=float(np.mean(disp < 0.01)), moved_over_3cm=float(np.mean(disp > 0.03)),
+                       # verdicts that differ from the reference's with the object held (< 1 cm) under one setting
+                       # and moved far (> 3 cm) under the other: the grasp holds or lets go, not a threshold case
+                       flips_hold_vs_release=float(np.mean(flips & (np.minimum(disp, ref_disp) < 0.01)
+                                                           & (np.maximum(disp, ref_disp) > 0.03))))
             rows.append(row)
             print(f"{name}: substeps {s:2d} iterations {it:2d} ls {ls:2d}: success {row['success']:.3f}, verdicts "
                   f"equal to the reference {row['agree_with_reference']:.3f} ({row['seconds']:.1f} s)", flush=True)

@@ -201,10 +201,25 @@ def _solver_sweep_section(sw, title="Solver settings vs verdicts") -> str:
     return (f"### {title} (`evals/grasp_solver_sweep.py`)\n\n"
             f"C MuJoCo on {what}; reference setting {sw['reference']} "
             "(substeps / Newton iterations / line-search iterations). The presets use 10 / 20 / 4.\n\n"
-            + _table(rows, ["protocol", "setting", "success", "agree_with_reference", "seconds"],
+            + _table(rows, ["protocol", "setting", "success", "agree_with_reference", "held_below_1cm",
+                            "moved_over_3cm", "flips_hold_vs_release", "seconds"],
                      ["protocol", "substeps / Newton / line search", "success", "verdicts equal to the reference",
-                      "C MuJoCo s"])
+                      "held < 1 cm", "moved > 3 cm", "changed verdicts: held vs > 3 cm", "C MuJoCo s"])
+            + _flip_sentence(sw["rows"])
             + f"\n\nCommand: `{sw['command']}` ({sw['machine']}, {sw['date']})\n")
+
+
+def _flip_sentence(rows) -> str:
+    """How many of the changed verdicts are hold-vs-release (from the sweep's displacement columns)."""
+    rows = [r for r in rows if r.get("flips_hold_vs_release") is not None and r["agree_with_reference"] < 1]
+    if not rows:
+        return ""
+    changed = sum(1 - r["agree_with_reference"] for r in rows)
+    hold = sum(r["flips_hold_vs_release"] for r in rows)
+    return (f"\n\nOf the verdicts that differ from the reference's (all rows together), {hold / changed:.0%} belong "
+            "to grasps that hold the object (largest per-phase displacement < 1 cm) under one setting and let it "
+            "go (> 3 cm) under the other: the outcome of these grasps is bimodal, and the step size decides "
+            "which side a marginal one falls on, not the 2 cm threshold.")
 
 
 def _early_exit_section(ee: dict) -> str:
