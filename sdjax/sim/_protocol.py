@@ -38,9 +38,9 @@ verdicts equal to 10 substeps' for 0.73 / 0.75 / 0.81 / 1 / 0.83; 40 substeps re
 0.87 (``..._dataset_fine.json``). Most changed verdicts are grasps that hold the object (< 1 cm) at one step size
 and let it go (> 3 cm) at the other: marginal grasps, whose outcome is bimodal. Fixing the contact time constant at
 8.4 ms for every timestep (``scenediffuser:solref=0.0084/1``, ``..._dataset_soft.json``) leaves the same trend
-(0.21 / 0.26 / 0.33 / 0.42 at 4 / 5 / 10 / 20), so it is not MuJoCo's 2-timestep clamp of the contact stiffness. Coarser steps are
-therefore not a free speed-up (a variant such as ``"scenediffuser:substeps=4"``, see ``get_protocol``, changes a
-quarter of these verdicts), and 10 substeps stays the preset.
+(0.21 / 0.26 / 0.33 / 0.42 at 4 / 5 / 10 / 20), so it is not MuJoCo's 2-timestep clamp of the contact stiffness.
+Coarser steps are therefore not a free speed-up (a variant such as ``"scenediffuser:substeps=4"``, see
+``get_protocol``, changes a quarter of these verdicts), and 10 substeps stays the preset.
 """
 
 from __future__ import annotations
