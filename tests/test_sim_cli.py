@@ -82,3 +82,10 @@ def test_cli_end_to_end_on_hand_made_grasps(tmp_path, monkeypatch, capsys):
     pen = saved["grasps"]["penetration_m"]
     assert np.isfinite(pen).all()
     assert saved["metrics"]["penetration_mm"] == pytest.approx(1000.0 * pen[0])
+
+
+def test_protocol_option_takes_variants_and_rejects_bad_ones(capsys):
+    assert _parse(["g.npz", "--protocol", "scenediffuser:substeps=20"]).protocol == "scenediffuser:substeps=20"
+    with pytest.raises(SystemExit):
+        _parse(["g.npz", "--protocol", "scenediffuser:substep=20"])
+    assert "override 'substep=20' must be FIELD=VALUE" in capsys.readouterr().err

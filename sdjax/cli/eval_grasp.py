@@ -36,7 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="npz with qpos (G,33) + object_name (G,) [+ object_rot_mat], or res_diffuser.pkl")
     parser.add_argument("--sim", choices=("mjx", "mujoco"), default="mujoco",
                         help="physics backend: mjx (jit + vmap on an accelerator) or mujoco (C MuJoCo process pool)")
-    parser.add_argument("--protocol", choices=sorted(PRESETS), default="scenediffuser", help="grasp-test protocol")
+    parser.add_argument("--protocol", type=_protocol_spec, default="scenediffuser", metavar="SPEC",
+                        help=f"grasp-test protocol: a preset ({', '.join(sorted(PRESETS))}) or a variant with other "
+                             "settings, PRESET:FIELD=VALUE[:...] such as scenediffuser:substeps=20 (fields of "
+                             "sdjax.sim.GraspProtocol)")
     parser.add_argument("--mjx-impl", choices=("jax", "warp"), default="jax",
                         help="--sim mjx: MJX's JAX implementation, or MuJoCo Warp (needs warp-lang; collides like C "
                              "MuJoCo, see docs/performance.md)")
@@ -157,6 +160,17 @@ def _penetration(hand, qpos: np.ndarray, obj) -> np.ndarray:
     kin = build_kinematics(hand)
     pts = jax.jit(jax.vmap(lambda q: hand_points(kin, *qpos33_to_pose(q))[0]))(jnp.asarray(qpos, jnp.float32))
     return penetration_depth(np.asarray(pts), obj.points, obj.normals)
+
+
+def _protocol_spec(text: str) -> str:
+    """argparse type: a protocol preset or variant spec, checked by ``get_protocol`` (its error becomes the message)."""
+    from sdjax.sim import get_protocol
+
+    try:
+        get_protocol(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
 
 
 def evaluate_file(args) -> dict:
