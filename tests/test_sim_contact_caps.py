@@ -81,3 +81,25 @@ def test_caps_grammar_and_rendered_speedup():
     lines = [ln for ln in text.splitlines() if ln.startswith("| cpu")]
     assert lines[0].split(" | ")[4:7] == ["jax", "none", "none"]  # the uncapped reference first
     assert "| jax | 6 | 64 |  | 64 | 50 | 4 | 0.5 | 0.75 |" in lines[1]  # 200 / 50 ms, C MuJoCo's success of the same set
+
+
+def test_rendered_protocol_variants_speedup_and_flip_sentence():
+    """The variants table divides by the preset's row of the same machine and batch; the sweep sentence sums flips."""
+    from render_performance import _flip_sentence, _variants_section
+
+    run = dict(backend="mjx", mjx_impl="jax", command="c", date="d")
+    g = {"runs": [dict(run, machine="h100", protocol="scenediffuser", batch=4096, grasp_tests_per_s=50.0),
+                  dict(run, machine="h200", protocol="scenediffuser", batch=4096, grasp_tests_per_s=80.0),
+                  dict(run, machine="h100", protocol="scenediffuser:substeps=4", batch=4096, grasp_tests_per_s=125.0)],
+         "backend_agreement_by_protocol": {"scenediffuser:substeps=4": dict(
+             agreement=0.9, n=64, agreement_with_preset_mjx=0.7, agreement_with_preset_mujoco=0.8)}}
+    text = _variants_section(g)
+    row = next(line for line in text.splitlines() if "substeps=4" in line and line.startswith("| h100"))
+    assert "| 125.0 | 2.5 |" in row and "| 0.7 | 0.8 |" in row  # 125 / 50 (h100), not / 80 (h200)
+    assert "64-grasp" in text
+    assert _variants_section({"runs": g["runs"][:2]}) == ""  # no variant rows: no section
+    rows = [dict(agree_with_reference=1.0, flips_hold_vs_release=0.0),
+            dict(agree_with_reference=0.75, flips_hold_vs_release=0.2),
+            dict(agree_with_reference=0.75, flips_hold_vs_release=0.1)]
+    assert "60%" in _flip_sentence(rows)  # (0.2 + 0.1) / (0.25 + 0.25)
+    assert _flip_sentence([dict(agree_with_reference=0.5)]) == ""  # older sweeps carry no displacement columns
