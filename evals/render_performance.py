@@ -157,6 +157,18 @@ def _contact_coverage_section(cv) -> str:
             + "\n\nCommands:\n" + _commands(rows) + "\n")
 
 
+def _merge_variant_files(*files) -> dict:
+    """One {runs, backend_agreement_by_protocol} from several bench files (the CPU A/B is kept in its own file so
+    that it never replaces the GPU set's agreement figures); agreement entries are keyed by (machine, tag)."""
+    runs, agree = [], {}
+    for f in files:
+        if isinstance(f, dict):
+            runs += f.get("runs", [])
+            for tag, v in (f.get("backend_agreement_by_protocol") or {}).items():
+                agree[(v.get("machine"), tag)] = v
+    return {"runs": runs, "backend_agreement_by_protocol": agree}
+
+
 def _variants_section(g) -> str:
     """MJX throughput of protocol variants (``PRESET:FIELD=VALUE...``) against their preset, with their verdicts."""
     if not isinstance(g, dict):
@@ -170,7 +182,7 @@ def _variants_section(g) -> str:
     rows = []
     for r in sorted(runs, key=lambda r: (r["machine"], r["batch"], r["protocol"])):
         ref = base.get((r["machine"], r["protocol"].split(":")[0], r["batch"], r.get("mjx_impl", "jax")))
-        a = agree.get(r["protocol"], {})
+        a = agree.get((r["machine"], r["protocol"])) or agree.get(r["protocol"]) or {}
         rows.append(dict(r, variant="`" + r["protocol"].split(":", 1)[1].replace(":", " ") + "`",
                          speedup=r["grasp_tests_per_s"] / ref if ref else None, **{
                              k: a.get(k) for k in ("agreement", "agreement_with_preset_mjx",
@@ -454,7 +466,7 @@ def main() -> None:
         parts.append("\nCommands:\n" + _commands(rows) + "\n")
         if isinstance(g, dict) and g.get("early_exit"):
             parts.append(_early_exit_section(g["early_exit"]))
-    parts.append(_variants_section(g))
+    parts.append(_variants_section(_merge_variant_files(g, _load("bench_grasp_variants_cpu.json"))))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep_dataset.json"),
                                        "Solver settings vs verdicts on synthesized candidates"))

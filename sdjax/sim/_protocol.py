@@ -40,7 +40,9 @@ and let it go (> 3 cm) at the other: marginal grasps, whose outcome is bimodal. 
 8.4 ms for every timestep (``scenediffuser:solref=0.0084/1``, ``..._dataset_soft.json``) leaves the same trend
 (0.21 / 0.26 / 0.33 / 0.42 at 4 / 5 / 10 / 20), so it is not MuJoCo's 2-timestep clamp of the contact stiffness.
 Coarser steps are therefore not a free speed-up (a variant such as ``"scenediffuser:substeps=4"``, see
-``get_protocol``, changes a quarter of these verdicts), and 10 substeps stays the preset.
+``get_protocol``, changes a quarter of these verdicts), and 10 substeps stays the preset. MJX suffers more: on the
+64-grasp bench set, 4 substeps ran MJX 2.5x faster on the CPU but passed 0.20 of the grasps against C MuJoCo's 0.67,
+agreeing with it on 0.50 (``docs/results/bench_grasp_variants_cpu.json``; 0.91 at 10 substeps in the same run).
 """
 
 from __future__ import annotations
