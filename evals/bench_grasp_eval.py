@@ -165,10 +165,9 @@ def main(argv=None) -> int:
     def preset_mujoco(name):
         """C MuJoCo verdicts of preset ``name`` on the agreement set (the reference for a variant), cached."""
         if name not in preset_verdicts:
-            ref = get_protocol(name)
             log(f"[{name}] C MuJoCo reference for the variants: {n_agree} grasps on {a.workers} processes ...")
-            preset_verdicts[name] = evaluate_grasps(hand, obj, grasps, protocol=ref, scene=build_grasp_scene(
-                hand, obj, ref), backend="mujoco", workers=a.workers)
+            preset_verdicts[name] = evaluate_grasps(hand, obj, grasps, protocol=name, backend="mujoco",
+                                                    workers=a.workers)
         return preset_verdicts[name]
 
     for pr in protocols:

@@ -75,6 +75,7 @@ def _warp_verdict(g) -> str:
                    "(above).")
     return " ".join(out)
 
+
 def _c_reference(cc, row) -> dict:
     """C MuJoCo reference of a contact-caps row: keyed ``object/grasps`` (older files: ``object``, same set size)."""
     ref = cc.get("mujoco", {})
@@ -157,32 +158,25 @@ def _contact_coverage_section(cv) -> str:
             + "\n\nCommands:\n" + _commands(rows) + "\n")
 
 
-def _merge_variant_files(*files) -> dict:
-    """One {runs, backend_agreement_by_protocol} from several bench files (the CPU A/B is kept in its own file so
-    that it never replaces the GPU set's agreement figures); agreement entries are keyed by (machine, tag)."""
-    runs, agree = [], {}
+def _variants_section(*files) -> str:
+    """MJX throughput of protocol variants (``PRESET:FIELD=VALUE...``) against their preset, with their verdicts,
+    from several bench files (the CPU A/B is kept in its own file so that it never replaces the GPU set's agreement
+    figures); a variant's agreement entry is matched by (machine, protocol)."""
+    every, agree = [], {}
     for f in files:
         if isinstance(f, dict):
-            runs += f.get("runs", [])
+            every += f.get("runs", [])
             for tag, v in (f.get("backend_agreement_by_protocol") or {}).items():
                 agree[(v.get("machine"), tag)] = v
-    return {"runs": runs, "backend_agreement_by_protocol": agree}
-
-
-def _variants_section(g) -> str:
-    """MJX throughput of protocol variants (``PRESET:FIELD=VALUE...``) against their preset, with their verdicts."""
-    if not isinstance(g, dict):
-        return ""
-    runs = [r for r in g.get("runs", []) if r.get("backend") == "mjx" and ":" in r.get("protocol", "")]
+    runs = [r for r in every if r.get("backend") == "mjx" and ":" in r.get("protocol", "")]
     if not runs:
         return ""
     base = {(r["machine"], r["protocol"], r["batch"], r.get("mjx_impl", "jax")): r["grasp_tests_per_s"]
-            for r in g["runs"] if r.get("backend") == "mjx"}
-    agree = g.get("backend_agreement_by_protocol") or {}
+            for r in every if r.get("backend") == "mjx"}
     rows = []
     for r in sorted(runs, key=lambda r: (r["machine"], r["batch"], r["protocol"])):
         ref = base.get((r["machine"], r["protocol"].split(":")[0], r["batch"], r.get("mjx_impl", "jax")))
-        a = agree.get((r["machine"], r["protocol"])) or agree.get(r["protocol"]) or {}
+        a = agree.get((r["machine"], r["protocol"]), {})
         rows.append(dict(r, variant="`" + r["protocol"].split(":", 1)[1].replace(":", " ") + "`",
                          speedup=r["grasp_tests_per_s"] / ref if ref else None, **{
                              k: a.get(k) for k in ("agreement", "agreement_with_preset_mjx",
@@ -466,7 +460,7 @@ def main() -> None:
         parts.append("\nCommands:\n" + _commands(rows) + "\n")
         if isinstance(g, dict) and g.get("early_exit"):
             parts.append(_early_exit_section(g["early_exit"]))
-    parts.append(_variants_section(_merge_variant_files(g, _load("bench_grasp_variants_cpu.json"))))
+    parts.append(_variants_section(g, _load("bench_grasp_variants_cpu.json")))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep_dataset.json"),
                                        "Solver settings vs verdicts on synthesized candidates"))

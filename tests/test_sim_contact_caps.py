@@ -92,7 +92,7 @@ def test_rendered_protocol_variants_speedup_and_flip_sentence():
                   dict(run, machine="h200", protocol="scenediffuser", batch=4096, grasp_tests_per_s=80.0),
                   dict(run, machine="h100", protocol="scenediffuser:substeps=4", batch=4096, grasp_tests_per_s=125.0)],
          "backend_agreement_by_protocol": {"scenediffuser:substeps=4": dict(
-             agreement=0.9, n=64, agreement_with_preset_mjx=0.7, agreement_with_preset_mujoco=0.8)}}
+             agreement=0.9, n=64, machine="h100", agreement_with_preset_mjx=0.7, agreement_with_preset_mujoco=0.8)}}
     text = _variants_section(g)
     row = next(line for line in text.splitlines() if "substeps=4" in line and line.startswith("| h100"))
     assert "| 125.0 | 2.5 |" in row and "| 0.7 | 0.8 |" in row  # 125 / 50 (h100), not / 80 (h200)
