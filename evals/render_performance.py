@@ -187,7 +187,8 @@ def _variants_section(*files) -> str:
             "1/60 s frame (MuJoCo and MJX both keep the contact time constant at >= 2 timesteps), MJX contact caps. "
             "Speedup: against the preset's row of the same machine and batch. Verdicts on the "
             f"{n}-grasp agreement set: MJX vs C MuJoCo under the variant, and each against C MuJoCo under the preset. "
-            "C MuJoCo's own verdicts at 10 vs 20 substeps agree on 0.828 of this set (solver sweep below), so that "
+            "C MuJoCo's own verdicts at 10 vs 20 substeps agree on 0.828 of this set "
+            "(`docs/results/grasp_solver_sweep_substeps.json`), so that "
             "is the scale of the preset's own discretisation error.\n\n"
             + _table(rows, ["machine", "variant", "batch", "grasp_tests_per_s", "speedup", "compile_s",
                             "success_mjx", "success_mujoco", "agreement", "agreement_with_preset_mjx",
