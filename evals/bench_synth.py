@@ -15,7 +15,9 @@ Writes ``synth_validated_per_s[machine]`` and ``synth_bench[machine]`` (the sett
 
 ``--from-stats`` records the steady-state rate of a real ``sdjax-synth`` run instead (its ``run`` summary: validated
 grasps / (synthesis + physics seconds) over every round after the first, compiles excluded), under the machine
-that run was on.
+that run was on. A run of a single round has no steady state: its rate over that round (the synthesizer's compile
+included, the physics compiles excluded, so a lower bound of the steady rate) goes to ``synth_bench["<machine>
+first round"]`` only, never to ``synth_validated_per_s``.
 """
 
 from __future__ import annotations
@@ -111,20 +113,33 @@ def main(argv=None) -> int:
 
 
 def record_run(stats_path: str, out: str) -> int:
-    """Write a synthesis run's steady-state rate into ``out`` (``synth_validated_per_s[machine]``)."""
+    """Write a synthesis run's steady-state rate into ``out`` (``synth_validated_per_s[machine]``); a one-round run's
+    rate goes to ``synth_bench["<machine> first round"]`` alone."""
     st = read_json(stats_path)
     run = (st or {}).get("run") or {}
     rate = run.get("steady_validated_per_s")
-    if rate is None:
-        raise SystemExit(f"{stats_path}: no steady-state rate (the run needs at least 2 synthesis rounds)")
+    first = rate is None and run.get("rounds") == 1 and (run.get("synth_s") or 0) + (run.get("sim_s") or 0) > 0
+    if rate is None and not first:
+        raise SystemExit(f"{stats_path}: no synthesis round on record (run sdjax-synth with a larger --time-budget)")
     machine = run["machine"]
     rec = read_json(out, default={}) or {}
+    entry = dict(source="sdjax-synth run", stats=str(stats_path), preset=st.get("preset"),
+                 run_command=st.get("command"), rounds=run.get("rounds"), synth_s=run.get("synth_s"),
+                 sim_s=run.get("sim_s"), compile_s=run.get("compile_s"), validated=run.get("validated"),
+                 candidates=run.get("candidates"), command=command_line(), date=today())
+    if first:
+        rate = run["validated"] / (run["synth_s"] + run["sim_s"])
+        rec.setdefault("synth_bench", {})[f"{machine} first round"] = dict(
+            validated_per_s=rate, tests_per_s=run["candidates"] / run["sim_s"] if run.get("sim_s") else None,
+            steady=False, note="one round: synthesis time includes the synthesizer's compile, physics time excludes "
+                               "the physics compiles", **entry)
+        write_json(out, rec)
+        print(f"{machine}: {rate:.3f} validated grasps/s over the only round of {stats_path} (not a steady state: "
+              f"the synthesizer's compile is in it); wrote {out}")
+        return 0
     rec.setdefault("synth_validated_per_s", {})[machine] = rate
-    rec.setdefault("synth_bench", {})[machine] = dict(
-        validated_per_s=rate, source="sdjax-synth run", stats=str(stats_path), preset=st.get("preset"),
-        run_command=st.get("command"), tests_per_s=run.get("steady_tests_per_s"), rounds=run.get("rounds"),
-        synth_s=run.get("synth_s"), sim_s=run.get("sim_s"), compile_s=run.get("compile_s"),
-        validated=run.get("validated"), candidates=run.get("candidates"), command=command_line(), date=today())
+    rec.setdefault("synth_bench", {})[machine] = dict(validated_per_s=rate, tests_per_s=run.get("steady_tests_per_s"),
+                                                      **entry)
     write_json(out, rec)
     print(f"{machine}: {rate:.3f} validated grasps/s (steady state of {stats_path}); wrote {out}")
     return 0

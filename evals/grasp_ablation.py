@@ -245,7 +245,7 @@ def evaluate_many(items: list[tuple], names: list[str], per_object: int, *, sim:
     log(f"  sampled {len(items)} settings x {len(names) * per_object} grasps; physics test ({sim})")
     success = {(key, proto): np.zeros(len(g["qpos"]), bool) for key, g in grasps.items() for proto in protocols}
     sim_s = {proto: 0.0 for proto in protocols}
-    objs = [objects.get_object(n) for n in names]
+    objs = objects.get_objects(names)
     pos = {n: i for i, n in enumerate(names)}
     q = np.concatenate([g["qpos"] for g in grasps.values()])
     oi = np.concatenate([[pos[n] for n in g["object_name"]] for g in grasps.values()]).astype(np.int64)

@@ -473,10 +473,15 @@ def main() -> None:
     parts.append(_contact_caps_section(_load("grasp_contact_caps.json")))
     parts.append(_contact_coverage_section(_load("mjx_contact_coverage.json")))
     d = _load("grasp_data.json")
-    if d and isinstance(d, dict) and d.get("synth_validated_per_s"):
+    if d and isinstance(d, dict) and (d.get("synth_validated_per_s") or d.get("synth_bench")):
+        rows = [{"machine": k, "validated_per_s": v, "kind": "steady state"}
+                for k, v in (d.get("synth_validated_per_s") or {}).items()]
+        rows += [{"machine": k.removesuffix(" first round"), "validated_per_s": e["validated_per_s"],
+                  "kind": "first round only (synthesizer compile included)"}
+                 for k, e in (d.get("synth_bench") or {}).items() if k.endswith(" first round")]
         parts.append("## Grasp synthesis (`evals/bench_synth.py`)\n")
-        parts.append(_table([{"machine": k, "validated_per_s": v} for k, v in d["synth_validated_per_s"].items()],
-                            ["machine", "validated_per_s"], ["machine", "physics-validated grasps/s"]) + "\n")
+        parts.append(_table(rows, ["machine", "validated_per_s", "kind"],
+                            ["machine", "physics-validated grasps/s", "rate over"]) + "\n")
     parts.append(_arm_loop_section(_load("arm_franka.json")))
     parts.append(_multi_gpu_section(_load("bench_multi_gpu.json")))
     parts.append(DEVICE_HOWTO)

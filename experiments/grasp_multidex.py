@@ -226,7 +226,7 @@ def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_ob
     d = cfg.data
     norm = task.GraspNormalizer.from_dict(loaded.meta["normalizer"]) if loaded.meta.get("normalizer") else (
         task.multidex_normalizer())
-    objs = [objects.get_object(n) for n in object_names]
+    objs = objects.get_objects(object_names)
     G = len(objs) * per_object
     key = jax.random.PRNGKey(seed)
     k_rot, k_sample = jax.random.split(key)
@@ -347,7 +347,7 @@ def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None
     idx = np.array([pos[n] for n in object_name])
     kw = {"timings": timings} if backend == "mjx" and timings is not None else {}
     t0 = time.perf_counter()
-    v = evaluate_grasps_multi(hand, [objects.get_object(n) for n in names], qpos, idx, protocol=protocol,
+    v = evaluate_grasps_multi(hand, objects.get_objects(names), qpos, idx, protocol=protocol,
                               backend=backend, workers=workers, **kw)
     return v.success, time.perf_counter() - t0
 
@@ -417,6 +417,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
     out["sweep"] = [{"label": label, "lambda": lam} for label, lam in settings]
+    samples = []
     for label, lam in settings:
         timing: dict = {}
         g = sample_grasps(cfg, loaded, names, args.per_object, guidance_scale=lam, seed=args.seed,
@@ -425,19 +426,30 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                           timing=timing, clip_x0=None if args.no_clip_x0 else 1.0)
         pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
-        for proto in args.protocol:
-            st: dict = {}
-            pr = dataclasses.replace(get_protocol(proto), mjx_impl=mjx_impl)
-            success, sim_s = physics_test(hand, names, g["qpos"], g["object_name"], pr, args.sim, args.workers,
-                                          timings=st)
+        samples.append((label, g, timing, pen))
+    # every setting's grasps in one physics call per protocol: on MJX one batch per piece bucket, so each bucket
+    # compiles once and runs full batches instead of one small batch per setting
+    q_all = np.concatenate([g["qpos"] for _, g, _, _ in samples])
+    name_all = np.concatenate([g["object_name"] for _, g, _, _ in samples])
+    for proto in args.protocol:
+        st: dict = {}
+        pr = dataclasses.replace(get_protocol(proto), mjx_impl=mjx_impl)
+        success_all, sim_s = physics_test(hand, names, q_all, name_all, pr, args.sim, args.workers, timings=st)
+        i = 0
+        for label, g, timing, pen in samples:
+            k = len(g["qpos"])
+            success = success_all[i:i + k]
+            i += k
             g.setdefault("success", success)  # verdicts of the first protocol, for figures and the viewer
             out.setdefault(proto, {})[label] = summarize(kin, g["qpos"], g["object_name"], success, names, mu, sd,
                                                          pen=pen)
-            out["timing"][f"{label}_{proto}"] = {"sample_s": timing["sample_s"], "grasps": int(len(g["qpos"])),
-                                                 "padded_hulls": True,
-                                                 # MJX: run time of the compiled programs (compilation apart)
-                                                 "simulate_s": st.get("run_s", sim_s), "simulate_wall_s": sim_s,
-                                                 **({"compile_s": st["compile_s"]} if "compile_s" in st else {})}
+            out["timing"][f"{label}_{proto}"] = {
+                "sample_s": timing["sample_s"], "grasps": int(k), "padded_hulls": True,
+                # the physics call holds every setting's grasps (grasps_in_batch); MJX: run time of the compiled
+                # programs, compilation apart
+                "grasps_in_batch": int(len(q_all)), "simulate_s": st.get("run_s", sim_s), "simulate_wall_s": sim_s,
+                **({"compile_s": st["compile_s"]} if "compile_s" in st else {})}
+    for label, g, _, _ in samples:
         if label in ("without_guidance", "with_guidance"):  # the grasp-grid figures show these two
             out.setdefault("_grasps", {})[label] = g
     return out

@@ -2,6 +2,8 @@
 
 import json
 
+import time
+
 import numpy as np
 import pytest
 import trimesh
@@ -148,10 +150,52 @@ def test_compact_object_bundle_rebuilds_sdf(tmp_path, monkeypatch):
     monkeypatch.setenv(objects.BUNDLE_ENV, str(tmp_path / "compact"))
     objects._get_object_cached.cache_clear()
     monkeypatch.setattr(objects, "load_mesh", lambda n: (_ for _ in ()).throw(AssertionError("mesh was loaded")))
-    got = objects.get_object(name)
+    cache = tmp_path / "cache"
+    got = objects.get_object(name, cache_dir=cache)
     objects._get_object_cached.cache_clear()
     assert got.from_cache and got.points.dtype == np.float64
     np.testing.assert_allclose(got.points, ref.points, atol=1e-7)
     np.testing.assert_allclose(got.sdf.values, ref.sdf.values, atol=1e-6)
     np.testing.assert_allclose(got.sdf.origin, ref.sdf.origin, atol=1e-8)
     assert got.mass == ref.mass and len(got.hulls) == len(ref.hulls)
+    # the rebuilt object went to the disk cache: a second process reads it back without rebuilding the grid
+    assert len(list(cache.glob("bundle-*.npz"))) == 1
+    import sdjax.data.sim_object as so
+
+    monkeypatch.setattr(so, "build_sdf_grid", lambda *a, **k: (_ for _ in ()).throw(AssertionError("rebuilt")))
+    again = objects.get_object(name, cache_dir=cache)
+    objects._get_object_cached.cache_clear()
+    assert np.array_equal(again.sdf.values, got.sdf.values) and np.array_equal(again.vertices, got.vertices)
+    assert np.array_equal(again.points, got.points) and again.mass == got.mass
+
+
+def test_get_objects_loads_in_threads_in_order(tmp_path, monkeypatch):
+    """get_objects returns get_object's objects in the caller's order (duplicates included), loading each name once
+    even when several threads load at the same time."""
+    import threading
+
+    from sdjax.data import objects
+
+    names = ["contactdb+cube_small", "contactdb+cylinder_small", "contactdb+cube_small", "contactdb+cube_medium"]
+    ref = {n: objects.get_object(n) for n in names}
+    (tmp_path / "bundle").mkdir()
+    objects.export_bundle(list(ref), tmp_path / "bundle")
+    monkeypatch.setenv(objects.BUNDLE_ENV, str(tmp_path / "bundle"))
+    objects._get_object_cached.cache_clear()
+    seen, lock = [], threading.Lock()
+    load = objects._load_bundle_entry
+
+    def counting(path, name, cache_dir):
+        with lock:
+            seen.append((name, threading.current_thread().name))
+        time.sleep(0.2)  # still busy when the next name is handed out
+        return load(path, name, cache_dir)
+
+    monkeypatch.setattr(objects, "_load_bundle_entry", counting)
+    got = objects.get_objects(names, workers=3)
+    objects._get_object_cached.cache_clear()
+    assert [o.name for o in got] == names and got[0] is got[2]
+    assert sorted(n for n, _ in seen) == sorted(set(names))
+    assert len({t for _, t in seen}) > 1  # really side by side
+    for o in got:
+        assert np.array_equal(o.sdf.values, ref[o.name].sdf.values) and np.array_equal(o.points, ref[o.name].points)

@@ -78,3 +78,51 @@ def test_render_merges_only_runs_of_the_same_setting_with_equal_unguided_rows():
     assert [r["lambda"] for r in main["sweep"]] == [0.0, 0.01, 0.1, 1.0]
     assert main["scenediffuser"]["lambda_0.01"]["success_all"] == pytest.approx(0.11)
     assert main["scenediffuser"]["with_guidance"]["success_all"] == pytest.approx(0.2)  # main's own row kept
+
+
+def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monkeypatch):
+    """Every setting's grasps go into one physics call per protocol (so MJX compiles and fills each piece bucket
+    once); each setting's metrics come from its own rows of that call's verdicts."""
+    import experiments
+
+    cfg = experiments.load_config("grasp_multidex", "demo", {})
+    names = ["contactdb+cube_small", "ycb+pear"]
+    per = 3
+    calls = []
+
+    def fake_sample(cfg, loaded, object_names, per_object, *, guidance_scale, timing=None, **kw):
+        timing["sample_s"] = 0.5
+        q = np.zeros((len(object_names) * per_object, 33))
+        q[:, 0] = guidance_scale  # the setting, readable back from the rows the physics call gets
+        q[:, 1] = np.arange(len(q))
+        return {"qpos": q, "object_name": np.repeat(np.array(object_names), per_object),
+                "object_rot_mat": np.tile(np.eye(3), (len(q), 1, 1))}
+
+    def fake_physics(hand, nm, qpos, object_name, protocol, backend, workers=None, timings=None):
+        calls.append((protocol.name, len(qpos), sorted(set(np.round(qpos[:, 0], 6)))))
+        timings.update(run_s=2.0, compile_s=1.0)
+        # a setting passes its rows with an odd row index under "strict", all of its rows under "scenediffuser"
+        ok = np.ones(len(qpos), bool) if protocol.name == "scenediffuser" else qpos[:, 1] % 2 == 1
+        return ok & (qpos[:, 0] < 0.5), 3.0  # lambda 1 fails everything
+
+    monkeypatch.setattr(gm, "sample_grasps", fake_sample)
+    monkeypatch.setattr(gm, "physics_test", fake_physics)
+    monkeypatch.setattr(gm, "grasp_penetration", lambda kin, q, on, nm: np.zeros(len(q)))
+    monkeypatch.setattr(gm, "summarize", lambda kin, q, on, success, nm, mu, sd, pen=None: {
+        "success_all": float(np.mean(success)), "rows": q[:, 1].tolist(), "lam": sorted(set(q[:, 0].tolist()))})
+    args = argparse.Namespace(objects=names, per_object=per, guidance_scale=0.1, guidance_sweep=(1.0,), seed=0,
+                              euler_rotations=False, guidance_clip=0.1, original_frame=False,
+                              original_back_transform=False, no_clip_x0=False, sim="mjx", workers=None,
+                              mjx_impl="jax", protocol=["scenediffuser", "strict"])
+    loaded = argparse.Namespace(meta={}, command="")
+    rec = gm.evaluate(cfg, loaded, args)
+    assert calls == [("scenediffuser", 18, [0.0, 0.1, 1.0]), ("strict", 18, [0.0, 0.1, 1.0])]
+    for label, lam in (("without_guidance", 0.0), ("with_guidance", 0.1), ("lambda_1", 1.0)):
+        for proto in ("scenediffuser", "strict"):
+            m = rec[proto][label]
+            assert m["lam"] == [lam] and m["rows"] == list(range(6))
+        assert rec["scenediffuser"][label]["success_all"] == (0.0 if lam == 1.0 else 1.0)
+        assert rec["strict"][label]["success_all"] == (0.0 if lam == 1.0 else 0.5)
+        t = rec["timing"][f"{label}_strict"]
+        assert t["grasps"] == 6 and t["grasps_in_batch"] == 18 and t["simulate_s"] == 2.0 and t["compile_s"] == 1.0
+    assert set(rec["_grasps"]) == {"without_guidance", "with_guidance"}

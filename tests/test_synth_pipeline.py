@@ -196,3 +196,36 @@ def test_settings_hash_is_stable_for_the_shipped_dataset_and_new_options():
         cfg.replace(filter_protocol="scenediffuser:substeps=x")
     with pytest.raises(ValueError, match="surface_source"):
         cfg.replace(surface_source="mesh")
+
+
+def test_bench_synth_records_a_steady_rate_and_keeps_a_single_round_apart(tmp_path):
+    """``bench_synth.py --from-stats``: a run of several rounds gives ``synth_validated_per_s[machine]``; a one-round
+    run (its synthesis time holds the synthesizer's compile) only a labelled ``"<machine> first round"`` entry."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("bench_synth", Path(__file__).parents[1] / "evals/bench_synth.py")
+    bs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bs)
+    out = tmp_path / "grasp_data.json"
+    out.write_text(json.dumps({"objects": 58, "synth_validated_per_s": {"cpu": 0.5}}))
+    one = tmp_path / "one.json"
+    one.write_text(json.dumps({"preset": "multidex_like", "command": "sdjax-synth ...", "run": {
+        "rounds": 1, "machine": "h200", "synth_s": 20.0, "sim_s": 80.0, "compile_s": 40.0, "validated": 700,
+        "candidates": 4000, "steady_validated_per_s": None, "steady_tests_per_s": None}}))
+    assert bs.record_run(str(one), str(out)) == 0
+    rec = json.loads(out.read_text())
+    assert rec["synth_validated_per_s"] == {"cpu": 0.5} and rec["objects"] == 58
+    e = rec["synth_bench"]["h200 first round"]
+    assert e["validated_per_s"] == pytest.approx(7.0) and e["tests_per_s"] == pytest.approx(50.0)
+    assert e["steady"] is False and e["rounds"] == 1
+    two = tmp_path / "two.json"
+    two.write_text(json.dumps({"preset": "multidex_like", "run": {
+        "rounds": 3, "machine": "h200", "steady_validated_per_s": 9.5, "steady_tests_per_s": 60.0}}))
+    bs.record_run(str(two), str(out))
+    rec = json.loads(out.read_text())
+    assert rec["synth_validated_per_s"] == {"cpu": 0.5, "h200": 9.5} and "h200 first round" in rec["synth_bench"]
+    empty = tmp_path / "none.json"
+    empty.write_text(json.dumps({"run": {"rounds": 0, "machine": "h200"}}))
+    with pytest.raises(SystemExit, match="no synthesis round"):
+        bs.record_run(str(empty), str(out))

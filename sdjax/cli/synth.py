@@ -259,10 +259,13 @@ def markdown_table(rec: dict) -> str:
     for name, e in entries.items():
         out.append(_preset_markdown(name, e))
     rates = rec.get("synth_validated_per_s") or {}
-    if rates:
+    firsts = {m: e for m, e in (rec.get("synth_bench") or {}).items() if m.endswith(" first round")}
+    if rates or firsts:
         tab = ["| machine | validated grasps/s (`evals/bench_synth.py`) | source |", "|---|---|---|"]
         for m, v in rates.items():
             tab.append(f"| {m} | {v:.3f} | {_rate_source((rec.get('synth_bench') or {}).get(m, {}))} |")
+        for m, e in firsts.items():
+            tab.append(f"| {m} | {e['validated_per_s']:.3f} | {_first_round_source(e)} |")
         out.append("\n".join(tab))
     return "\n\n".join(out)
 
@@ -273,6 +276,13 @@ def _rate_source(src: dict) -> str:
         return (f"steady state of the `{src.get('preset')}` run ({src.get('rounds')} rounds, "
                 f"{src.get('tests_per_s') or float('nan'):.1f} grasp tests/s)")
     return f"{src.get('batches', '?')} timed batches of {src.get('batch', '?')} on {src.get('objects', '?')}"
+
+
+def _first_round_source(e: dict) -> str:
+    """How a one-round rate (``synth_bench["<machine> first round"]``) was made, and why it is not a steady state."""
+    return (f"the only round of a `{e.get('preset')}` run: {e.get('validated')} validated of {e.get('candidates')} "
+            f"candidates in {e.get('synth_s', 0):.1f} s synthesis (its compile included) + {e.get('sim_s', 0):.1f} s "
+            f"physics ({e.get('compile_s', 0):.1f} s of physics compiles apart); not a steady state")
 
 
 def _preset_markdown(name: str, rec: dict) -> str:

@@ -169,8 +169,6 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     """
     from sdjax.sim import MujocoTestPool, build_grasp_scene, get_protocol, shared_padding
 
-    if get_object is None:
-        from sdjax.data.objects import get_object
     t_start = time.perf_counter()
     names = list(names)
     settings = settings_hash(cfg)
@@ -184,7 +182,12 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     if (not todo and not backlog) or (time_budget is not None and time_budget <= 0):
         return {s.name: s.shard(settings) for s in states}  # nothing to do, or (budget 0) assemble only
 
-    objs = [get_object(n) for n in names]
+    if get_object is None:  # the library's objects, loaded side by side (58 SDF grids of a compact bundle: minutes)
+        from sdjax.data.objects import get_objects
+
+        objs = get_objects(names)
+    else:
+        objs = [get_object(n) for n in names]
     sh = synth_hand or pipeline_synth_hand(cfg)
     stack = stack_objects([synth_object(o, n_points=cfg.object_points) for o in objs])
     mjx = cfg.sim_backend == "mjx"

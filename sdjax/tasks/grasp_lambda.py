@@ -252,7 +252,7 @@ def grasp_batch_maker(object_names: list[str], num_points: int) -> tuple[Callabl
     from sdjax.data import objects
     from sdjax.data.sdf import stack_sdf_grids
 
-    objs = [objects.get_object(n) for n in object_names]
+    objs = objects.get_objects(object_names)
     clouds = np.stack([o.points[:num_points] for o in objs]).astype(np.float32)
     sdf = stack_sdf_grids([o.sdf for o in objs])
 
