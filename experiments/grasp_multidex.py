@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
 import time
 from pathlib import Path
 
@@ -302,7 +303,12 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--sim", choices=("mjx", "mujoco"), default="mjx", help="physics backend")
     parser.add_argument("--protocol", nargs="+", default=["scenediffuser"], choices=("scenediffuser", "strict"),
                         help="grasp test protocol(s)")
-    parser.add_argument("--workers", type=int, default=None, help="processes for --sim mujoco (default: all cores)")
+    parser.add_argument("--strict-sim", choices=("mjx", "mujoco"), default=None,
+                        help="backend of the strict protocol alone (default: --sim). On a GPU host, `mujoco` runs it "
+                             "in a C MuJoCo process pool on the CPU cores: MJX runs strict in float64, which is the "
+                             "slow part of a GPU evaluation")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes for C MuJoCo (--sim mujoco or --strict-sim mujoco; default: all cores)")
     parser.add_argument("--mjx-impl", choices=("jax", "warp"), default="jax",
                         help="--sim mjx: MJX's JAX implementation, or MuJoCo Warp (needs warp-lang)")
     parser.add_argument("--guidance-sweep", type=_scales, default=(0.5, 1.0), metavar="L1,L2,...",
@@ -411,8 +417,16 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     mu = np.asarray(loaded.meta.get("joint_mean", np.zeros(24)))
     sd = np.asarray(loaded.meta.get("joint_std", np.ones(24)))
     mjx_impl = getattr(args, "mjx_impl", "jax")
+    sim_of = {p: (getattr(args, "strict_sim", None) or args.sim) if p == "strict" else args.sim for p in args.protocol}
+    on_partial = getattr(args, "on_partial", None)  # the CLI's writer of the record so far (a cut-off run keeps it)
+    t_start = time.perf_counter()
+
+    def log(msg: str) -> None:
+        print(f"sdjax-eval [{time.perf_counter() - t_start:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
     out: dict = {"guidance_scale": args.guidance_scale, "objects": list(names), "per_object": args.per_object,
                  "backend": args.sim, "mjx_impl": mjx_impl if args.sim == "mjx" else None,
+                 "backend_by_protocol": sim_of,
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
@@ -427,6 +441,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
         samples.append((label, g, timing, pen))
+        log(f"sampled {len(g['qpos'])} grasps, lambda {lam:g}: {timing['compile_and_sample_s']:.1f} s with the "
+            f"compile, {timing['sample_s']:.2f} s without")
     # every setting's grasps in one physics call per protocol: on MJX one batch per piece bucket, so each bucket
     # compiles once and runs full batches instead of one small batch per setting
     q_all = np.concatenate([g["qpos"] for _, g, _, _ in samples])
@@ -434,7 +450,10 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     for proto in args.protocol:
         st: dict = {}
         pr = dataclasses.replace(get_protocol(proto), mjx_impl=mjx_impl)
-        success_all, sim_s = physics_test(hand, names, q_all, name_all, pr, args.sim, args.workers, timings=st)
+        log(f"physics test, protocol {proto}, {sim_of[proto]}: {len(q_all)} grasps ...")
+        success_all, sim_s = physics_test(hand, names, q_all, name_all, pr, sim_of[proto], args.workers, timings=st)
+        log(f"  done in {sim_s:.1f} s" + (f" ({st['compile_s']:.1f} s compiling, {st['run_s']:.1f} s running)"
+                                          if "compile_s" in st else ""))
         i = 0
         for label, g, timing, pen in samples:
             k = len(g["qpos"])
@@ -448,7 +467,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                 # the physics call holds every setting's grasps (grasps_in_batch); MJX: run time of the compiled
                 # programs, compilation apart
                 "grasps_in_batch": int(len(q_all)), "simulate_s": st.get("run_s", sim_s), "simulate_wall_s": sim_s,
-                **({"compile_s": st["compile_s"]} if "compile_s" in st else {})}
+                "backend": sim_of[proto], **({"compile_s": st["compile_s"]} if "compile_s" in st else {})}
+        if on_partial is not None and proto != args.protocol[-1]:
+            on_partial(out)
     for label, g, _, _ in samples:
         if label in ("without_guidance", "with_guidance"):  # the grasp-grid figures show these two
             out.setdefault("_grasps", {})[label] = g

@@ -91,7 +91,7 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
     calls = []
 
     def fake_sample(cfg, loaded, object_names, per_object, *, guidance_scale, timing=None, **kw):
-        timing["sample_s"] = 0.5
+        timing.update(sample_s=0.5, compile_and_sample_s=4.0)
         q = np.zeros((len(object_names) * per_object, 33))
         q[:, 0] = guidance_scale  # the setting, readable back from the rows the physics call gets
         q[:, 1] = np.arange(len(q))
@@ -99,7 +99,7 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
                 "object_rot_mat": np.tile(np.eye(3), (len(q), 1, 1))}
 
     def fake_physics(hand, nm, qpos, object_name, protocol, backend, workers=None, timings=None):
-        calls.append((protocol.name, len(qpos), sorted(set(np.round(qpos[:, 0], 6)))))
+        calls.append((protocol.name, backend, len(qpos), sorted(set(np.round(qpos[:, 0], 6)))))
         timings.update(run_s=2.0, compile_s=1.0)
         # a setting passes its rows with an odd row index under "strict", all of its rows under "scenediffuser"
         ok = np.ones(len(qpos), bool) if protocol.name == "scenediffuser" else qpos[:, 1] % 2 == 1
@@ -113,10 +113,15 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
     args = argparse.Namespace(objects=names, per_object=per, guidance_scale=0.1, guidance_sweep=(1.0,), seed=0,
                               euler_rotations=False, guidance_clip=0.1, original_frame=False,
                               original_back_transform=False, no_clip_x0=False, sim="mjx", workers=None,
-                              mjx_impl="jax", protocol=["scenediffuser", "strict"])
+                              mjx_impl="jax", protocol=["scenediffuser", "strict"], strict_sim="mujoco")
+    partial = []
+    args.on_partial = lambda r: partial.append(sorted(k for k in ("scenediffuser", "strict") if k in r))
     loaded = argparse.Namespace(meta={}, command="")
     rec = gm.evaluate(cfg, loaded, args)
-    assert calls == [("scenediffuser", 18, [0.0, 0.1, 1.0]), ("strict", 18, [0.0, 0.1, 1.0])]
+    # one call per protocol, each with all 3 settings x 6 grasps; --strict-sim moves strict alone to C MuJoCo
+    assert calls == [("scenediffuser", "mjx", 18, [0.0, 0.1, 1.0]), ("strict", "mujoco", 18, [0.0, 0.1, 1.0])]
+    assert rec["backend_by_protocol"] == {"scenediffuser": "mjx", "strict": "mujoco"}
+    assert partial == [["scenediffuser"]]  # the record is saved once between the two protocols
     for label, lam in (("without_guidance", 0.0), ("with_guidance", 0.1), ("lambda_1", 1.0)):
         for proto in ("scenediffuser", "strict"):
             m = rec[proto][label]

@@ -1,8 +1,13 @@
 # One device call (issue 4): train grasp_multidex on the default dataset for TRAIN_S seconds, then sample PER_OBJECT
 # grasps per unseen object (64 x 10 = 640) with and without guidance (lambda LAMBDA, plus the lambdas of SWEEP for the
-# success-against-penetration figure; SWEEP="" for none) and physics-test them in MJX, protocols scenediffuser and
-# strict; writes docs/results/grasp_multidex.json + docs/results_grasp.md into $OUT (at home, `python
-# evals/render_grasp.py` redraws docs/img/grasp_guidance_sweep.png from the json).
+# success-against-penetration figure; SWEEP="" for none) and physics-test them: protocol scenediffuser in MJX, strict
+# in STRICT_SIM (default mujoco: a C MuJoCo pool on the host's cores; MJX runs strict in float64, the slow part).
+# Every setting's grasps share one physics call per protocol. The eval is bounded by EVAL_S seconds; it saves its
+# record after the scenediffuser test (marked "partial"), so a cut-off run still returns that. TRAIN_S=0 skips
+# training (evaluate runs/grasp_h100 as it is, e.g. on a warm machine after an earlier call trained it), EVAL_S=0
+# the evaluation. Writes
+# docs/results/grasp_multidex.json + docs/results_grasp.md into $OUT (at home, `python evals/render_grasp.py`
+# redraws docs/img/grasp_guidance_sweep.png from the json).
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/grasps.npz"] (the dataset: `sdjax-synth --preset
 # multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle). EVAL_ARGS: more
 # sdjax-eval flags, e.g. "--mjx-impl warp" (MuJoCo Warp; stage warp-lang first, evals/device/warp_stage.sh).
@@ -10,13 +15,16 @@ set -x
 source evals/device/setup.sh || exit 1
 [ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (python evals/device/make_carry.py)"; exit 1; }
 TRAIN_S=${TRAIN_S:-300}; PER_OBJECT=${PER_OBJECT:-64}; LAMBDA=${LAMBDA:-0.1}; SWEEP=${SWEEP-0.0025,0.00625,0.02,0.5,1.0}
+EVAL_S=${EVAL_S:-420}; STRICT_SIM=${STRICT_SIM:-mujoco}
 DATA=${DATA:-runs/data/multidex_like/grasps.npz}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
-python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out runs/grasp_h100 \
-  --train.time_limit_s $TRAIN_S --train.steps 200000 --train.log_every 200 --no-progress --resume 2>&1 | grep -v -i warn
+[ "$TRAIN_S" -gt 0 ] && python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out runs/grasp_h100 \
+  --train.time_limit_s $TRAIN_S --train.steps 200000 --train.log_every 200 --no-progress --resume 2>&1 | grep --line-buffered -v -i warn
 cp runs/grasp_h100/metrics.jsonl $OUT/grasp_metrics.jsonl
-python3 -m sdjax.cli.eval --exp grasp_multidex --ckpt runs/grasp_h100 --sim mjx --protocol scenediffuser strict \
-  --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" --out docs/results/grasp_multidex.json $EVAL_ARGS 2>&1 | grep -v -i warn
-python3 evals/render_grasp.py
-cp docs/results/grasp_multidex.json docs/results_grasp.md $OUT/
+[ "$EVAL_S" -gt 0 ] || exit 0  # EVAL_S=0: train only
+rm -f docs/results/grasp_multidex.json  # the checkout's record is the CPU's: never send it back as this run's
+timeout $EVAL_S python3 -m sdjax.cli.eval --exp grasp_multidex --ckpt runs/grasp_h100 --sim mjx --protocol scenediffuser \
+  strict --strict-sim $STRICT_SIM --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" \
+  --out docs/results/grasp_multidex.json $EVAL_ARGS 2>&1 | grep --line-buffered -v -i warn
+[ -f docs/results/grasp_multidex.json ] && python3 evals/render_grasp.py && cp docs/results/grasp_multidex.json docs/results_grasp.md $OUT/
 true

@@ -18,7 +18,7 @@ T0=$(date +%s)
 SAVER=$!
 synth() {
   python3 -m sdjax.cli.synth --preset multidex_like --out runs/data/multidex_like --resume --chunk $CHUNK \
-    --no-progress --results docs/results/grasp_data.json $SYNTH_ARGS "$@" 2>&1 | grep -v -i "warn" | tee -a $OUT/synth.log
+    --no-progress --results docs/results/grasp_data.json $SYNTH_ARGS "$@" 2>&1 | grep --line-buffered -v -i "warn" | tee -a $OUT/synth.log
 }
 if ! synth --time-budget $SYNTH_S; then
   LEFT=$((SYNTH_S - $(date +%s) + T0))

@@ -85,8 +85,16 @@ def main(argv=None) -> None:
     if loaded.cfg.name != args.exp:
         sys.exit(f"sdjax-eval: checkpoint {args.ckpt} was trained for experiment {loaded.cfg.name!r}, not {args.exp!r}")
     loaded = with_data_overrides(mod, loaded, args)
-    res = mod.evaluate(loaded.cfg, loaded, args)
     out = Path(args.out) if args.out else Path(args.ckpt) / "eval.json"
+
+    def on_partial(res: dict) -> None:
+        """Write the record so far, marked ``"partial": true`` (an experiment calls it between its long stages, so
+        a run cut off later keeps what it measured); the final write replaces it."""
+        results.write_json(out, results.stamp({"experiment": args.exp, "checkpoint": str(args.ckpt),
+                                               "step": loaded.step, **_public(res), "partial": True}))
+
+    args.on_partial = on_partial
+    res = mod.evaluate(loaded.cfg, loaded, args)
     figs = write_figures(mod, loaded.cfg, res, out.parent) if args.figures else []
     rec = results.stamp({"experiment": args.exp, "checkpoint": str(args.ckpt), "step": loaded.step, **_public(res)})
     if figs:
