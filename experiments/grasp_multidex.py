@@ -208,6 +208,59 @@ def test_rotations(key: jax.Array, n: int, *, euler: bool = False) -> jax.Array:
     return jax.vmap(fn)(jax.random.split(key, n))
 
 
+def _sampling_inputs(cfg: ExperimentConfig, loaded, object_names: list[str], per_object: int, seed: int,
+                     euler_rotations: bool):
+    """What every sampling call of one seed shares: (normalizer, objects, rotations R (G, 3, 3), obj_index (G,),
+    rotated clouds (G, N, 3), the sampling key)."""
+    from sdjax.data import objects
+
+    norm = task.GraspNormalizer.from_dict(loaded.meta["normalizer"]) if loaded.meta.get("normalizer") else (
+        task.multidex_normalizer())
+    objs = objects.get_objects(object_names)
+    G = len(objs) * per_object
+    k_rot, k_sample = jax.random.split(jax.random.PRNGKey(seed))
+    R = test_rotations(k_rot, G, euler=euler_rotations)
+    obj_index = jnp.repeat(jnp.arange(len(objs)), per_object)
+    clouds = jnp.asarray(np.stack([o.points[: cfg.data.num_points] for o in objs]), jnp.float32)  # first N points
+    points = jnp.einsum("gij,gnj->gni", R, clouds[obj_index])
+    return norm, objs, R, obj_index, points, k_sample
+
+
+def _penetration_guide(cfg: ExperimentConfig, objs, norm, *, scale, clip: float, original_frame: bool,
+                       per_sample: bool = False):
+    """The penetration guide (translation and wrist joints masked). ``per_sample``: scale 1 over the objective times
+    the sample's own ``cond["guide_lambda"]``, which equals scale lambda (the clip acts after the scale), so one
+    compiled sampler serves every lambda."""
+    from sdjax import diffusion
+    from sdjax.data.sdf import stack_sdf_grids
+    from sdjax.robots import build_kinematics, load_hand
+
+    objective = task.PenetrationObjective(build_kinematics(load_hand(cfg.data.hand)),
+                                          stack_sdf_grids([o.sdf for o in objs]), norm, original_frame=original_frame)
+    if per_sample:
+        objective, scale = _PerSampleLambda(objective), 1.0
+    return diffusion.Guide(objective, scale=scale, clip=clip, clip_order="after_scale",
+                           dim_mask=task.GUIDED_DIMS[None, :])
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _PerSampleLambda:
+    """``phi`` times the sample's lambda, ``cond["guide_lambda"]`` (); hashed by identity like the objective."""
+
+    fn: object
+
+    def __call__(self, x: jax.Array, cond: dict) -> jax.Array:
+        return cond["guide_lambda"] * self.fn(x, cond)
+
+
+def _grasps_from_x0(norm, x0, R, object_names: list[str], per_object: int, original_back_transform: bool) -> dict:
+    """Sampled normalised UR-frame states x0 (G, 1, 27) -> the grasps dict (object-frame qpos (G, 33), names, R)."""
+    x27 = norm.denormalize(x0[:, 0, :])
+    qpos = jax.vmap(lambda x, r: task.back_transform(x, r, original_back_transform=original_back_transform))(x27, R)
+    return {"qpos": np.asarray(qpos, np.float64), "object_name": np.repeat(np.array(object_names), per_object),
+            "object_rot_mat": np.asarray(R)}
+
+
 def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_object: int, *, guidance_scale: float,
                   seed: int = 0, euler_rotations: bool = False, clip: float = 0.1, original_frame: bool = False,
                   original_back_transform: bool = False, return_trajectory: bool = False, timing: dict | None = None,
@@ -218,34 +271,17 @@ def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_ob
     never clips). Returns a dict with ``qpos`` (G, 33) object-frame grasps, ``object_name`` (G,), ``object_rot_mat`` (G, 3, 3)
     and, with ``return_trajectory``, ``trajectory`` (G, T+1, 27) de-normalised UR-frame states.
     """
-    from sdjax import diffusion
-    from sdjax.data import objects
-    from sdjax.data.sdf import stack_sdf_grids
-    from sdjax.robots import build_kinematics, load_hand
     from sdjax.sampling import make_sampler
 
-    d = cfg.data
-    norm = task.GraspNormalizer.from_dict(loaded.meta["normalizer"]) if loaded.meta.get("normalizer") else (
-        task.multidex_normalizer())
-    objs = objects.get_objects(object_names)
-    G = len(objs) * per_object
-    key = jax.random.PRNGKey(seed)
-    k_rot, k_sample = jax.random.split(key)
-    R = test_rotations(k_rot, G, euler=euler_rotations)
-    obj_index = jnp.repeat(jnp.arange(len(objs)), per_object)
-    clouds = jnp.asarray(np.stack([o.points[: d.num_points] for o in objs]), jnp.float32)  # first N points
-    points = jnp.einsum("gij,gnj->gni", R, clouds[obj_index])
+    norm, objs, R, obj_index, points, k_sample = _sampling_inputs(cfg, loaded, object_names, per_object, seed,
+                                                                  euler_rotations)
     guides = ()
     if callable(guidance_scale) or guidance_scale > 0:  # a callable = a lambda(t) schedule (appendix F)
-        hand = load_hand(d.hand)
-        objective = task.PenetrationObjective(build_kinematics(hand), stack_sdf_grids([o.sdf for o in objs]), norm,
-                                              original_frame=original_frame)
-        guides = (diffusion.Guide(objective, scale=guidance_scale, clip=clip, clip_order="after_scale",
-                                  dim_mask=task.GUIDED_DIMS[None, :]),)
+        guides = (_penetration_guide(cfg, objs, norm, scale=guidance_scale, clip=clip, original_frame=original_frame),)
     sampler = make_sampler(loaded.module(), loaded.schedule, guides=guides, return_trajectory=return_trajectory,
                            clip_x0=clip_x0)
     extra = {"obj_index": obj_index, "obj_rot": R}
-    shape = (G, 1, 27)
+    shape = (len(obj_index), 1, 27)
     t0 = time.perf_counter()
     out = jax.block_until_ready(sampler(points, extra, k_sample, shape))
     t1 = time.perf_counter()
@@ -254,13 +290,45 @@ def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_ob
         timing["compile_and_sample_s"] = t1 - t0
         timing["sample_s"] = time.perf_counter() - t1
     x0, traj = out if return_trajectory else (out, None)
-    x27 = norm.denormalize(x0[:, 0, :])
-    qpos = jax.vmap(lambda x, r: task.back_transform(x, r, original_back_transform=original_back_transform))(x27, R)
-    res = {"qpos": np.asarray(qpos, np.float64), "object_name": np.repeat(np.array(object_names), per_object),
-           "object_rot_mat": np.asarray(R)}
+    res = _grasps_from_x0(norm, x0, R, object_names, per_object, original_back_transform)
     if traj is not None:
         res["trajectory"] = np.asarray(jnp.swapaxes(norm.denormalize(traj[:, :, 0, :]), 0, 1))
     return res
+
+
+def sample_grasps_sweep(cfg: ExperimentConfig, loaded, object_names: list[str], per_object: int, scales, *,
+                        seed: int = 0, euler_rotations: bool = False, clip: float = 0.1, original_frame: bool = False,
+                        original_back_transform: bool = False, timing: dict | None = None,
+                        clip_x0: float | None = 1.0) -> list[dict]:
+    """:func:`sample_grasps` for several guidance scales (floats > 0) in one compiled program: the guided sampler
+    vmapped over lambda, every scale with the same rotations and noise as ``sample_grasps`` of that ``seed``.
+
+    Returns one grasps dict per scale, in order. ``timing`` receives ``compile_and_sample_s`` and ``sample_s`` of the
+    whole call (all scales together).
+    """
+    from sdjax.sampling import make_sampler
+
+    scales = [float(v) for v in scales]
+    if not scales or min(scales) <= 0:
+        raise ValueError(f"sample_grasps_sweep: expected guidance scales > 0, got {scales}")
+    norm, objs, R, obj_index, points, k_sample = _sampling_inputs(cfg, loaded, object_names, per_object, seed,
+                                                                  euler_rotations)
+    guide = _penetration_guide(cfg, objs, norm, scale=1.0, clip=clip, original_frame=original_frame, per_sample=True)
+    sampler = make_sampler(loaded.module(), loaded.schedule, guides=(guide,), clip_x0=clip_x0)
+    G = len(obj_index)
+    extra = {"obj_index": obj_index, "obj_rot": R}
+    run = jax.jit(jax.vmap(lambda lam: sampler(points, {**extra, "guide_lambda": jnp.full((G,), lam)}, k_sample,
+                                               (G, 1, 27))))
+    lams = jnp.asarray(scales, jnp.float32)
+    t0 = time.perf_counter()
+    x0 = jax.block_until_ready(run(lams))
+    t1 = time.perf_counter()
+    if timing is not None:
+        x0 = jax.block_until_ready(run(lams))
+        timing["compile_and_sample_s"] = t1 - t0
+        timing["sample_s"] = time.perf_counter() - t1
+    return [_grasps_from_x0(norm, x0[i], R, object_names, per_object, original_back_transform)
+            for i in range(len(scales))]
 
 
 def add_sample_arguments(parser) -> None:
@@ -432,17 +500,32 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
     out["sweep"] = [{"label": label, "lambda": lam} for label, lam in settings]
     samples = []
-    for label, lam in settings:
+    kw = dict(seed=args.seed, euler_rotations=args.euler_rotations, clip=args.guidance_clip,
+              original_frame=args.original_frame, original_back_transform=args.original_back_transform,
+              clip_x0=None if args.no_clip_x0 else 1.0)
+    # the two main rows each in a call of their own (their timings are the 640-grasp figures); the further lambdas
+    # of the sweep together in one vmapped program (one compile for all of them)
+    main = [(lab, lam) for lab, lam in settings if lab in ("without_guidance", "with_guidance") or lam <= 0]
+    rest = [(lab, lam) for lab, lam in settings if (lab, lam) not in main]
+    drawn: dict = {}
+    for label, lam in main:
         timing: dict = {}
-        g = sample_grasps(cfg, loaded, names, args.per_object, guidance_scale=lam, seed=args.seed,
-                          euler_rotations=args.euler_rotations, clip=args.guidance_clip,
-                          original_frame=args.original_frame, original_back_transform=args.original_back_transform,
-                          timing=timing, clip_x0=None if args.no_clip_x0 else 1.0)
+        drawn[label] = (sample_grasps(cfg, loaded, names, args.per_object, guidance_scale=lam, timing=timing, **kw),
+                        timing)
+        log(f"sampled {len(drawn[label][0]['qpos'])} grasps, lambda {lam:g}: {timing['compile_and_sample_s']:.1f} s "
+            f"with the compile, {timing['sample_s']:.2f} s without")
+    if rest:
+        timing = {}
+        many = sample_grasps_sweep(cfg, loaded, names, args.per_object, [lam for _, lam in rest], timing=timing, **kw)
+        for (label, _), g in zip(rest, many):
+            drawn[label] = (g, {**timing, "scales_in_call": len(rest)})
+        log(f"sampled {len(rest)} x {len(many[0]['qpos'])} grasps, lambdas {', '.join(f'{v:g}' for _, v in rest)} "
+            f"in one call: {timing['compile_and_sample_s']:.1f} s with the compile, {timing['sample_s']:.2f} s without")
+    for label, lam in settings:
+        g, timing = drawn[label]
         pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
         samples.append((label, g, timing, pen))
-        log(f"sampled {len(g['qpos'])} grasps, lambda {lam:g}: {timing['compile_and_sample_s']:.1f} s with the "
-            f"compile, {timing['sample_s']:.2f} s without")
     # every setting's grasps in one physics call per protocol: on MJX one batch per piece bucket, so each bucket
     # compiles once and runs full batches instead of one small batch per setting
     q_all = np.concatenate([g["qpos"] for _, g, _, _ in samples])
@@ -464,6 +547,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                                                          pen=pen)
             out["timing"][f"{label}_{proto}"] = {
                 "sample_s": timing["sample_s"], "grasps": int(k), "padded_hulls": True,
+                # > 1: sample_s is that of one call drawing the grasps of this many lambdas
+                **({"scales_in_call": timing["scales_in_call"]} if "scales_in_call" in timing else {}),
                 # the physics call holds every setting's grasps (grasps_in_batch); MJX: run time of the compiled
                 # programs, compilation apart
                 "grasps_in_batch": int(len(q_all)), "simulate_s": st.get("run_s", sim_s), "simulate_wall_s": sim_s,

@@ -73,6 +73,14 @@ def test_tiny_train_loss_falls_and_samples_stay_in_joint_limits(tmp_path):
     loaded = T.load_checkpoint(tmp_path / "run")
     assert loaded.meta["normalizer"]["lower"] and len(loaded.meta["joint_std"]) == 24
     g = mod.sample_grasps(cfg, loaded, list(OBJECTS), 8, guidance_scale=0.0, seed=0)
+    # several guidance scales in one vmapped program: each equals its own sample_grasps call (same rotations and
+    # noise; that a per-sample lambda equals the guide's scale is tested in test_grasp_sweep.py)
+    one = [mod.sample_grasps(cfg, loaded, list(OBJECTS), 4, guidance_scale=lam, seed=1) for lam in (0.05, 5.0)]
+    many = mod.sample_grasps_sweep(cfg, loaded, list(OBJECTS), 4, [0.05, 5.0], seed=1)
+    for a, b in zip(one, many):
+        np.testing.assert_allclose(b["qpos"], a["qpos"], atol=2e-4)
+        np.testing.assert_array_equal(b["object_name"], a["object_name"])
+        np.testing.assert_allclose(b["object_rot_mat"], a["object_rot_mat"], atol=1e-6)
     assert g["qpos"].shape == (16, 33) and np.all(np.isfinite(g["qpos"]))
     hand = load_hand("shadowhand")
     q = g["qpos"][:, 9:]

@@ -105,7 +105,17 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
         ok = np.ones(len(qpos), bool) if protocol.name == "scenediffuser" else qpos[:, 1] % 2 == 1
         return ok & (qpos[:, 0] < 0.5), 3.0  # lambda 1 fails everything
 
+    sweeps = []
+
+    def fake_sweep(cfg, loaded, object_names, per_object, scales, *, timing=None, **kw):
+        sweeps.append(list(scales))
+        out = []
+        for lam in scales:
+            out.append(fake_sample(cfg, loaded, object_names, per_object, guidance_scale=lam, timing=timing))
+        return out
+
     monkeypatch.setattr(gm, "sample_grasps", fake_sample)
+    monkeypatch.setattr(gm, "sample_grasps_sweep", fake_sweep)
     monkeypatch.setattr(gm, "physics_test", fake_physics)
     monkeypatch.setattr(gm, "grasp_penetration", lambda kin, q, on, nm: np.zeros(len(q)))
     monkeypatch.setattr(gm, "summarize", lambda kin, q, on, success, nm, mu, sd, pen=None: {
@@ -122,6 +132,9 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
     assert calls == [("scenediffuser", "mjx", 18, [0.0, 0.1, 1.0]), ("strict", "mujoco", 18, [0.0, 0.1, 1.0])]
     assert rec["backend_by_protocol"] == {"scenediffuser": "mjx", "strict": "mujoco"}
     assert partial == [["scenediffuser"]]  # the record is saved once between the two protocols
+    assert sweeps == [[1.0]]  # the lambdas beyond the two main rows are drawn in one call
+    assert rec["timing"]["lambda_1_strict"]["scales_in_call"] == 1
+    assert "scales_in_call" not in rec["timing"]["with_guidance_strict"]
     for label, lam in (("without_guidance", 0.0), ("with_guidance", 0.1), ("lambda_1", 1.0)):
         for proto in ("scenediffuser", "strict"):
             m = rec[proto][label]
@@ -131,3 +144,28 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
         t = rec["timing"][f"{label}_strict"]
         assert t["grasps"] == 6 and t["grasps_in_batch"] == 18 and t["simulate_s"] == 2.0 and t["compile_s"] == 1.0
     assert set(rec["_grasps"]) == {"without_guidance", "with_guidance"}
+
+
+@pytest.mark.parametrize("mode", ["div_var", "normal"])
+def test_per_sample_lambda_equals_the_guide_scale(mode):
+    """The sweep's guide (scale 1 over phi times the sample's own lambda) moves each sample exactly as a guide of
+    scale lambda does, clip after the scale included, with a different lambda in every row of one batch."""
+    import jax
+    import jax.numpy as jnp
+
+    from sdjax.diffusion import Guide, apply_guides
+
+    def phi(x, c):
+        return -jnp.sum((x - c["c"]) ** 2)
+
+    lams = jnp.array([0.05, 0.5, 3.0])
+    cond = {"c": jnp.linspace(-1.0, 1.0, 3 * 2 * 4).reshape(3, 2, 4)}
+    mu = jax.random.normal(jax.random.key(0), (3, 2, 4))
+    per = Guide(gm._PerSampleLambda(phi), scale=1.0, mode=mode, clip=0.1, clip_order="after_scale")
+    got = apply_guides((per,), mu, {**cond, "guide_lambda": lams}, 5, 0.03)
+    for i, lam in enumerate(np.asarray(lams)):
+        ref = apply_guides((Guide(phi, scale=float(lam), mode=mode, clip=0.1, clip_order="after_scale"),), mu, cond,
+                           5, 0.03)
+        np.testing.assert_allclose(np.asarray(got[i]), np.asarray(ref[i]), rtol=1e-6, atol=1e-7)
+    d = np.abs(np.asarray(got - mu))
+    assert d[0].mean() < 0.9 * d[2].mean()  # the scales differ (lambda 3 is clipped everywhere, 0.05 is not)
