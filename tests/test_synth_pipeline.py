@@ -219,6 +219,11 @@ def test_bench_synth_records_a_steady_rate_and_keeps_a_single_round_apart(tmp_pa
     e = rec["synth_bench"]["h200 first round"]
     assert e["validated_per_s"] == pytest.approx(7.0) and e["tests_per_s"] == pytest.approx(50.0)
     assert e["steady"] is False and e["rounds"] == 1
+    from sdjax.cli.synth import markdown_table
+
+    md = markdown_table(rec)
+    assert "| cpu | 0.500 |" in md and "| h200 first round | 7.000 | the only round of a `multidex_like` run: 700" in md
+    assert "not a steady state" in md
     two = tmp_path / "two.json"
     two.write_text(json.dumps({"preset": "multidex_like", "run": {
         "rounds": 3, "machine": "h200", "steady_validated_per_s": 9.5, "steady_tests_per_s": 60.0}}))
