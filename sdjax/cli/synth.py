@@ -254,7 +254,8 @@ def print_statistics(stats: dict) -> None:
 def markdown_table(rec: dict) -> str:
     """Markdown statistics of a results record (``docs/results/grasp_data.json``), one section per preset, for
     docs/data.md."""
-    entries = rec.get("presets") or {rec.get("preset", "?"): rec}
+    # (a record of rates alone, as bench_synth.py writes into a new file, has no dataset section)
+    entries = rec.get("presets") or ({rec.get("preset", "?"): rec} if "grasps_total" in rec else {})
     out = []
     for name, e in entries.items():
         out.append(_preset_markdown(name, e))
