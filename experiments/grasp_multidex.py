@@ -62,8 +62,9 @@ PRESETS = {
             "model.num_heads": 4, "model.dim_head": 64, "model.encoder": "pointnet", "model.encoder_width": 0.5,
             "model.num_tokens": 8, "model.n_points": 1024, "data.num_points": 1024, "train.log_every": 100,
             "train.ckpt_every": 500, "train.lr": 3e-4},
-    # one 10-minute H100 run
-    "h100": {"train.steps": 12000, "train.batch_size": 128, "train.ckpt_every": 3000},
+    # about one 10-minute GPU run: the H200 trained this network at 1,400 samples/s (11 steps/s at batch 128;
+    # docs/results/grasp_train_h200_metrics.jsonl, 2026-12-20), so 6000 steps take about 9 minutes there
+    "h100": {"train.steps": 6000, "train.batch_size": 128, "train.ckpt_every": 1500},
 }
 
 # Ablations of appendix Tables A1-A3 (one command each: sdjax-train --exp grasp_multidex --preset ablate_pointnet ...)
