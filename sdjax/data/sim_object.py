@@ -27,6 +27,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -198,7 +199,7 @@ def _save(path: Path, obj: SimObject, *, compact: bool = False) -> None:
         meta["sdf_resolution"] = int(obj.sdf.values.shape[0])
     else:
         arrays["sdf_values"] = obj.sdf.values
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_suffix(f".{os.getpid()}-{threading.get_ident()}.tmp.npz")  # writers never share a tmp file
     (np.savez_compressed if compact else np.savez)(tmp, meta=json.dumps(meta), **arrays)
     os.replace(tmp, path)  # atomic: a half-written cache file is never read
 
