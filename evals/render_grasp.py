@@ -101,10 +101,11 @@ def main() -> None:
     shared = any("grasps_in_batch" in v for v in rec["timing"].values())
     L += ["## Timing", ""] + (["Simulate: the physics call, which holds the grasps of every setting of the run (its "
                                "size is the last column) in one batch per protocol.", ""] if shared else []) + [
-          "| run | sample (s) | simulate (s) | grasps | grasps in the physics call |", "|---|---|---|---|---|"]
+          "| run | sample (s) | simulate (s) | grasps |" + (" grasps in the physics call |" if shared else ""),
+          "|---|---|---|---|" + ("---|" if shared else "")]
     for k, v in rec["timing"].items():
-        L.append(f"| {k} | {v['sample_s']:.3f} | {v['simulate_s']:.1f} | {v['grasps']} | "
-                 f"{v.get('grasps_in_batch', v['grasps'])} |")
+        L.append(f"| {k} | {v['sample_s']:.3f} | {v['simulate_s']:.1f} | {v['grasps']} |"
+                 + (f" {v.get('grasps_in_batch', v['grasps'])} |" if shared else ""))
     L += ["", "## For reference: SceneDiffuser (appendix Table A3, MultiDex, IsaacGym, 640 grasps)", "",
           "| configuration | 1 sigma % | 2 sigma % | 3 sigma % | all % | diversity (rad) | penetration (mm) |",
           "|---|---|---|---|---|---|---|"]
