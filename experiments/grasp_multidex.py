@@ -262,6 +262,19 @@ def _grasps_from_x0(norm, x0, R, object_names: list[str], per_object: int, origi
             "object_rot_mat": np.asarray(R)}
 
 
+def _run_timed(call, timing: dict | None):
+    """``call()`` run to completion. With ``timing``, it runs twice: ``compile_and_sample_s`` is the first call
+    (compilation included), ``sample_s`` the second (steady state), whose result is returned."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(call())
+    t1 = time.perf_counter()
+    if timing is not None:
+        out = jax.block_until_ready(call())
+        timing["compile_and_sample_s"] = t1 - t0
+        timing["sample_s"] = time.perf_counter() - t1
+    return out
+
+
 def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_object: int, *, guidance_scale: float,
                   seed: int = 0, euler_rotations: bool = False, clip: float = 0.1, original_frame: bool = False,
                   original_back_transform: bool = False, return_trajectory: bool = False, timing: dict | None = None,
@@ -283,13 +296,7 @@ def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_ob
                            clip_x0=clip_x0)
     extra = {"obj_index": obj_index, "obj_rot": R}
     shape = (len(obj_index), 1, 27)
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(sampler(points, extra, k_sample, shape))
-    t1 = time.perf_counter()
-    if timing is not None:  # second call = steady state, compilation excluded
-        out = jax.block_until_ready(sampler(points, extra, k_sample, shape))
-        timing["compile_and_sample_s"] = t1 - t0
-        timing["sample_s"] = time.perf_counter() - t1
+    out = _run_timed(lambda: sampler(points, extra, k_sample, shape), timing)
     x0, traj = out if return_trajectory else (out, None)
     res = _grasps_from_x0(norm, x0, R, object_names, per_object, original_back_transform)
     if traj is not None:
@@ -321,13 +328,7 @@ def sample_grasps_sweep(cfg: ExperimentConfig, loaded, object_names: list[str], 
     run = jax.jit(jax.vmap(lambda lam: sampler(points, {**extra, "guide_lambda": jnp.full((G,), lam)}, k_sample,
                                                (G, 1, 27))))
     lams = jnp.asarray(scales, jnp.float32)
-    t0 = time.perf_counter()
-    x0 = jax.block_until_ready(run(lams))
-    t1 = time.perf_counter()
-    if timing is not None:
-        x0 = jax.block_until_ready(run(lams))
-        timing["compile_and_sample_s"] = t1 - t0
-        timing["sample_s"] = time.perf_counter() - t1
+    x0 = _run_timed(lambda: run(lams), timing)
     return [_grasps_from_x0(norm, x0[i], R, object_names, per_object, original_back_transform)
             for i in range(len(scales))]
 
