@@ -7,6 +7,8 @@ piece), one batch mixing their grasps; the reference is C MuJoCo on each padded 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -121,3 +123,71 @@ def test_library_objects_of_one_bucket_have_one_program_structure():
     assert trees[0] == trees[1] == trees[2]
     plain = build_grasp_scene(get_hand(), get_object("contactdb+cube_medium"), SCENEDIFFUSER)
     assert plain.model.body_simple[plain.obj_body] != 0  # what the inertial fix is for (unpadded scenes keep it)
+
+
+def test_compile_side_by_side_runs_the_compiles_together_and_keeps_keys():
+    """The compiles of several programs run in threads at once (a barrier only the whole set can pass), and real
+    lowered JAX programs come back compiled under their keys with the right results."""
+    import threading
+
+    import jax
+    import jax.numpy as jnp
+
+    from sdjax.sim._mjx_backend import compile_side_by_side
+
+    barrier = threading.Barrier(3, timeout=20)
+
+    class Fake:
+        def __init__(self, k):
+            self.k = k
+
+        def compile(self):
+            barrier.wait()  # raises BrokenBarrierError unless all three compiles are in flight together
+            return (self.k, threading.get_ident())
+
+    out = compile_side_by_side({k: Fake(k) for k in "abc"}, threads=3)
+    assert sorted(out) == ["a", "b", "c"] and [v[0] for v in (out["a"], out["b"], out["c"])] == ["a", "b", "c"]
+    assert len({v[1] for v in out.values()}) == 3
+    x = jax.ShapeDtypeStruct((4,), jnp.float32)
+    low = {"sq": jax.jit(lambda a: a * a).lower(x), "neg": jax.jit(lambda a: -a).lower(x)}
+    got = compile_side_by_side(low)
+    a = jnp.arange(4.0)
+    np.testing.assert_array_equal(got["sq"](a), a * a)
+    np.testing.assert_array_equal(got["neg"](a), -a)
+    assert compile_side_by_side({}) == {}
+
+
+@pytest.mark.slow  # two MJX compiles (side by side) on 2 CPU cores: `make test-slow`
+@pytest.mark.mjx
+def test_evaluate_grasps_multi_mjx_compiles_every_bucket_before_running_and_matches_c_mujoco(monkeypatch):
+    """Objects of two piece buckets: both programs are compiled by one ``precompile`` before any batch runs (the
+    runs then find them compiled), and the MJX verdicts per row equal C MuJoCo's on the same padded scenes."""
+    from sdjax.sim import _mjx_backend as X
+    from sdjax.sim import evaluate_grasps_multi
+
+    hand, pr = get_hand(), SCENEDIFFUSER
+    cyl = cylinder_object()
+    far = trimesh.creation.box((0.01, 0.01, 0.01)).apply_translation((0.0, 0.0, 0.3))  # a second piece, out of reach
+    two = dataclasses.replace(cyl, name="cylinder_and_cube",
+                              hulls=cyl.hulls + [(np.asarray(far.vertices), np.asarray(far.faces))])
+    objs = [cyl, two]
+    from sdjax.sim import shared_padding
+    assert [shared_padding(o).n_pieces for o in objs] == [1, 2]  # two piece buckets, two programs
+    closed = close_grasp(hand, cyl, half_width=CYL_RADIUS)
+    qs = np.stack([closed, away(closed), closed])
+    idx = np.array([0, 0, 1])
+    compiled_before_run = []
+    run = X.run_batch_mjx_multi
+
+    def spy(prog, *a, **k):
+        compiled_before_run.append(len(X._COMPILED))
+        return run(prog, *a, **k)
+
+    monkeypatch.setattr(X, "run_batch_mjx_multi", spy)
+    n0, t = len(X._COMPILED), {}
+    v = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mjx", timings=t)
+    assert len(X._COMPILED) == n0 + 2 and compiled_before_run == [n0 + 2, n0 + 2]
+    assert t["compile_s"] > 0
+    ref = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1)
+    assert ref.success.tolist() == [True, False, True]  # the far cube changes nothing about the grasp
+    np.testing.assert_array_equal(v.success, ref.success)

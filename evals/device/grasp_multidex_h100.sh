@@ -24,7 +24,7 @@ cp runs/grasp_h100/metrics.jsonl $OUT/grasp_metrics.jsonl
 [ "$EVAL_S" -gt 0 ] || exit 0  # EVAL_S=0: train only
 rm -f docs/results/grasp_multidex.json  # the checkout's record is the CPU's: never send it back as this run's
 # bring the (partial) record home every 15 s too, in case the call's own limit cuts the evaluation short
-( while sleep 15; do [ -f docs/results/grasp_multidex.json ] && cp docs/results/grasp_multidex.json $OUT/; done ) &
+( set +x; while sleep 15; do [ -f docs/results/grasp_multidex.json ] && cp docs/results/grasp_multidex.json $OUT/; done ) &
 SAVER=$!
 timeout $EVAL_S python3 -m sdjax.cli.eval --exp grasp_multidex --ckpt runs/grasp_h100 --sim mjx --protocol scenediffuser \
   strict --strict-sim $STRICT_SIM --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" \

@@ -13,7 +13,7 @@ SYNTH_S=${SYNTH_S:-450}; CHUNK=${CHUNK:-4096}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
 T0=$(date +%s)
 # bring the shards home every minute too, in case the call is cut short
-( while sleep 60; do [ -d runs/data/multidex_like/parts ] && tar czf $OUT/parts.tgz.tmp -C runs/data/multidex_like parts \
+( set +x; while sleep 60; do [ -d runs/data/multidex_like/parts ] && tar czf $OUT/parts.tgz.tmp -C runs/data/multidex_like parts \
     && mv $OUT/parts.tgz.tmp $OUT/parts.tgz; done ) &
 SAVER=$!
 synth() {

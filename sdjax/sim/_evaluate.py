@@ -179,17 +179,25 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
         for k, rows in rows_of.items():
             out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = _run_mujoco(scenes[k], q30[rows], workers)
     elif backend == "mjx":
-        from sdjax.sim._mjx_backend import program_for_scenes, run_batch_mjx_multi
+        from sdjax.sim._mjx_backend import DEFAULT_BUCKETS, precompile, program_for_scenes, run_batch_mjx_multi
 
         num_devices = backend_kwargs.pop("num_devices", None)
         by_bucket: dict = {}
         for k in used:
             by_bucket.setdefault(scenes[k].padding, []).append(k)
+        jobs = []
         for ks in by_bucket.values():
-            prog = program_for_scenes([scenes[k] for k in ks], num_devices)
+            rows = np.where(np.isin(oi, ks))[0]
+            jobs.append((ks, rows, program_for_scenes([scenes[k] for k in ks], num_devices)))
+        # every piece bucket's program is compiled first, the compiles side by side in threads, so they overlap
+        pre_s = precompile([(prog, len(rows)) for _, rows, prog in jobs],
+                           buckets=backend_kwargs.get("buckets", DEFAULT_BUCKETS))
+        timings = backend_kwargs.get("timings")
+        if timings is not None:
+            timings["compile_s"] = timings.get("compile_s", 0.0) + pre_s
+        for ks, rows, prog in jobs:
             local = np.full(len(objects), -1)
             local[ks] = np.arange(len(ks))
-            rows = np.where(np.isin(oi, ks))[0]
             out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = run_batch_mjx_multi(
                 prog, local[oi[rows]], q30[rows], **backend_kwargs)
     else:

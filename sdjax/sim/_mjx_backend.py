@@ -37,6 +37,7 @@ import contextlib
 import copy
 import dataclasses
 import functools
+import os
 import time
 from typing import NamedTuple
 
@@ -515,21 +516,71 @@ def _spec(a, sharding=None):
     return jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding)
 
 
+def _compile_key(prog: MjxProgram, b: int, fn, fallback: bool):
+    args = (prog.mx, prog.obj_leaves, prog.hand, prog.objs)
+    sig = jax.tree_util.tree_map(lambda a: (a.shape, str(a.dtype)), args)
+    return (jax.tree_util.tree_structure(args), str(jax.tree_util.tree_leaves(sig)), prog.static, b,
+            prog.num_devices, fn.__name__, fallback)
+
+
+def _lower(prog: MjxProgram, b: int, sharding, fn, fallback: bool):
+    args = (prog.mx, prog.obj_leaves, prog.hand, prog.objs)
+    rep = None if sharding is None else jax.sharding.NamedSharding(prog.mesh, jax.sharding.PartitionSpec())
+    specs = jax.tree_util.tree_map(lambda a: _spec(a, rep), args)
+    pr = dataclasses.replace(prog.static.protocol, mjx_capsule_fallback=True) if fallback else prog.static.protocol
+    with contact_routines(pr):
+        return fn.lower(*specs, _spec(np.zeros(b, np.int32), sharding),
+                        _spec(np.zeros((b, 30), _float(prog.static.protocol)), sharding), static=prog.static)
+
+
 def _compiled(prog: MjxProgram, b: int, sharding, fn=None, fallback: bool = False):
     """AOT-compiled program ``fn`` (default ``_run``; ``_init``) for batch ``b`` (cached by model structure, argument
     shapes and constants), so compile time is measured apart from run time and programs of equal structure are
     compiled once. ``fallback``: trace under the capsule fallback whatever the protocol says."""
     fn = _run if fn is None else fn
-    args = (prog.mx, prog.obj_leaves, prog.hand, prog.objs)
-    sig = jax.tree_util.tree_map(lambda a: (a.shape, str(a.dtype)), args)
-    key = (jax.tree_util.tree_structure(args), str(jax.tree_util.tree_leaves(sig)), prog.static, b,
-           prog.num_devices, fn.__name__, fallback)
+    key = _compile_key(prog, b, fn, fallback)
     if key not in _COMPILED:
-        rep = None if sharding is None else jax.sharding.NamedSharding(prog.mesh, jax.sharding.PartitionSpec())
-        specs = jax.tree_util.tree_map(lambda a: _spec(a, rep), args)
-        pr = dataclasses.replace(prog.static.protocol, mjx_capsule_fallback=True) if fallback else prog.static.protocol
-        with contact_routines(pr):
-            _COMPILED[key] = fn.lower(*specs, _spec(np.zeros(b, np.int32), sharding),
-                                        _spec(np.zeros((b, 30), _float(prog.static.protocol)), sharding),
-                                        static=prog.static).compile()
+        _COMPILED[key] = _lower(prog, b, sharding, fn, fallback).compile()
     return _COMPILED[key]
+
+
+def compile_side_by_side(lowered: dict, threads: int | None = None) -> dict:
+    """``{key: lowered.compile()}`` for every entry, the XLA compiles running in ``threads`` threads (default: one
+    per entry, at most the CPU count). XLA compiles outside the GIL, so programs that would each take tens of
+    seconds compile together on a many-core host; tracing (``lower``) stays with the caller, on one thread."""
+    import concurrent.futures as cf
+
+    if not lowered:
+        return {}
+    n = max(1, min(threads or os.cpu_count() or 1, len(lowered)))
+    with cf.ThreadPoolExecutor(n) as ex:
+        futs = {k: ex.submit(low.compile) for k, low in lowered.items()}
+        return {k: f.result() for k, f in futs.items()}
+
+
+def precompile(jobs, *, buckets=DEFAULT_BUCKETS, threads: int | None = None) -> float:
+    """Compile, side by side, the ``_run`` programs that ``run_batch_mjx_multi`` will need; returns wall seconds.
+
+    Args:
+      jobs: iterable of (MjxProgram, n_rows) pairs: the program and how many rows it will be given (the batch
+        sizes follow from ``buckets`` as in ``run_batch_mjx_multi``).
+      buckets: the static batch sizes the run will use.
+      threads: compile threads (default: one per program, at most the CPU count).
+
+    Programs already compiled are skipped; the rest are traced one after another and compiled together
+    (``compile_side_by_side``), so a call over objects of several piece buckets pays about one compile instead of
+    one per bucket. Only the JAX implementation (``mjx_impl="jax"``) is precompiled; Warp programs compile on use.
+    """
+    t0 = time.perf_counter()
+    lowered = {}
+    for prog, n_rows in jobs:
+        if prog.static.protocol.mjx_impl == "warp" or n_rows < 1:
+            continue
+        sh = prog.sharding()
+        for b in sorted({b for _, _, b in _chunks(int(n_rows), buckets, prog.num_devices)}):
+            key = _compile_key(prog, b, _run, False)
+            if key not in _COMPILED and key not in lowered:
+                with precision(prog.static.protocol):
+                    lowered[key] = _lower(prog, b, sh, _run, False)
+    _COMPILED.update(compile_side_by_side(lowered, threads))
+    return time.perf_counter() - t0
