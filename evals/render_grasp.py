@@ -11,6 +11,8 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 
 SWEEP_FIG = "docs/img/grasp_guidance_sweep.png"
@@ -113,6 +115,7 @@ def main() -> None:
     L += ["", "Sigma columns: success rate within the subset whose 24 joints all lie within mu +- k sigma of the "
           "training set's joint statistics (n/a when that subset is empty). Penetration: per-grasp max depth of hand "
           "surface points inside the object (nearest-point rule, 4096 object points), mean over successful grasps.", ""]
+    L += gpu_runs_markdown(ROOT / "docs/results")
     abl = ROOT / "docs/results/grasp_ablation.json"
     if abl.exists():
         L += ablation_markdown(json.loads(abl.read_text()))
@@ -122,6 +125,28 @@ def main() -> None:
     L += [COMMANDS]
     (ROOT / "docs/results_grasp.md").write_text("\n".join(L))
     print(f"wrote {ROOT / 'docs/results_grasp.md'}")
+
+
+def gpu_runs_markdown(results: Path) -> list[str]:
+    """A section on the GPU device calls that trained or evaluated without a complete record: each
+    ``grasp_train_<machine>*_metrics.jsonl`` (last step, loss, median samples/s) and each
+    ``grasp_eval_<machine>*_stage_log.txt`` (the evaluation's stage lines, verbatim)."""
+    trains = sorted(results.glob("grasp_train_*_metrics.jsonl"))
+    logs = sorted(results.glob("grasp_eval_*_stage_log.txt"))
+    if not trains and not logs:
+        return []
+    L = ["## GPU device calls without a complete record", "",
+         "| training log | last step | last loss | median samples/s |", "|---|---|---|---|"]
+    for f in trains:
+        rows = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+        if rows:
+            sps = [r["samples_per_s"] for r in rows if "samples_per_s" in r]
+            L.append(f"| `docs/results/{f.name}` | {rows[-1]['step']} | {rows[-1]['loss']:.4f} | "
+                     + (f"{float(np.median(sps)):.0f}" if sps else "n/a") + " |")
+    L.append("")
+    for f in logs:
+        L += [f"`docs/results/{f.name}`:", "", "```", f.read_text().rstrip(), "```", ""]
+    return L
 
 
 TABLE_TITLES = {"encoder": "Scene encoder (Table A1)", "attention": "eps-model attention (Table A2)",

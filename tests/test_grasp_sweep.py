@@ -169,3 +169,16 @@ def test_per_sample_lambda_equals_the_guide_scale(mode):
         np.testing.assert_allclose(np.asarray(got[i]), np.asarray(ref[i]), rtol=1e-6, atol=1e-7)
     d = np.abs(np.asarray(got - mu))
     assert d[0].mean() < 0.9 * d[2].mean()  # the scales differ (lambda 3 is clipped everywhere, 0.05 is not)
+
+
+def test_render_grasp_lists_gpu_calls_without_a_record(tmp_path):
+    import render_grasp as rg
+
+    assert rg.gpu_runs_markdown(tmp_path) == []
+    (tmp_path / "grasp_train_h200_x_metrics.jsonl").write_text(
+        '{"step": 200, "loss": 0.5, "samples_per_s": 300.0}\n{"step": 400, "loss": 0.25, "samples_per_s": 1300.0}\n'
+        '{"step": 600, "loss": 0.125, "samples_per_s": 1400.0}\n')
+    (tmp_path / "grasp_eval_h200_stage_log.txt").write_text("# header\nsdjax-eval [ 1.0 s] sampled\n")
+    md = "\n".join(rg.gpu_runs_markdown(tmp_path))
+    assert "| `docs/results/grasp_train_h200_x_metrics.jsonl` | 600 | 0.1250 | 1300 |" in md
+    assert "```\n# header\nsdjax-eval [ 1.0 s] sampled\n```" in md
