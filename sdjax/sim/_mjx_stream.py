@@ -166,15 +166,16 @@ def _spec(a, sharding=None):
     return jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding)
 
 
-def _compiled_stream(prog: MjxProgram, slots: int, block_frames: int) -> _StreamPrograms:
-    """AOT-compiled init / refill / block programs for ``slots`` slots, cached by model structure, argument shapes,
-    constants, slots and block length (so compile time is measured apart from run time, as ``_compiled`` does)."""
+def _stream_key(prog: MjxProgram, slots: int, block_frames: int):
     args = (prog.mx, prog.obj_leaves, prog.hand, prog.objs)
     sig = jax.tree_util.tree_map(lambda a: (a.shape, str(a.dtype)), args)
-    key = (jax.tree_util.tree_structure(args), str(jax.tree_util.tree_leaves(sig)), prog.static, slots, block_frames,
-           prog.num_devices)
-    if key in _COMPILED:
-        return _COMPILED[key]
+    return (jax.tree_util.tree_structure(args), str(jax.tree_util.tree_leaves(sig)), prog.static, slots, block_frames,
+            prog.num_devices)
+
+
+def _lower_stream(prog: MjxProgram, slots: int, block_frames: int) -> dict:
+    """The init / refill / block programs for ``slots`` slots, traced and lowered (not yet compiled)."""
+    args = (prog.mx, prog.obj_leaves, prog.hand, prog.objs)
     sh = prog.sharding()
     rep = None if sh is None else jax.sharding.NamedSharding(prog.mesh, jax.sharding.PartitionSpec())
     out = {} if sh is None else {"out_shardings": sh}  # every output has the leading slot axis
@@ -188,11 +189,43 @@ def _compiled_stream(prog: MjxProgram, slots: int, block_frames: int) -> _Stream
     refill = jax.jit(_refill, **out)
     block = jax.jit(functools.partial(_block, static=prog.static, block_frames=block_frames), **out)
     with contact_routines(prog.static.protocol):
-        progs = _StreamPrograms(init=init.lower(*specs, idx_spec, q_spec).compile(),
-                                refill=refill.lower(state_spec, state_spec, _spec(np.zeros(slots, bool), sh)).compile(),
-                                block=block.lower(*specs, state_spec).compile())
-    _COMPILED[key] = progs
-    return progs
+        return {"init": init.lower(*specs, idx_spec, q_spec),
+                "refill": refill.lower(state_spec, state_spec, _spec(np.zeros(slots, bool), sh)),
+                "block": block.lower(*specs, state_spec)}
+
+
+def _compiled_stream(prog: MjxProgram, slots: int, block_frames: int) -> _StreamPrograms:
+    """AOT-compiled init / refill / block programs for ``slots`` slots, cached by model structure, argument shapes,
+    constants, slots and block length (so compile time is measured apart from run time, as ``_compiled`` does)."""
+    key = _stream_key(prog, slots, block_frames)
+    if key not in _COMPILED:
+        _COMPILED[key] = _StreamPrograms(**{k: v.compile() for k, v in _lower_stream(prog, slots, block_frames).items()})
+    return _COMPILED[key]
+
+
+def precompile_stream(programs, slots: int, block_frames: int | None = None, threads: int | None = None) -> float:
+    """Compile the stream programs of several ``MjxProgram`` s (e.g. one per piece bucket) side by side; returns wall
+    seconds. Tracing runs one program after another, the XLA compiles together in threads
+    (``sdjax.sim._mjx_backend.compile_side_by_side``); programs already compiled are skipped, so a later
+    ``run_stream_mjx`` with the same ``slots`` and ``block_frames`` finds them ready."""
+    from sdjax.sim._mjx_backend import compile_side_by_side
+
+    t0 = time.perf_counter()
+    lowered, keys = {}, {}
+    for prog in programs:
+        pr = prog.static.protocol
+        bf = _check_block_frames(pr, block_frames)
+        key = _stream_key(prog, int(slots), bf)
+        if key in _COMPILED or key in keys.values():
+            continue
+        keys[len(keys)] = key
+        with precision(pr):
+            for name, low in _lower_stream(prog, int(slots), bf).items():
+                lowered[(len(keys) - 1, name)] = low
+    done = compile_side_by_side(lowered, threads)
+    for j, key in keys.items():
+        _COMPILED[key] = _StreamPrograms(**{n: done[(j, n)] for n in _StreamPrograms._fields})
+    return time.perf_counter() - t0
 
 
 def _check_block_frames(protocol, block_frames) -> int:

@@ -17,7 +17,8 @@ tried.
 * **Physics.** ``sim_backend="mjx"``: every object is padded to its piece bucket (``sdjax.sim.shared_padding``) and
   each bucket's objects share one program; with ``mjx_stream`` (default) the test runs as a slot-refilling stream
   that stops each grasp at its first failed load phase (``sdjax.sim._mjx_stream``; same verdict rule, about 1.5x
-  fewer frames on synthesized candidates). ``"mujoco"``: the objects' own pieces, C MuJoCo in a process pool, also
+  fewer frames on synthesized candidates). The stream programs of every piece bucket with work left are compiled
+  before the first round, side by side in threads (``sdjax.sim._mjx_stream.precompile_stream``). ``"mujoco"``: the objects' own pieces, C MuJoCo in a process pool, also
   with the early exit.
 * **Strict verdict.** Always C MuJoCo (``strict`` needs float64), in a background ``MujocoTestPool`` while the next
   round runs. With the MJX filter the pool may fall behind the accelerator: rows still untested when the run stops
@@ -206,6 +207,16 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     dirty: set = set()  # objects whose shard changed since it was last saved
     keys = [object_key(cfg.seed, n) for n in names]
     tot = dict(compile_s=0.0, synth_s=0.0, sim_s=0.0)
+    if mjx and cfg.mjx_stream and cfg.mjx_impl == "jax":
+        # the stream programs of every piece bucket with work left, compiled side by side before the first round
+        # (instead of one bucket's compile at the start of each bucket's first round)
+        from sdjax.sim._mjx_backend import program_for_scenes
+        from sdjax.sim._mjx_stream import precompile_stream
+
+        for key, members in buckets.items():
+            if any(i in todo for i in members):
+                programs[key] = program_for_scenes([scenes["scenediffuser"][i] for i in members])
+        tot["compile_s"] += precompile_stream(list(programs.values()), cfg.chunk)
     round_s = None
     durations: list[float] = []
     rnd = 0
