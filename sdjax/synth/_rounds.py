@@ -259,7 +259,8 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
             todo = [i for i in todo if not states[i].complete(cfg)]
             rnd += 1
             # a round's expected length: the longest since the first one (which compiles the synthesizer), without
-            # physics compiles (the stream filter compiles every bucket before round 1; the batched one a bucket in its first round)
+            # physics compiles (the stream filter compiles every bucket before round 1, the batched one compiles a
+            # bucket in its first round)
             durations.append(time.perf_counter() - t_round - c_s)
             round_s = max(durations[1:]) if len(durations) > 1 else durations[0]
             if on_round is not None:
