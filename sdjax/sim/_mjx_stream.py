@@ -199,7 +199,8 @@ def _compiled_stream(prog: MjxProgram, slots: int, block_frames: int) -> _Stream
     constants, slots and block length (so compile time is measured apart from run time, as ``_compiled`` does)."""
     key = _stream_key(prog, slots, block_frames)
     if key not in _COMPILED:
-        _COMPILED[key] = _StreamPrograms(**{k: v.compile() for k, v in _lower_stream(prog, slots, block_frames).items()})
+        lowered = _lower_stream(prog, slots, block_frames)
+        _COMPILED[key] = _StreamPrograms(**{k: v.compile() for k, v in lowered.items()})
     return _COMPILED[key]
 
 

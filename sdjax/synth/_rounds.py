@@ -18,8 +18,8 @@ tried.
   each bucket's objects share one program; with ``mjx_stream`` (default) the test runs as a slot-refilling stream
   that stops each grasp at its first failed load phase (``sdjax.sim._mjx_stream``; same verdict rule, about 1.5x
   fewer frames on synthesized candidates). The stream programs of every piece bucket with work left are compiled
-  before the first round, side by side in threads (``sdjax.sim._mjx_stream.precompile_stream``). ``"mujoco"``: the objects' own pieces, C MuJoCo in a process pool, also
-  with the early exit.
+  before the first round, side by side in threads (``sdjax.sim._mjx_stream.precompile_stream``). ``"mujoco"``:
+  the objects' own pieces, C MuJoCo in a process pool, also with the early exit.
 * **Strict verdict.** Always C MuJoCo (``strict`` needs float64), in a background ``MujocoTestPool`` while the next
   round runs. With the MJX filter the pool may fall behind the accelerator: rows still untested when the run stops
   keep ``strict_tested = False`` and are submitted again by a resumed run.
