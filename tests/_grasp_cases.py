@@ -45,6 +45,15 @@ def cylinder_object() -> _Obj:
     return make_object(m, "cylinder")
 
 
+def cylinder_with_far_piece() -> _Obj:
+    """The test cylinder plus a second collision piece, a 1 cm cube 0.3 m away along +z (out of the hand's reach): a
+    second piece bucket for the same grasps."""
+    cyl = cylinder_object()
+    far = trimesh.creation.box((0.01, 0.01, 0.01)).apply_translation((0.0, 0.0, 0.3))
+    return dataclasses.replace(cyl, name="cylinder_and_cube",
+                               hulls=cyl.hulls + [(np.asarray(far.vertices), np.asarray(far.faces))])
+
+
 def get_hand():
     from sdjax.robots import load_hand
 

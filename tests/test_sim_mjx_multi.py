@@ -7,12 +7,10 @@ piece), one batch mixing their grasps; the reference is C MuJoCo on each padded 
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 import trimesh
-from _grasp_cases import CYL_RADIUS, away, cylinder_object, get_hand, make_object
+from _grasp_cases import CYL_RADIUS, away, cylinder_object, cylinder_with_far_piece, get_hand, make_object
 
 from sdjax.sim import SCENEDIFFUSER, build_grasp_scene, evaluate_grasps, verdicts_from_trajectories
 from sdjax.sim._common import qpos33_to_sim
@@ -167,10 +165,7 @@ def test_evaluate_grasps_multi_mjx_compiles_every_bucket_before_running_and_matc
 
     hand, pr = get_hand(), SCENEDIFFUSER
     cyl = cylinder_object()
-    far = trimesh.creation.box((0.01, 0.01, 0.01)).apply_translation((0.0, 0.0, 0.3))  # a second piece, out of reach
-    two = dataclasses.replace(cyl, name="cylinder_and_cube",
-                              hulls=cyl.hulls + [(np.asarray(far.vertices), np.asarray(far.faces))])
-    objs = [cyl, two]
+    objs = [cyl, cylinder_with_far_piece()]
     from sdjax.sim import shared_padding
     assert [shared_padding(o).n_pieces for o in objs] == [1, 2]  # two piece buckets, two programs
     closed = close_grasp(hand, cyl, half_width=CYL_RADIUS)

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 import pytest
-from _grasp_cases import away, close_grasp, cylinder_object, get_hand, opened
+from _grasp_cases import away, close_grasp, cylinder_object, cylinder_with_far_piece, get_hand, opened
 
 from sdjax.sim import SCENEDIFFUSER, HullPadding, build_grasp_scene, verdicts_from_trajectories
 from sdjax.sim._common import qpos33_to_sim
@@ -119,12 +119,7 @@ def test_precompile_stream_compiles_every_bucket_and_the_runs_find_them_ready():
     from sdjax.sim._mjx_backend import program_for_scenes
     from sdjax.sim._mjx_stream import _COMPILED, precompile_stream, run_stream_mjx
 
-    import trimesh
-
-    hand, cyl = get_hand(), cylinder_object()
-    far = trimesh.creation.box((0.01, 0.01, 0.01)).apply_translation((0.0, 0.0, 0.3))
-    two = dataclasses.replace(cyl, name="cylinder_and_cube",
-                              hulls=cyl.hulls + [(np.asarray(far.vertices), np.asarray(far.faces))])
+    hand, cyl, two = get_hand(), cylinder_object(), cylinder_with_far_piece()
     pr = dataclasses.replace(SCENEDIFFUSER, settle_frames=30, phase_frames=15, max_displacement=0.0085)
     scenes = [build_grasp_scene(hand, o, pr, padding=HullPadding(n_pieces=k, n_verts=32))
               for o, k in ((cyl, 1), (two, 2))]

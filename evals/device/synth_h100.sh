@@ -2,9 +2,10 @@
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/parts"] (the parts folder once it exists; build the first
 # two with `python evals/device/make_carry.py`). Resumable: each call continues the shards the last one brought
 # back. SYNTH_S bounds the synthesis rounds (the dataset assembly and the strict backlog come after it), CHUNK is
-# the MJX batch (one compile per piece bucket, ~40 s each on the H200; the 5 buckets compile side by side before round 1). Should the early-exit MJX stream fail, the
-# rest of the budget runs with full rollouts (--no-mjx-stream). SYNTH_ARGS: more sdjax-synth flags, e.g.
-# "--mjx-impl warp" (MuJoCo Warp filter; stage warp-lang first, evals/device/warp_stage.sh).
+# the MJX batch (one compile per piece bucket, ~40 s each on the H200; the 5 buckets compile side by side before
+# round 1). Should the early-exit MJX stream fail, the rest of the budget runs with full rollouts (--no-mjx-stream).
+# SYNTH_ARGS: more sdjax-synth flags, e.g. "--mjx-impl warp" (MuJoCo Warp filter; stage warp-lang first,
+# evals/device/warp_stage.sh).
 # Returns in $OUT: parts.tgz (every shard), stats.json, grasp_data.json (docs/results, with the steady-state rate),
 # synth.log, xla_cache.tgz (the persistent XLA cache, see the end).
 set -x -o pipefail

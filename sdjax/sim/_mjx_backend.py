@@ -516,11 +516,16 @@ def _spec(a, sharding=None):
     return jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding)
 
 
-def _compile_key(prog: MjxProgram, b: int, fn, fallback: bool):
+def structure_key(prog: MjxProgram) -> tuple:
+    """What a compiled program of ``prog`` depends on: the argument trees' structure, shapes and dtypes, the static
+    constants and the device count (the compile caches add batch size and program kind)."""
     args = (prog.mx, prog.obj_leaves, prog.hand, prog.objs)
     sig = jax.tree_util.tree_map(lambda a: (a.shape, str(a.dtype)), args)
-    return (jax.tree_util.tree_structure(args), str(jax.tree_util.tree_leaves(sig)), prog.static, b,
-            prog.num_devices, fn.__name__, fallback)
+    return (jax.tree_util.tree_structure(args), str(jax.tree_util.tree_leaves(sig)), prog.static, prog.num_devices)
+
+
+def _compile_key(prog: MjxProgram, b: int, fn, fallback: bool):
+    return (*structure_key(prog), b, fn.__name__, fallback)
 
 
 def _lower(prog: MjxProgram, b: int, sharding, fn, fallback: bool):
@@ -568,8 +573,9 @@ def precompile(jobs, *, buckets=DEFAULT_BUCKETS, threads: int | None = None) -> 
       threads: compile threads (default: one per program, at most the CPU count).
 
     Programs already compiled are skipped; the rest are traced one after another and compiled together
-    (``compile_side_by_side``), so a call over objects of several piece buckets pays about one compile instead of
-    one per bucket. Only the JAX implementation (``mjx_impl="jax"``) is precompiled; Warp programs compile on use.
+    (``compile_side_by_side``), so the compiles of a call over objects of several piece buckets overlap instead of
+    running one after another. Only the JAX implementation (``mjx_impl="jax"``) is precompiled; Warp programs
+    compile on use.
     """
     t0 = time.perf_counter()
     lowered = {}

@@ -65,8 +65,8 @@ import numpy as np
 from mujoco import mjx
 
 from sdjax.sim._common import phase_of_frame
-from sdjax.sim._mjx_backend import (INIT_MAP_BATCH, MjxProgram, _check_q30, _float, _Static, grasp_test_init,
-                                    contact_routines, model_fn, precision, protocol_substep)
+from sdjax.sim._mjx_backend import (INIT_MAP_BATCH, MjxProgram, _check_q30, _float, _spec, _Static, grasp_test_init,
+                                    contact_routines, model_fn, precision, protocol_substep, structure_key)
 from sdjax.sim._protocol import DIRECTIONS
 
 N_PHASES = len(DIRECTIONS)
@@ -162,15 +162,8 @@ class _StreamPrograms(NamedTuple):
 _COMPILED: dict = {}
 
 
-def _spec(a, sharding=None):
-    return jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding)
-
-
 def _stream_key(prog: MjxProgram, slots: int, block_frames: int):
-    args = (prog.mx, prog.obj_leaves, prog.hand, prog.objs)
-    sig = jax.tree_util.tree_map(lambda a: (a.shape, str(a.dtype)), args)
-    return (jax.tree_util.tree_structure(args), str(jax.tree_util.tree_leaves(sig)), prog.static, slots, block_frames,
-            prog.num_devices)
+    return (*structure_key(prog), slots, block_frames)
 
 
 def _lower_stream(prog: MjxProgram, slots: int, block_frames: int) -> dict:
@@ -212,20 +205,18 @@ def precompile_stream(programs, slots: int, block_frames: int | None = None, thr
     from sdjax.sim._mjx_backend import compile_side_by_side
 
     t0 = time.perf_counter()
-    lowered, keys = {}, {}
+    lowered = {}  # (stream key, program name) -> lowered program
     for prog in programs:
         pr = prog.static.protocol
         bf = _check_block_frames(pr, block_frames)
         key = _stream_key(prog, int(slots), bf)
-        if key in _COMPILED or key in keys.values():
+        if key in _COMPILED or (key, "init") in lowered:
             continue
-        keys[len(keys)] = key
         with precision(pr):
-            for name, low in _lower_stream(prog, int(slots), bf).items():
-                lowered[(len(keys) - 1, name)] = low
+            lowered.update({(key, n): low for n, low in _lower_stream(prog, int(slots), bf).items()})
     done = compile_side_by_side(lowered, threads)
-    for j, key in keys.items():
-        _COMPILED[key] = _StreamPrograms(**{n: done[(j, n)] for n in _StreamPrograms._fields})
+    for key in dict.fromkeys(k for k, _ in done):
+        _COMPILED[key] = _StreamPrograms(**{n: done[(key, n)] for n in _StreamPrograms._fields})
     return time.perf_counter() - t0
 
 
