@@ -411,10 +411,12 @@ def sweep_labels(guidance_scale: float, sweep=()) -> list[tuple[str, float]]:
     return sorted(rows, key=lambda r: r[1])  # stable: without_guidance stays first when --guidance-scale is 0
 
 
-def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None, timings: dict | None = None):
+def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None, timings: dict | None = None,
+                 log=None):
     """Run the grasp test on every grasp at once (``sdjax.sim.evaluate_grasps_multi``: hulls padded to a shared
     structure, so the MJX backend runs one batch per piece bucket and compiles once per bucket, the C backend the same
-    padded scenes); returns (success (G,), seconds). ``timings`` (MJX) receives ``compile_s`` and ``run_s``."""
+    padded scenes); returns (success (G,), seconds). ``timings`` (MJX) receives ``compile_s`` and ``run_s``;
+    ``log`` gets ``evaluate_grasps_multi``'s stage lines (buckets, compile, each bucket's run)."""
     from sdjax.data import objects
     from sdjax.sim import evaluate_grasps_multi
 
@@ -424,7 +426,7 @@ def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None
     kw = {"timings": timings} if backend == "mjx" and timings is not None else {}
     t0 = time.perf_counter()
     v = evaluate_grasps_multi(hand, objects.get_objects(names), qpos, idx, protocol=protocol,
-                              backend=backend, workers=workers, **kw)
+                              backend=backend, workers=workers, log=log, **kw)
     return v.success, time.perf_counter() - t0
 
 
@@ -536,7 +538,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         st: dict = {}
         pr = dataclasses.replace(get_protocol(proto), mjx_impl=mjx_impl)
         log(f"physics test, protocol {proto}, {sim_of[proto]}: {len(q_all)} grasps ...")
-        success_all, sim_s = physics_test(hand, names, q_all, name_all, pr, sim_of[proto], args.workers, timings=st)
+        success_all, sim_s = physics_test(hand, names, q_all, name_all, pr, sim_of[proto], args.workers, timings=st,
+                                         log=lambda line: log("  " + line))
         log(f"  done in {sim_s:.1f} s" + (f" ({st['compile_s']:.1f} s compiling, {st['run_s']:.1f} s running)"
                                           if "compile_s" in st else ""))
         i = 0

@@ -7,6 +7,8 @@ piece), one batch mixing their grasps; the reference is C MuJoCo on each padded 
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import trimesh
@@ -86,8 +88,13 @@ def test_evaluate_grasps_multi_keeps_row_order_and_padded_geometry():
     closed = [close_grasp(hand, objs[0], half_width=CYL_RADIUS), close_grasp(hand, objs[1], half_width=0.022)]
     qs = np.stack([closed[0], closed[1], away(closed[0]), away(closed[1])])
     idx = np.array([0, 1, 0, 1])
-    v = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1)
+    lines = []
+    v = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1, log=lines.append)
     assert v.success.tolist() == [True, True, False, False]
+    # one stage line per object, naming it, its piece count and its rows
+    assert len(lines) == 2
+    for line, o in zip(lines, objs):
+        assert re.fullmatch(rf"object {re.escape(o.name)} \(1 pieces\): 2 grasps in \d+\.\d s", line), line
     for k in range(2):
         pad = shared_padding(objs[k])
         assert pad.n_pieces == 1 and pad.n_verts == 64
@@ -180,8 +187,13 @@ def test_evaluate_grasps_multi_mjx_compiles_every_bucket_before_running_and_matc
 
     monkeypatch.setattr(X, "run_batch_mjx_multi", spy)
     n0, t = len(X._COMPILED), {}
-    v = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mjx", timings=t)
+    lines = []
+    v = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mjx", timings=t, log=lines.append)
     assert len(X._COMPILED) == n0 + 2 and compiled_before_run == [n0 + 2, n0 + 2]
+    assert lines[0] == "piece buckets: 1 pieces x 2 grasps (1 objects), 2 pieces x 1 grasps (1 objects)"
+    assert re.fullmatch(r"compiled the 2 bucket programs in \d+\.\d s", lines[1]), lines[1]
+    assert [re.sub(r"in \d+\.\d s", "", x) for x in lines[2:]] == [
+        "bucket of 1 pieces: 2 grasps ", "bucket of 2 pieces: 1 grasps "]
     assert t["compile_s"] > 0
     ref = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1)
     assert ref.success.tolist() == [True, False, True]  # the far cube changes nothing about the grasp

@@ -2,6 +2,9 @@
 # .whl_*/ such as .whl_arm/ with ompl, see docs/performance.md) into /tmp/site and puts sdjax on the path.
 # A carried compact object bundle .objbundle/ (python -m sdjax.data.objects --export-bundle .objbundle --compact)
 # becomes $SDJAX_OBJECT_BUNDLE. Usage: `source evals/device/setup.sh`
+# every traced command (the scripts run under set -x) carries the seconds since its script started, so a call cut off
+# by its limit still shows how long setup, training and each stage took
+export PS4='+ [${SECONDS} s] '
 # installed once per set of wheels: a script sourced after another in the same call (grasp_chain_h100.sh) skips it
 WHEELS=$(ls .whl/*.whl .whl_*/*.whl 2>/dev/null)
 # a later call on the same warm machine may carry none (to make room for other carries) and reuses /tmp/site

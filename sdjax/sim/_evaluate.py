@@ -4,6 +4,8 @@ of the grasp test, with interchangeable backends."""
 from __future__ import annotations
 
 import dataclasses
+import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -139,7 +141,7 @@ def shared_padding(obj, n_verts: int = 64) -> HullPadding:
 
 def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProtocol | str = "scenediffuser",
                           backend: str = "mjx", workers: int | None = None, n_verts: int = 64,
-                          **backend_kwargs) -> GraspVerdicts:
+                          log: Callable[[str], None] | None = None, **backend_kwargs) -> GraspVerdicts:
     """Physics grasp test of grasps of several objects, the MJX backend running all rows of a piece bucket in one batch.
 
     Every object is padded with ``shared_padding`` (its collision pieces grown by at most 0.5 mm, see
@@ -154,6 +156,9 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
       obj_idx: (B,) int, row -> index into ``objects``.
       protocol, backend, workers: as in ``evaluate_grasps``.
       n_verts: vertices per padded piece.
+      log: optional, called with one line per stage (MJX: the piece buckets and their row counts, the compile of
+        all bucket programs, each bucket's run; C MuJoCo: each object's run), each with its seconds, so a long
+        evaluation (or one cut off by a time limit) shows where its time went.
       backend_kwargs: passed to ``run_batch_mjx_multi`` (``buckets``, ``timings``).
     Returns:
       GraspVerdicts of all B rows, in order.
@@ -175,9 +180,13 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
               for k in used}
     rows_of = {k: np.where(oi == k)[0] for k in used}
     q30 = rows_to_sim(scenes, q, oi)
+    say = log or (lambda line: None)
     if backend == "mujoco":
         for k, rows in rows_of.items():
+            t0 = time.perf_counter()
             out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = _run_mujoco(scenes[k], q30[rows], workers)
+            say(f"object {scenes[k].object_name} ({scenes[k].padding.n_pieces} pieces): {len(rows)} grasps in "
+                f"{time.perf_counter() - t0:.1f} s")
     elif backend == "mjx":
         from sdjax.sim._mjx_backend import DEFAULT_BUCKETS, precompile, program_for_scenes, run_batch_mjx_multi
 
@@ -189,17 +198,23 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
         for ks in by_bucket.values():
             rows = np.where(np.isin(oi, ks))[0]
             jobs.append((ks, rows, program_for_scenes([scenes[k] for k in ks], num_devices)))
+        say("piece buckets: " + ", ".join(f"{scenes[ks[0]].padding.n_pieces} pieces x {len(rows)} grasps "
+                                          f"({len(ks)} objects)" for ks, rows, _ in jobs))
         # every piece bucket's program is compiled first, the compiles side by side in threads, so they overlap
         pre_s = precompile([(prog, len(rows)) for _, rows, prog in jobs],
                            buckets=backend_kwargs.get("buckets", DEFAULT_BUCKETS))
+        say(f"compiled the {len(jobs)} bucket programs in {pre_s:.1f} s")
         timings = backend_kwargs.get("timings")
         if timings is not None:
             timings["compile_s"] = timings.get("compile_s", 0.0) + pre_s
         for ks, rows, prog in jobs:
             local = np.full(len(objects), -1)
             local[ks] = np.arange(len(ks))
+            t0 = time.perf_counter()
             out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = run_batch_mjx_multi(
                 prog, local[oi[rows]], q30[rows], **backend_kwargs)
+            say(f"bucket of {scenes[ks[0]].padding.n_pieces} pieces: {len(rows)} grasps in "
+                f"{time.perf_counter() - t0:.1f} s")
     else:
         raise ValueError(f"backend: expected 'mujoco' or 'mjx', got {backend!r}")
     for k, rows in rows_of.items():  # simulator -> MultiDex joint convention, per object
