@@ -4,6 +4,7 @@ success-against-penetration figure drawn from a results record."""
 from __future__ import annotations
 
 import argparse
+import re
 
 import numpy as np
 import pytest
@@ -80,7 +81,7 @@ def test_render_merges_only_runs_of_the_same_setting_with_equal_unguided_rows():
     assert main["scenediffuser"]["with_guidance"]["success_all"] == pytest.approx(0.2)  # main's own row kept
 
 
-def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monkeypatch):
+def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monkeypatch, capsys):
     """Every setting's grasps go into one physics call per protocol (so MJX compiles and fills each piece bucket
     once); each setting's metrics come from its own rows of that call's verdicts."""
     import experiments
@@ -98,9 +99,10 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
         return {"qpos": q, "object_name": np.repeat(np.array(object_names), per_object),
                 "object_rot_mat": np.tile(np.eye(3), (len(q), 1, 1))}
 
-    def fake_physics(hand, nm, qpos, object_name, protocol, backend, workers=None, timings=None):
+    def fake_physics(hand, nm, qpos, object_name, protocol, backend, workers=None, timings=None, log=None):
         calls.append((protocol.name, backend, len(qpos), sorted(set(np.round(qpos[:, 0], 6)))))
         timings.update(run_s=2.0, compile_s=1.0)
+        log(f"stage line of {protocol.name}")  # the physics test's own stage lines reach the eval's stderr log
         # a setting passes its rows with an odd row index under "strict", all of its rows under "scenediffuser"
         ok = np.ones(len(qpos), bool) if protocol.name == "scenediffuser" else qpos[:, 1] % 2 == 1
         return ok & (qpos[:, 0] < 0.5), 3.0  # lambda 1 fails everything
@@ -128,6 +130,9 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
     args.on_partial = lambda r: partial.append(sorted(k for k in ("scenediffuser", "strict") if k in r))
     loaded = argparse.Namespace(meta={}, command="")
     rec = gm.evaluate(cfg, loaded, args)
+    err = capsys.readouterr().err
+    for proto in ("scenediffuser", "strict"):  # indented under the protocol's own line, with the elapsed time
+        assert re.search(rf"sdjax-eval \[ *\d+\.\d s\]   stage line of {proto}\n", err), err
     # one call per protocol, each with all 3 settings x 6 grasps; --strict-sim moves strict alone to C MuJoCo
     assert calls == [("scenediffuser", "mjx", 18, [0.0, 0.1, 1.0]), ("strict", "mujoco", 18, [0.0, 0.1, 1.0])]
     assert rec["backend_by_protocol"] == {"scenediffuser": "mjx", "strict": "mujoco"}
