@@ -381,6 +381,10 @@ def add_eval_arguments(parser) -> None:
                         help="processes for C MuJoCo (--sim mujoco or --strict-sim mujoco; default: all cores)")
     parser.add_argument("--mjx-impl", choices=("jax", "warp"), default="jax",
                         help="--sim mjx: MJX's JAX implementation, or MuJoCo Warp (needs warp-lang)")
+    parser.add_argument("--full-rollouts", action="store_true",
+                        help="simulate every grasp through all six load phases; by default a grasp stops at its "
+                             "first failed phase, which decides its verdict (C MuJoCo: the same verdicts; MJX: the "
+                             "streaming test, sdjax.sim._mjx_stream)")
     parser.add_argument("--guidance-sweep", type=_scales, default=(0.5, 1.0), metavar="L1,L2,...",
                         help="further guidance scales evaluated beside 0 and --guidance-scale, with the same rotations "
                              "and noise, for the success-against-penetration figure (appendix Table A3's grid with "
@@ -412,11 +416,12 @@ def sweep_labels(guidance_scale: float, sweep=()) -> list[tuple[str, float]]:
 
 
 def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None, timings: dict | None = None,
-                 log=None):
+                 log=None, early_exit: bool = False):
     """Run the grasp test on every grasp at once (``sdjax.sim.evaluate_grasps_multi``: hulls padded to a shared
     structure, so the MJX backend runs one batch per piece bucket and compiles once per bucket, the C backend the same
     padded scenes); returns (success (G,), seconds). ``timings`` (MJX) receives ``compile_s`` and ``run_s``;
-    ``log`` gets ``evaluate_grasps_multi``'s stage lines (buckets, compile, each bucket's run)."""
+    ``log`` gets ``evaluate_grasps_multi``'s stage lines (buckets, compile, each bucket's run); ``early_exit``: each
+    grasp stops at its first failed load phase (its verdict is then decided)."""
     from sdjax.data import objects
     from sdjax.sim import evaluate_grasps_multi
 
@@ -426,7 +431,7 @@ def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None
     kw = {"timings": timings} if backend == "mjx" and timings is not None else {}
     t0 = time.perf_counter()
     v = evaluate_grasps_multi(hand, objects.get_objects(names), qpos, idx, protocol=protocol,
-                              backend=backend, workers=workers, log=log, **kw)
+                              backend=backend, workers=workers, log=log, early_exit=early_exit, **kw)
     return v.success, time.perf_counter() - t0
 
 
@@ -499,6 +504,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     out: dict = {"guidance_scale": args.guidance_scale, "objects": list(names), "per_object": args.per_object,
                  "backend": args.sim, "mjx_impl": mjx_impl if args.sim == "mjx" else None,
                  "backend_by_protocol": sim_of,
+                 "early_exit": not getattr(args, "full_rollouts", False),
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
@@ -539,7 +545,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         pr = dataclasses.replace(get_protocol(proto), mjx_impl=mjx_impl)
         log(f"physics test, protocol {proto}, {sim_of[proto]}: {len(q_all)} grasps ...")
         success_all, sim_s = physics_test(hand, names, q_all, name_all, pr, sim_of[proto], args.workers, timings=st,
-                                         log=lambda line: log("  " + line))
+                                         log=lambda line: log("  " + line), early_exit=out["early_exit"])
         log(f"  done in {sim_s:.1f} s" + (f" ({st['compile_s']:.1f} s compiling, {st['run_s']:.1f} s running)"
                                           if "compile_s" in st else ""))
         i = 0

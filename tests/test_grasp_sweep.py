@@ -89,7 +89,7 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
     cfg = experiments.load_config("grasp_multidex", "demo", {})
     names = ["contactdb+cube_small", "ycb+pear"]
     per = 3
-    calls = []
+    calls, exits = [], []
 
     def fake_sample(cfg, loaded, object_names, per_object, *, guidance_scale, timing=None, **kw):
         timing.update(sample_s=0.5, compile_and_sample_s=4.0)
@@ -99,8 +99,10 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
         return {"qpos": q, "object_name": np.repeat(np.array(object_names), per_object),
                 "object_rot_mat": np.tile(np.eye(3), (len(q), 1, 1))}
 
-    def fake_physics(hand, nm, qpos, object_name, protocol, backend, workers=None, timings=None, log=None):
+    def fake_physics(hand, nm, qpos, object_name, protocol, backend, workers=None, timings=None, log=None,
+                     early_exit=False):
         calls.append((protocol.name, backend, len(qpos), sorted(set(np.round(qpos[:, 0], 6)))))
+        exits.append(early_exit)
         timings.update(run_s=2.0, compile_s=1.0)
         log(f"stage line of {protocol.name}")  # the physics test's own stage lines reach the eval's stderr log
         # a setting passes its rows with an odd row index under "strict", all of its rows under "scenediffuser"
@@ -136,6 +138,8 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
     # one call per protocol, each with all 3 settings x 6 grasps; --strict-sim moves strict alone to C MuJoCo
     assert calls == [("scenediffuser", "mjx", 18, [0.0, 0.1, 1.0]), ("strict", "mujoco", 18, [0.0, 0.1, 1.0])]
     assert rec["backend_by_protocol"] == {"scenediffuser": "mjx", "strict": "mujoco"}
+    # by default each grasp stops at its first failed phase (the verdict is decided there); --full-rollouts: no
+    assert exits == [True, True] and rec["early_exit"] is True
     assert partial == [["scenediffuser"]]  # the record is saved once between the two protocols
     assert sweeps == [[1.0]]  # the lambdas beyond the two main rows are drawn in one call
     assert rec["timing"]["lambda_1_strict"]["scales_in_call"] == 1
@@ -148,6 +152,9 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
         assert rec["strict"][label]["success_all"] == (0.0 if lam == 1.0 else 0.5)
         t = rec["timing"][f"{label}_strict"]
         assert t["grasps"] == 6 and t["grasps_in_batch"] == 18 and t["simulate_s"] == 2.0 and t["compile_s"] == 1.0
+    exits.clear()
+    args.full_rollouts = True
+    assert gm.evaluate(cfg, loaded, args)["early_exit"] is False and exits == [False, False]
     assert set(rec["_grasps"]) == {"without_guidance", "with_guidance"}
 
 

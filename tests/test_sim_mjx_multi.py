@@ -198,3 +198,76 @@ def test_evaluate_grasps_multi_mjx_compiles_every_bucket_before_running_and_matc
     ref = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1)
     assert ref.success.tolist() == [True, False, True]  # the far cube changes nothing about the grasp
     np.testing.assert_array_equal(v.success, ref.success)
+
+
+def _assert_early_exit_matches(ee, full):
+    """``ee`` (early exit) against ``full`` (every phase): same verdicts and initial state; a passed grasp keeps
+    every phase, a failed one every phase up to its first failure and nothing after it."""
+    np.testing.assert_array_equal(ee.success, full.success)
+    np.testing.assert_allclose(ee.init_penetration, full.init_penetration, atol=1e-12)
+    np.testing.assert_allclose(ee.targets, full.targets, atol=1e-12)
+    for b in range(len(full.success)):
+        if full.success[b]:
+            np.testing.assert_allclose(ee.displacement[b], full.displacement[b], atol=1e-12)
+            continue
+        first = int(np.argmin(full.direction_ok[b]))  # the first failed phase
+        np.testing.assert_allclose(ee.displacement[b, :first + 1], full.displacement[b, :first + 1], atol=1e-12)
+        assert np.isnan(ee.displacement[b, first + 1:]).all() and not ee.direction_ok[b, first + 1:].any()
+
+
+def test_evaluate_grasps_multi_early_exit_keeps_c_mujoco_verdicts_and_skips_the_phases_after_a_failure():
+    from sdjax.sim import evaluate_grasps_multi
+
+    hand, pr = get_hand(), SCENEDIFFUSER
+    objs = [cylinder_object(), thin_cylinder()]
+    closed = [close_grasp(hand, objs[0], half_width=CYL_RADIUS), close_grasp(hand, objs[1], half_width=0.022)]
+    qs = np.stack([closed[0], away(closed[1]), away(closed[0]), closed[1]])
+    idx = np.array([0, 1, 0, 1])
+    full = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1)
+    ee = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1, early_exit=True)
+    assert full.success.tolist() == [True, False, False, True]
+    _assert_early_exit_matches(ee, full)
+    # two workers: every object's grasps queued on one process pool, the same rows back in order
+    lines = []
+    pooled = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=2, early_exit=True,
+                                   log=lines.append)
+    _assert_early_exit_matches(pooled, full)
+    assert [line.split(":")[0] for line in lines] == [f"object {o.name} (1 pieces)" for o in objs]
+
+
+@pytest.mark.slow  # the stream programs of two piece buckets (side by side) on 2 CPU cores: `make test-slow`
+@pytest.mark.mjx
+def test_evaluate_grasps_multi_mjx_early_exit_streams_every_bucket_and_matches_c_mujoco():
+    """MJX with ``early_exit``: each piece bucket runs the streaming test (fewer slots than grasps, so finished
+    grasps hand their slot on), both buckets' stream programs compiled before any runs; per-row verdicts equal C
+    MuJoCo's early-exit verdicts on the same padded scenes."""
+    from sdjax.sim import _mjx_stream as S
+    from sdjax.sim import evaluate_grasps_multi
+
+    hand, pr = get_hand(), SCENEDIFFUSER
+    cyl = cylinder_object()
+    objs = [cyl, cylinder_with_far_piece()]
+    closed = close_grasp(hand, cyl, half_width=CYL_RADIUS)
+    qs = np.stack([away(closed), closed, away(closed), closed, closed])
+    idx = np.array([0, 0, 0, 1, 1])
+    n0, t, lines = len(S._COMPILED), {}, []
+    v = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mjx", timings=t, log=lines.append,
+                              early_exit=True)
+    assert len(S._COMPILED) == n0 + 2  # one stream program set per bucket, 1 slot each (3 and 2 grasps)
+    assert re.fullmatch(r"compiled the 2 bucket programs in \d+\.\d s", lines[1]), lines[1]
+    assert re.fullmatch(r"bucket of 1 pieces: 3 grasps in \d+\.\d s, \d+ of 500 frames per grasp in 1 slots",
+                        lines[2]), lines[2]
+    assert t["compile_s"] > 0 and t["run_s"] > 0
+    ref = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1, early_exit=True)
+    assert ref.success.tolist() == [False, True, False, True, True]
+    np.testing.assert_array_equal(v.success, ref.success)
+    for b in (0, 2):  # the away grasps stop at their first failed phase
+        first = int(np.argmin(v.direction_ok[b]))
+        assert np.isfinite(v.displacement[b, :first + 1]).all() and np.isnan(v.displacement[b, first + 1:]).all()
+
+
+def test_stream_slots_gives_each_slot_about_three_grasps():
+    from sdjax.sim._evaluate import stream_slots
+
+    assert [stream_slots(n) for n in (1, 2, 3, 4, 7, 128, 384, 640)] == [1, 1, 1, 2, 4, 64, 128, 256]
+    assert stream_slots(640, multiple=3) == 258 and stream_slots(5, multiple=4) == 4

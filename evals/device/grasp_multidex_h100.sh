@@ -11,24 +11,46 @@
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/grasps.npz"] (the dataset: `sdjax-synth --preset
 # multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle). EVAL_ARGS: more
 # sdjax-eval flags, e.g. "--mjx-impl warp" (MuJoCo Warp; stage warp-lang first, evals/device/warp_stage.sh).
+# BOTH_SIMS=1: a second eval process alongside the MJX one tests the same grasps (same seed) under both protocols in
+# C MuJoCo, a pool of MUJOCO_WORKERS processes on the host's cores (docs/results/grasp_multidex_mujoco.json); the
+# MJX process then runs scenediffuser alone, and starts once the C MuJoCo process has sampled (so the two never
+# sample on the GPU at once and the MJX sampling time is measured alone).
 set -x
 source evals/device/setup.sh || exit 1
 [ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (python evals/device/make_carry.py)"; exit 1; }
 TRAIN_S=${TRAIN_S:-300}; PER_OBJECT=${PER_OBJECT:-64}; LAMBDA=${LAMBDA:-0.1}; SWEEP=${SWEEP-0.0025,0.00625,0.02,0.5,1.0}
-EVAL_S=${EVAL_S:-420}; STRICT_SIM=${STRICT_SIM:-mujoco}
+EVAL_S=${EVAL_S:-420}; STRICT_SIM=${STRICT_SIM:-mujoco}; BOTH_SIMS=${BOTH_SIMS:-0}; MUJOCO_WORKERS=${MUJOCO_WORKERS:-12}
 DATA=${DATA:-runs/data/multidex_like/grasps.npz}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
 [ "$TRAIN_S" -gt 0 ] && python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out runs/grasp_h100 \
   --train.time_limit_s $TRAIN_S --train.steps 200000 --train.log_every 200 --no-progress --resume 2>&1 | grep --line-buffered -v -i warn
 cp runs/grasp_h100/metrics.jsonl $OUT/grasp_metrics.jsonl
 [ "$EVAL_S" -gt 0 ] || exit 0  # EVAL_S=0: train only
-rm -f docs/results/grasp_multidex.json  # the checkout's record is the CPU's: never send it back as this run's
-# bring the (partial) record home every 15 s too, in case the call's own limit cuts the evaluation short
-( set +x; while sleep 15; do [ -f docs/results/grasp_multidex.json ] && cp docs/results/grasp_multidex.json $OUT/; done ) &
+# the checkout's records are the CPU's: never send them back as this run's
+rm -f docs/results/grasp_multidex.json docs/results/grasp_multidex_mujoco.json
+# bring the (partial) records home every 15 s too, in case the call's own limit cuts the evaluation short
+( set +x; while sleep 15; do for f in docs/results/grasp_multidex.json docs/results/grasp_multidex_mujoco.json; do
+  [ -f $f ] && cp $f $OUT/; done; done ) &
 SAVER=$!
-timeout $EVAL_S python3 -m sdjax.cli.eval --exp grasp_multidex --ckpt runs/grasp_h100 --sim mjx --protocol scenediffuser \
-  strict --strict-sim $STRICT_SIM --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" \
+PROTOCOLS="scenediffuser strict --strict-sim $STRICT_SIM"
+T_EVAL0=$SECONDS  # the MJX process gets what is left of EVAL_S
+if [ "$BOTH_SIMS" = 1 ]; then
+  PROTOCOLS=scenediffuser
+  XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 timeout $EVAL_S python3 -m sdjax.cli.eval --exp grasp_multidex \
+    --ckpt runs/grasp_h100 --sim mujoco --workers $MUJOCO_WORKERS --protocol scenediffuser strict \
+    --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" \
+    --out docs/results/grasp_multidex_mujoco.json $EVAL_ARGS 2>&1 | grep --line-buffered -v -i warn \
+    | sed -u 's/^/[mujoco] /' | tee /tmp/mujoco_eval.log &
+  MJ=$!
+  # wait until the C MuJoCo process has sampled (its first physics line), at most 120 s
+  for i in $(seq 120); do grep -q "physics test" /tmp/mujoco_eval.log 2>/dev/null && break; sleep 1; done
+fi
+export XLA_PYTHON_CLIENT_MEM_FRACTION=0.6
+timeout $((EVAL_S - SECONDS + T_EVAL0)) python3 -m sdjax.cli.eval --exp grasp_multidex --ckpt runs/grasp_h100 \
+  --sim mjx --protocol $PROTOCOLS --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" \
   --out docs/results/grasp_multidex.json $EVAL_ARGS 2>&1 | grep --line-buffered -v -i warn
+[ "$BOTH_SIMS" = 1 ] && wait $MJ
 kill $SAVER
-[ -f docs/results/grasp_multidex.json ] && python3 evals/render_grasp.py && cp docs/results/grasp_multidex.json docs/results_grasp.md $OUT/
+for f in docs/results/grasp_multidex.json docs/results/grasp_multidex_mujoco.json; do [ -f $f ] && cp $f $OUT/; done
+[ -f docs/results/grasp_multidex.json ] && python3 evals/render_grasp.py && cp docs/results_grasp.md $OUT/
 true

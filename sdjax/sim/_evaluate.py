@@ -4,6 +4,8 @@ of the grasp test, with interchangeable backends."""
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
 import time
 from collections.abc import Callable
 
@@ -133,21 +135,68 @@ def rows_to_sim(scenes, qpos33: np.ndarray, obj_idx: np.ndarray) -> np.ndarray:
     return q30
 
 
+def _multi_mujoco(scenes: dict, q: np.ndarray, rows_of: dict, workers: int | None, early_exit: bool,
+                  protocol: GraspProtocol, say: Callable[[str], None]) -> GraspVerdicts:
+    """C MuJoCo part of ``evaluate_grasps_multi``: every object's grasps queued at once on one process pool
+    (``MujocoTestPool``: small chunks, so the cores stay busy across objects and early exits), or in this process
+    with ``workers=1``; one stage line per object as its verdicts come in (seconds since the start)."""
+    from sdjax.sim._pool import MujocoTestPool
+
+    t0, parts = time.perf_counter(), {}
+
+    def done(k, v):
+        parts[k] = v
+        say(f"object {scenes[k].object_name} ({scenes[k].padding.n_pieces} pieces): {len(rows_of[k])} grasps in "
+            f"{time.perf_counter() - t0:.1f} s")
+
+    if (workers or os.cpu_count() or 1) <= 1 or len(q) <= 1:
+        for k, rows in rows_of.items():
+            sc = scenes[k]
+            pos, pen, tg, fin = _run_mujoco(sc, sc.to_sim(qpos33_to_sim(q[rows])), 1, early_exit)
+            done(k, verdicts_from_trajectories(pos, pen, sc.from_sim(tg), fin, protocol, "mujoco"))
+    else:
+        with MujocoTestPool(workers) as pool:
+            pending = {k: pool.submit(scenes[k], q[rows], early_exit=early_exit) for k, rows in rows_of.items()}
+            for k, p in pending.items():
+                done(k, p.result())
+    if not parts:  # no grasps
+        return verdicts_from_trajectories(np.zeros((0, protocol.num_frames + 1, 3)), np.zeros(0), np.zeros((0, 30)),
+                                          np.zeros(0, bool), protocol, "mujoco")
+    cols = {}
+    for f in dataclasses.fields(GraspVerdicts):
+        if f.name in ("protocol", "backend"):
+            continue
+        ref = getattr(next(iter(parts.values())), f.name)
+        cols[f.name] = np.zeros((len(q),) + ref.shape[1:], ref.dtype)
+        for k, rows in rows_of.items():
+            cols[f.name][rows] = getattr(parts[k], f.name)
+    return GraspVerdicts(**cols, protocol=protocol.name, backend="mujoco")
+
+
 def shared_padding(obj, n_verts: int = 64) -> HullPadding:
     """The ``HullPadding`` an object gets when it shares MJX programs with others: its piece count rounded up to
     1, 2, 4, 8 or 16 (objects of one bucket share one program), ``n_verts`` vertices per piece."""
     return HullPadding(n_pieces=pieces_bucket(len(obj.hulls)), n_verts=n_verts)
 
 
+def stream_slots(n_grasps: int, multiple: int = 1) -> int:
+    """Slots of an early-exit MJX stream for ``n_grasps`` grasps: the smallest power of two >= a third of them (a
+    stream with as many slots as grasps is no faster than the batched test: every slot holds one grasp to its end),
+    rounded up to a multiple of ``multiple`` (the device count)."""
+    s = 1 << max(0, math.ceil(math.log2(max(1.0, n_grasps / 3))))
+    return int(-(-s // multiple) * multiple)
+
+
 def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProtocol | str = "scenediffuser",
                           backend: str = "mjx", workers: int | None = None, n_verts: int = 64,
-                          log: Callable[[str], None] | None = None, **backend_kwargs) -> GraspVerdicts:
+                          log: Callable[[str], None] | None = None, early_exit: bool = False,
+                          slots: int | None = None, **backend_kwargs) -> GraspVerdicts:
     """Physics grasp test of grasps of several objects, the MJX backend running all rows of a piece bucket in one batch.
 
     Every object is padded with ``shared_padding`` (its collision pieces grown by at most 0.5 mm, see
     ``sdjax.sim._padding``), so objects whose piece counts fall in one bucket share a compiled program and a batch;
-    the C MuJoCo backend simulates the same padded scenes (one process pool per object), so both backends still see
-    the same geometry.
+    the C MuJoCo backend simulates the same padded scenes (one process pool for all objects), so both backends still
+    see the same geometry.
 
     Args:
       hand: HandModel-like.
@@ -159,7 +208,15 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
       log: optional, called with one line per stage (MJX: the piece buckets and their row counts, the compile of
         all bucket programs, each bucket's run; C MuJoCo: each object's run), each with its seconds, so a long
         evaluation (or one cut off by a time limit) shows where its time went.
-      backend_kwargs: passed to ``run_batch_mjx_multi`` (``buckets``, ``timings``).
+      early_exit: stop each grasp at its first failed load phase; ``success``, ``init_penetration`` and
+        ``targets`` are unchanged, the phases not simulated have ``displacement`` NaN and ``direction_ok`` False.
+        C MuJoCo: ``run_one(..., early_exit=True)``, the same verdicts bit for bit. MJX: the streaming test
+        (``sdjax.sim._mjx_stream.run_stream_mjx``, a fixed batch of ``slots`` whose finished grasps are replaced by
+        pending ones), another XLA program than the batched test, so verdicts agree as two batch sizes of it do.
+      slots: MJX with ``early_exit``: simulation slots per piece bucket (default ``stream_slots`` of the bucket's
+        grasp count: each slot serves about three grasps).
+      backend_kwargs: passed to ``run_batch_mjx_multi`` (``buckets``, ``timings``; with ``early_exit`` only
+        ``timings`` and ``num_devices``).
     Returns:
       GraspVerdicts of all B rows, in order.
     Raises:
@@ -181,12 +238,9 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
     rows_of = {k: np.where(oi == k)[0] for k in used}
     q30 = rows_to_sim(scenes, q, oi)
     say = log or (lambda line: None)
+    streamed = None  # MJX early exit: the stream's per-row verdict fields, filled bucket by bucket
     if backend == "mujoco":
-        for k, rows in rows_of.items():
-            t0 = time.perf_counter()
-            out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = _run_mujoco(scenes[k], q30[rows], workers)
-            say(f"object {scenes[k].object_name} ({scenes[k].padding.n_pieces} pieces): {len(rows)} grasps in "
-                f"{time.perf_counter() - t0:.1f} s")
+        return _multi_mujoco(scenes, q, rows_of, workers, early_exit, protocol, say)
     elif backend == "mjx":
         from sdjax.sim._mjx_backend import DEFAULT_BUCKETS, precompile, program_for_scenes, run_batch_mjx_multi
 
@@ -200,23 +254,48 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
             jobs.append((ks, rows, program_for_scenes([scenes[k] for k in ks], num_devices)))
         say("piece buckets: " + ", ".join(f"{scenes[ks[0]].padding.n_pieces} pieces x {len(rows)} grasps "
                                           f"({len(ks)} objects)" for ks, rows, _ in jobs))
-        # every piece bucket's program is compiled first, the compiles side by side in threads, so they overlap
-        pre_s = precompile([(prog, len(rows)) for _, rows, prog in jobs],
-                           buckets=backend_kwargs.get("buckets", DEFAULT_BUCKETS))
-        say(f"compiled the {len(jobs)} bucket programs in {pre_s:.1f} s")
         timings = backend_kwargs.get("timings")
+        if early_exit:
+            from sdjax.sim._mjx_stream import _empty_result, precompile_stream, run_stream_mjx
+
+            nd = jobs[0][2].num_devices if jobs else 1
+            n_slots = [int(slots) if slots else stream_slots(len(rows), nd) for _, rows, _ in jobs]
+            pre_s = precompile_stream([prog for _, _, prog in jobs], n_slots)
+            streamed = _empty_result(len(q))
+        else:
+            # every piece bucket's program is compiled first, the compiles side by side in threads, so they overlap
+            pre_s = precompile([(prog, len(rows)) for _, rows, prog in jobs],
+                               buckets=backend_kwargs.get("buckets", DEFAULT_BUCKETS))
+        say(f"compiled the {len(jobs)} bucket programs in {pre_s:.1f} s")
         if timings is not None:
             timings["compile_s"] = timings.get("compile_s", 0.0) + pre_s
-        for ks, rows, prog in jobs:
+        for j, (ks, rows, prog) in enumerate(jobs):
             local = np.full(len(objects), -1)
             local[ks] = np.arange(len(ks))
             t0 = time.perf_counter()
-            out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = run_batch_mjx_multi(
-                prog, local[oi[rows]], q30[rows], **backend_kwargs)
+            if early_exit:
+                st: dict = {}
+                r = run_stream_mjx(prog, local[oi[rows]], q30[rows], slots=n_slots[j], timings=st)
+                for name, arr in streamed.items():
+                    arr[rows] = r[name]
+                if timings is not None:
+                    timings["run_s"] = timings.get("run_s", 0.0) + st["run_s"]
+                frames = f", {r['frames_run'].mean():.0f} of {F} frames per grasp in {n_slots[j]} slots"
+            else:
+                out_pos[rows], out_pen[rows], out_tg[rows], out_fin[rows] = run_batch_mjx_multi(
+                    prog, local[oi[rows]], q30[rows], **backend_kwargs)
+                frames = ""
             say(f"bucket of {scenes[ks[0]].padding.n_pieces} pieces: {len(rows)} grasps in "
-                f"{time.perf_counter() - t0:.1f} s")
+                f"{time.perf_counter() - t0:.1f} s{frames}")
     else:
         raise ValueError(f"backend: expected 'mujoco' or 'mjx', got {backend!r}")
+    if streamed is not None:
+        out_tg = streamed["targets"]
     for k, rows in rows_of.items():  # simulator -> MultiDex joint convention, per object
         out_tg[rows] = scenes[k].from_sim(out_tg[rows])
-    return verdicts_from_trajectories(out_pos, out_pen, out_tg, out_fin, protocol, backend)
+    if streamed is None:
+        return verdicts_from_trajectories(out_pos, out_pen, out_tg, out_fin, protocol, backend)
+    return GraspVerdicts(success=streamed["success"], displacement=streamed["displacement"],
+                         direction_ok=streamed["direction_ok"], init_penetration=streamed["init_penetration"],
+                         settle_displacement=streamed["settle_displacement"], targets=out_tg,
+                         finite=streamed["finite"], protocol=protocol.name, backend=backend)

@@ -197,23 +197,28 @@ def _compiled_stream(prog: MjxProgram, slots: int, block_frames: int) -> _Stream
     return _COMPILED[key]
 
 
-def precompile_stream(programs, slots: int, block_frames: int | None = None, threads: int | None = None) -> float:
+def precompile_stream(programs, slots, block_frames: int | None = None, threads: int | None = None) -> float:
     """Compile the stream programs of several ``MjxProgram`` s (e.g. one per piece bucket) side by side; returns wall
-    seconds. Tracing runs one program after another, the XLA compiles together in threads
-    (``sdjax.sim._mjx_backend.compile_side_by_side``); programs already compiled are skipped, so a later
-    ``run_stream_mjx`` with the same ``slots`` and ``block_frames`` finds them ready."""
+    seconds. ``slots``: one S for all programs, or a sequence with one S per program. Tracing runs one program after
+    another, the XLA compiles together in threads (``sdjax.sim._mjx_backend.compile_side_by_side``); programs already
+    compiled are skipped, so a later ``run_stream_mjx`` with the same ``slots`` and ``block_frames`` finds them
+    ready."""
     from sdjax.sim._mjx_backend import compile_side_by_side
 
+    programs = list(programs)
+    per = [int(slots)] * len(programs) if np.ndim(slots) == 0 else [int(v) for v in slots]
+    if len(per) != len(programs):
+        raise ValueError(f"slots: expected one value or one per program ({len(programs)}), got {len(per)}")
     t0 = time.perf_counter()
     lowered = {}  # (stream key, program name) -> lowered program
-    for prog in programs:
+    for prog, S in zip(programs, per):
         pr = prog.static.protocol
         bf = _check_block_frames(pr, block_frames)
-        key = _stream_key(prog, int(slots), bf)
+        key = _stream_key(prog, S, bf)
         if key in _COMPILED or (key, "init") in lowered:
             continue
         with precision(pr):
-            lowered.update({(key, n): low for n, low in _lower_stream(prog, int(slots), bf).items()})
+            lowered.update({(key, n): low for n, low in _lower_stream(prog, S, bf).items()})
     done = compile_side_by_side(lowered, threads)
     for key in dict.fromkeys(k for k, _ in done):
         _COMPILED[key] = _StreamPrograms(**{n: done[(key, n)] for n in _StreamPrograms._fields})
