@@ -115,6 +115,7 @@ def main() -> None:
     L += ["", "Sigma columns: success rate within the subset whose 24 joints all lie within mu +- k sigma of the "
           "training set's joint statistics (n/a when that subset is empty). Penetration: per-grasp max depth of hand "
           "surface points inside the object (nearest-point rule, 4096 object points), mean over successful grasps.", ""]
+    L += device_records_markdown(ROOT / "docs/results")
     L += gpu_runs_markdown(ROOT / "docs/results")
     abl = ROOT / "docs/results/grasp_ablation.json"
     if abl.exists():
@@ -127,6 +128,55 @@ def main() -> None:
     print(f"wrote {ROOT / 'docs/results_grasp.md'}")
 
 
+def device_records_markdown(results: Path) -> list[str]:
+    """A section on the complete evaluation records of GPU device calls (``grasp_multidex_<machine>_*.json``, each
+    written by ``sdjax-eval --exp grasp_multidex`` on that machine): every protocol and sampling row, the timing of
+    each physics call, and the issue's goals checked on the record of the latest checkpoint (C MuJoCo preferred,
+    whose verdicts are the reference's)."""
+    recs = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_multidex_h*_*.json"))]
+    recs = [(n, r) for n, r in recs if any(p in r for p in ("scenediffuser", "strict"))]
+    if not recs:
+        return []
+    L = ["## GPU device records", "",
+         "Complete records of `sdjax-eval --exp grasp_multidex` run on a GPU device call, 10 unseen objects x 64 "
+         "rotations each; 'mean depth' is the mean over all grasps of the per-grasp max signed depth (mm). Same "
+         "checkpoint step and seed means the same grasps, so two backends' rows of one step test identical grasps.",
+         "", "| record | machine | step | backend | early exit | protocol | sampling | 1 sigma % | 2 sigma % | "
+         "3 sigma % | all % | diversity (rad) | penetration (mm) | mean depth (mm) | grasps |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in recs:
+        for proto in ("scenediffuser", "strict"):
+            for label in ("without_guidance", "with_guidance"):
+                m = r.get(proto, {}).get(label)
+                if m is None:
+                    continue
+                L.append(f"| `{name}` | {r['machine']} | {r['step']} | {r['backend_by_protocol'][proto]} | "
+                         f"{'yes' if r.get('early_exit') else 'no'} | {proto} | {label.replace('_', ' ')} | "
+                         f"{_pct_short(m['success_1sigma'])} | {_pct_short(m['success_2sigma'])} | "
+                         f"{_pct_short(m['success_3sigma'])} | {_pct_short(m['success_all'])} | "
+                         f"{_num(m['diversity_rad'], digits=4)} | {_num(m['penetration_mm'])} | "
+                         f"{_num(m.get('mean_penetration_all_mm'))} | {m['grasps']} |")
+    L += ["", "Timing: sampling of 640 grasps (compilation excluded) and the physics call, which tests both "
+          "settings' grasps together; MJX's run time excludes its compile (next column).", "",
+          "| record | protocol | backend | sample, without / with guidance (s) | grasps in the physics call | "
+          "simulate (s) | MJX compile (s) |", "|---|---|---|---|---|---|---|"]
+    for name, r in recs:
+        for proto in ("scenediffuser", "strict"):
+            wo, w = (r["timing"].get(f"{lab}_{proto}") for lab in ("without_guidance", "with_guidance"))
+            if wo is None or w is None:
+                continue
+            L.append(f"| `{name}` | {proto} | {w['backend']} | {wo['sample_s']:.2f} / {w['sample_s']:.2f} | "
+                     f"{w['grasps_in_batch']} | {w['simulate_s']:.1f} | "
+                     + (f"{w['compile_s']:.1f}" if "compile_s" in w else "") + " |")
+    L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` (training: `{r['training'].get('command', '')}`)"
+                                  for name, r in recs] + [""]
+    best = max(recs, key=lambda nr: (nr[1]["step"], nr[1]["backend_by_protocol"].get("scenediffuser") == "mujoco"))
+    goals = goals_markdown(best[1])
+    if goals:
+        L += [goals[0] + f", `{best[0]}`"] + goals[1:]
+    return L
+
+
 def gpu_runs_markdown(results: Path) -> list[str]:
     """A section on the GPU device calls that trained or evaluated without a complete record: each
     ``grasp_train_<machine>*_metrics.jsonl`` (last step, loss, median samples/s) and each
@@ -135,7 +185,7 @@ def gpu_runs_markdown(results: Path) -> list[str]:
     logs = sorted(results.glob("grasp_eval_*_stage_log.txt"))
     if not trains and not logs:
         return []
-    L = ["## GPU device calls without a complete record", "",
+    L = ["## GPU device calls: training logs and evaluation stage logs", "",
          "| training log | last step | last loss | median samples/s |", "|---|---|---|---|"]
     for f in trains:
         rows = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
@@ -238,7 +288,7 @@ def goals_markdown(rec: dict) -> list[str]:
           if row["lambda"] > 0 and row["label"] in rec["scenediffuser"]]
     ok = [(lam, m) for lam, m in ok if 100 * (m["success_all"] - wo["success_all"]) >= -3
           and m["penetration_mm"] < wo["penetration_mm"]]
-    if ok:
+    if ok and len(rec.get("sweep", [])) > 2:
         L.append("- in the sweep, lower penetration at success within 3 points: " + ", ".join(
             f"lambda {lam:g} ({100 * m['success_all']:.2f} %, {m['penetration_mm']:.2f} mm, mean depth "
             f"{m['mean_penetration_all_mm']:.2f} mm)" for lam, m in ok))
