@@ -246,6 +246,36 @@ def _early_exit_section(ee: dict) -> str:
             + _commands(rows) + "\n")
 
 
+def _eval_physics_section(results: Path) -> str:
+    """The physics test of a grasp_multidex evaluation on a GPU host, MJX against the host's C MuJoCo pool, from the
+    device records ``docs/results/grasp_multidex_h*_*.json`` (``sdjax-eval --exp grasp_multidex``)."""
+    rows = []
+    for f in sorted(results.glob("grasp_multidex_h*_*.json")):
+        r = json.loads(f.read_text())
+        for proto in ("scenediffuser", "strict"):
+            t = r.get("timing", {}).get(f"with_guidance_{proto}")
+            if t is None:
+                continue
+            n = t["grasps_in_batch"]
+            rows.append({"machine": r["machine"], "record": f"`{f.name}`", "step": r["step"], "protocol": proto,
+                         "backend": t["backend"], "early_exit": "yes" if r.get("early_exit") else "no", "grasps": n,
+                         "simulate_s": t["simulate_s"], "tests_per_s": n / t["simulate_s"],
+                         "compile_s": t.get("compile_s", "")})
+    if not rows:
+        return ""
+    return ("### Evaluation physics on a GPU host (`sdjax-eval --exp grasp_multidex`)\n\n"
+            "The physics test of one evaluation: the 10 unseen objects' grasps of both settings (with and without "
+            "guidance) in one call, objects padded to their piece buckets (1 / 4 / 8 / 16 pieces); MJX runs each bucket "
+            "as an early-exit stream, C MuJoCo queues every object on one process pool of the host's cores (16). Same "
+            "step = the same grasps. Tests/s: grasps / simulate seconds (MJX compilation apart).\n\n"
+            + _table(rows, ["machine", "record", "step", "protocol", "backend", "early_exit", "grasps", "simulate_s",
+                            "tests_per_s", "compile_s"],
+                     ["machine", "record", "step", "protocol", "backend", "early exit", "grasps", "simulate (s)",
+                      "grasp tests/s", "MJX compile (s)"])
+            + "\n\nPer-bucket MJX times: `docs/results/grasp_eval_h100_mjx_stage_log.txt`; the records' commands: "
+            "`docs/results_grasp.md`, GPU device records.\n")
+
+
 def _arm_loop_section(a) -> str:
     """Closed-loop arm planning wall times (``docs/results/arm_franka.json``): one-program against compacting."""
     runs = [r for r in (a or {}).get("runs", []) if r.get("planner", "diffusion") == "diffusion"]
@@ -461,6 +491,7 @@ def main() -> None:
         parts.append("\nCommands:\n" + _commands(rows) + "\n")
         if isinstance(g, dict) and g.get("early_exit"):
             parts.append(_early_exit_section(g["early_exit"]))
+    parts.append(_eval_physics_section(ROOT / "docs" / "results"))
     parts.append(_variants_section(g, _load("bench_grasp_variants_cpu.json")))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep_dataset.json"),

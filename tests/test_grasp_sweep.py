@@ -194,3 +194,35 @@ def test_render_grasp_lists_gpu_calls_without_a_record(tmp_path):
     md = "\n".join(rg.gpu_runs_markdown(tmp_path))
     assert "| `docs/results/grasp_train_h200_x_metrics.jsonl` | 600 | 0.1250 | 1300 |" in md
     assert "```\n# header\nsdjax-eval [ 1.0 s] sampled\n```" in md
+
+
+def test_render_grasp_device_records_list_every_row_and_check_goals_on_the_latest_c_mujoco_record(tmp_path):
+    import json
+
+    import render_grasp as rg
+
+    assert rg.device_records_markdown(tmp_path) == []
+
+    def metrics(succ, pen):
+        return {"success_1sigma": succ, "success_2sigma": succ, "success_3sigma": succ, "success_all": succ,
+                "diversity_rad": 0.2, "penetration_mm": pen, "mean_penetration_all_mm": pen / 2, "grasps": 640}
+
+    def record(step, backend, succ):
+        t = {"sample_s": 0.4, "grasps": 640, "grasps_in_batch": 1280, "simulate_s": 32.0, "backend": backend,
+             **({"compile_s": 120.0} if backend == "mjx" else {})}
+        return {"machine": "h100", "step": step, "backend_by_protocol": {"scenediffuser": backend},
+                "early_exit": True, "guidance_scale": 0.1, "command": f"eval {backend} {step}",
+                "training": {"command": "train"}, "sweep": [],
+                "scenediffuser": {"without_guidance": metrics(succ, 20.0), "with_guidance": metrics(succ - 0.01, 9.0)},
+                "timing": {f"{lab}_scenediffuser": t for lab in ("without_guidance", "with_guidance")}}
+
+    for name, rec in (("grasp_multidex_h100_mjx_s1.json", record(100, "mjx", 0.5)),
+                      ("grasp_multidex_h100_mujoco_s1.json", record(100, "mujoco", 0.8)),
+                      ("grasp_multidex_h100_mujoco_s2.json", record(200, "mujoco", 0.9))):
+        (tmp_path / name).write_text(json.dumps(rec))
+    md = "\n".join(rg.device_records_markdown(tmp_path))
+    assert md.count("| scenediffuser | with guidance |") == 3 and md.count("| scenediffuser | without guidance |") == 3
+    assert "| `grasp_multidex_h100_mjx_s1.json` | scenediffuser | mjx | 0.40 / 0.40 | 1280 | 32.0 | 120.0 |" in md
+    # the goals are checked on the latest step's record: 89 % with guidance, 9 mm
+    assert "(h100, lambda = 0.1), `grasp_multidex_h100_mujoco_s2.json`" in md
+    assert "success (all) 89.00 % with guidance: meets >= 75 %" in md and "penetration 9.00 mm: meets < 10 mm" in md
