@@ -1,13 +1,16 @@
 # One device call (issue 4): train grasp_multidex on the default dataset for TRAIN_S seconds, then sample PER_OBJECT
 # grasps per unseen object (64 x 10 = 640) with and without guidance (lambda LAMBDA, plus the lambdas of SWEEP for the
-# success-against-penetration figure; SWEEP="" for none) and physics-test them: protocol scenediffuser in MJX, strict
-# in STRICT_SIM (default mujoco: a C MuJoCo pool on the host's cores; MJX runs strict in float64, the slow part);
-# SIM=mujoco runs scenediffuser in that pool too (on 2026-12-21 it tested the 1,280 grasps in 32-38 s against MJX's
-# 185 s plus 126 s of compiles, both with early exit: docs/results_grasp.md, "GPU device records").
+# success-against-penetration figure; SWEEP="" for none) and physics-test them: protocol scenediffuser in SIM,
+# strict in STRICT_SIM. Both default to mujoco, a C MuJoCo pool on the host's cores: on 2026-12-21 it tested the
+# 1,280 grasps in 32-38 s against MJX's 185 s plus 126 s of compiles, both with early exit (docs/results_grasp.md,
+# "GPU device records"); SIM=mjx tests scenediffuser in MJX (strict in MJX runs in float64, slower still).
 # Every setting's grasps share one physics call per protocol. The eval is bounded by EVAL_S seconds; it saves its
 # record after the scenediffuser test (marked "partial"), so a cut-off run still returns that. TRAIN_S=0 skips
 # training (evaluate runs/grasp_h100 as it is, e.g. on a warm machine after an earlier call trained it), EVAL_S=0
-# the evaluation. Writes
+# the evaluation. On a cold machine, setup, data loading and the first compile took roughly 150 s before the
+# training clock started (2026-12-21, judged from the output folder's time; that call's trace was lost), so keep
+# TRAIN_S below the call's limit minus 200 s; a cut-off training keeps
+# only its last checkpoint (every 1,500 steps, about 150 s). Writes
 # docs/results/grasp_multidex.json + docs/results_grasp.md into $OUT (at home, `python evals/render_grasp.py`
 # redraws docs/img/grasp_guidance_sweep.png from the json).
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/grasps.npz"] (the dataset: `sdjax-synth --preset
@@ -21,7 +24,7 @@ set -x
 source evals/device/setup.sh || exit 1
 [ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (python evals/device/make_carry.py)"; exit 1; }
 TRAIN_S=${TRAIN_S:-300}; PER_OBJECT=${PER_OBJECT:-64}; LAMBDA=${LAMBDA:-0.1}; SWEEP=${SWEEP-0.0025,0.00625,0.02,0.5,1.0}
-EVAL_S=${EVAL_S:-420}; SIM=${SIM:-mjx}; STRICT_SIM=${STRICT_SIM:-mujoco}; BOTH_SIMS=${BOTH_SIMS:-0}; MUJOCO_WORKERS=${MUJOCO_WORKERS:-12}
+EVAL_S=${EVAL_S:-420}; SIM=${SIM:-mujoco}; STRICT_SIM=${STRICT_SIM:-mujoco}; BOTH_SIMS=${BOTH_SIMS:-0}; MUJOCO_WORKERS=${MUJOCO_WORKERS:-12}
 DATA=${DATA:-runs/data/multidex_like/grasps.npz}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
 [ "$TRAIN_S" -gt 0 ] && python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out runs/grasp_h100 \
@@ -37,7 +40,7 @@ SAVER=$!
 PROTOCOLS="scenediffuser strict --strict-sim $STRICT_SIM"
 T_EVAL0=$SECONDS  # the MJX process gets what is left of EVAL_S
 if [ "$BOTH_SIMS" = 1 ]; then
-  PROTOCOLS=scenediffuser
+  PROTOCOLS=scenediffuser SIM=mjx
   # memory on demand in both processes: sampling 640 grasps took a 30 GiB buffer, more than a 0.3 fraction
   XLA_PYTHON_CLIENT_PREALLOCATE=false timeout $EVAL_S python3 -m sdjax.cli.eval --exp grasp_multidex \
     --ckpt runs/grasp_h100 --sim mujoco --workers $MUJOCO_WORKERS --protocol scenediffuser strict \
