@@ -37,6 +37,10 @@ class GraspData:
     split: str = "multidex"  # multidex (48 seen / 10 unseen) | all
     objects: tuple = ()  # restrict to these objects (training); empty = the split's seen objects
     object_pcds: str = ""  # object_pcds_nors.pkl for training clouds; empty = beside the dataset, else the library
+    # > 0: train only on grasps whose max hand-into-object depth (grasp_penetration, nearest-point rule) is at most
+    # this many mm. The synthesized data passes the scenediffuser test with a long tail of deep grasps (905 validated
+    # grasps of 2026-12-21: median 3.9 mm, 90th percentile 50 mm), which a model trained on them reproduces
+    max_penetration_mm: float = 0.0
 
 
 CONFIG = ExperimentConfig(
@@ -170,6 +174,20 @@ def make_normalizer(d: GraspData, x27: np.ndarray):
     return task.normalizer_from_data(x27[:, :3], hand.lower, hand.upper)
 
 
+def training_penetration_mm(d: GraspData, ds, rows: np.ndarray) -> np.ndarray:
+    """(G,) max depth (mm) of the hand's surface points inside the object for the grasps of ``ds`` selected by the
+    boolean mask ``rows`` (``grasp_penetration`` in the object frame against the library's object points); +inf for
+    the rows not selected."""
+    from sdjax.robots import build_kinematics, load_hand
+
+    out = np.full(len(ds.qpos), np.inf)
+    sel = np.flatnonzero(rows)
+    names = ds.object_name[sel]
+    kin = build_kinematics(load_hand(d.hand))
+    out[sel] = 1000.0 * grasp_penetration(kin, ds.qpos[sel], names, sorted(set(names.tolist())))
+    return out
+
+
 def train_data(cfg: ExperimentConfig) -> GraspTrainData:
     from sdjax.data import objects
 
@@ -182,9 +200,11 @@ def train_data(cfg: ExperimentConfig) -> GraspTrainData:
     keep = np.isin(ds.object_name, list(keep_names))
     if d.only_success and ds.success_scenediffuser is not None:
         keep &= ds.success_scenediffuser
+    if d.max_penetration_mm > 0 and keep.any():
+        keep &= training_penetration_mm(d, ds, keep) <= d.max_penetration_mm
     if not keep.any():
         raise ValueError(f"no training grasps left after filtering (objects={sorted(keep_names)[:5]}..., "
-                         f"only_success={d.only_success})")
+                         f"only_success={d.only_success}, max_penetration_mm={d.max_penetration_mm})")
     view = gd.ur_training_view(ds)
     x27, rot, obj_names = view["x"][keep], view["object_rot_mat"][keep], view["object_name"][keep]
     names = sorted(set(obj_names))
@@ -435,23 +455,32 @@ def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None
     return v.success, time.perf_counter() - t0
 
 
+@jax.jit
+def _surface_points(kin, q33):
+    """(G, P, 3) hand surface points (m) of MultiDex qpos rows ``q33`` (G, 33); one program per batch size."""
+    from sdjax.robots import hand_points, qpos33_to_pose
+
+    def one(q):
+        t, R, q24 = qpos33_to_pose(q)
+        return hand_points(kin, t, R, q24)[0]
+
+    return jax.vmap(one)(q33)
+
+
 def grasp_penetration(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> np.ndarray:
     """(G,) per-grasp max signed depth of hand surface points inside the object (m), nearest-point rule."""
     from sdjax.data import objects
-    from sdjax.robots import hand_points, qpos33_to_pose
     from sdjax.tasks.grasp_metrics import penetration_depth
 
-    def pts(q33):
-        t, R, q = qpos33_to_pose(q33)
-        return hand_points(kin, t, R, q)[0]
-
-    pts_fn = jax.jit(jax.vmap(pts))
     pen = np.zeros(len(qpos))
+    if not len(qpos):
+        return pen
+    hp = np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)))  # every row in one call
     for n in names:
         sel = np.nonzero(object_name == n)[0]
-        o = objects.get_object(n)
-        hp = np.asarray(pts_fn(jnp.asarray(qpos[sel], jnp.float32)))
-        pen[sel] = penetration_depth(hp, o.points[:4096], o.normals[:4096])
+        if len(sel):
+            o = objects.get_object(n)
+            pen[sel] = penetration_depth(hp[sel], o.points[:4096], o.normals[:4096])
     return pen
 
 
@@ -480,7 +509,8 @@ def training_summary(cfg: ExperimentConfig) -> dict:
     m, t = cfg.model, cfg.train
     return {"encoder": m.encoder, "attention": m.attention, "d_model": m.d_model, "nblocks": m.nblocks,
             "n_points": m.n_points, "T": cfg.diffusion.steps, "batch_size": t.batch_size, "lr": t.lr,
-            "max_steps": t.steps, "time_limit_s": t.time_limit_s, "dataset": cfg.data.data_dir or cfg.data.dataset}
+            "max_steps": t.steps, "time_limit_s": t.time_limit_s, "dataset": cfg.data.data_dir or cfg.data.dataset,
+            "max_penetration_mm": cfg.data.max_penetration_mm}
 
 
 def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:

@@ -93,3 +93,26 @@ def test_tiny_train_loss_falls_and_samples_stay_in_joint_limits(tmp_path):
     # the sampled hand rotation is the inverse of the test rotation (back-transform)
     Rh = np.asarray(jax.vmap(rot6d_to_matrix)(jnp.asarray(g["qpos"][:, 3:9])))
     np.testing.assert_allclose(Rh, np.swapaxes(g["object_rot_mat"], 1, 2), atol=1e-4)
+
+
+def test_max_penetration_trains_on_the_shallow_grasps_only():
+    """``data.max_penetration_mm`` drops the validated grasps whose hand sits deeper in the object than the limit;
+    the rest are the same rows as without it (the normaliser is refitted on what is kept)."""
+    mod = experiments.get("grasp_multidex")
+    base = {"data.dataset": "assets/grasps_small/grasps.npz", "data.num_points": 128, "model.n_points": 128}
+    cfg0 = experiments.load_config("grasp_multidex", "demo", base)
+    d0 = mod.train_data(cfg0)
+    ds = mod.load_grasps(cfg0.data)
+    rows = ds.success_scenediffuser & np.isin(ds.object_name, list(d0.object_names))
+    pen = mod.training_penetration_mm(cfg0.data, ds, rows)
+    assert np.isinf(pen[~rows]).all() and np.isfinite(pen[rows]).all()
+    thr = float(np.median(pen[rows]))
+    cfg1 = experiments.load_config("grasp_multidex", "demo", {**base, "data.max_penetration_mm": thr})
+    d1 = mod.train_data(cfg1)
+    shallow = pen[rows] <= thr
+    assert 0 < len(d1.x) == shallow.sum() < len(d0.x)
+    x0 = np.asarray(d0.normalizer.denormalize(jnp.asarray(d0.x)))[shallow]
+    np.testing.assert_allclose(np.asarray(d1.normalizer.denormalize(jnp.asarray(d1.x))), x0, atol=1e-4)
+    assert mod.training_summary(cfg1)["max_penetration_mm"] == thr
+    with pytest.raises(ValueError, match="max_penetration_mm"):
+        mod.train_data(experiments.load_config("grasp_multidex", "demo", {**base, "data.max_penetration_mm": 1e-9}))

@@ -48,3 +48,17 @@ def test_penetration_depth_nearest_point_rule():
                      [[0.0, 0.0, 0.03], [0.0, 0.0, 0.02]]])  # outside: 2 cm clearance
     d = penetration_depth(hand, obj, nrm)
     np.testing.assert_allclose(d, [0.01, -0.02], atol=1e-6)
+
+
+def test_penetration_depth_equals_a_brute_force_nearest_point_search():
+    rng = np.random.default_rng(0)
+    obj = rng.normal(size=(500, 3)) * 0.05
+    nrm = obj / np.linalg.norm(obj, axis=1, keepdims=True)
+    hand = rng.normal(size=(7, 40, 3)) * 0.06
+    d2 = np.sum((hand[:, :, None, :] - obj[None, None]) ** 2, -1)
+    i = np.argmin(d2, axis=-1)
+    diff = obj[i] - hand
+    sign = np.where(np.sum(diff * nrm[i], -1) > 0, 1.0, -1.0)
+    ref = np.max(sign * np.linalg.norm(diff, axis=-1), axis=1)
+    np.testing.assert_allclose(penetration_depth(hand, obj, nrm), ref, atol=1e-12)
+    assert penetration_depth(np.zeros((0, 5, 3)), obj, nrm).shape == (0,)

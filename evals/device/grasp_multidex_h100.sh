@@ -14,7 +14,8 @@
 # docs/results/grasp_multidex.json + docs/results_grasp.md into $OUT (at home, `python evals/render_grasp.py`
 # redraws docs/img/grasp_guidance_sweep.png from the json).
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/grasps.npz"] (the dataset: `sdjax-synth --preset
-# multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle). EVAL_ARGS: more
+# multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle).
+# TRAIN_ARGS: more sdjax-train flags, e.g. "--data.max_penetration_mm 10" (docs/data.md). EVAL_ARGS: more
 # sdjax-eval flags, e.g. "--mjx-impl warp" (MuJoCo Warp; stage warp-lang first, evals/device/warp_stage.sh).
 # BOTH_SIMS=1: a second eval process alongside the MJX one tests the same grasps (same seed) under both protocols in
 # C MuJoCo, a pool of MUJOCO_WORKERS processes on the host's cores (docs/results/grasp_multidex_mujoco.json); the
@@ -28,7 +29,7 @@ EVAL_S=${EVAL_S:-420}; SIM=${SIM:-mujoco}; STRICT_SIM=${STRICT_SIM:-mujoco}; BOT
 DATA=${DATA:-runs/data/multidex_like/grasps.npz}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
 [ "$TRAIN_S" -gt 0 ] && python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out runs/grasp_h100 \
-  --train.time_limit_s $TRAIN_S --train.steps 200000 --train.log_every 200 --no-progress --resume 2>&1 | grep --line-buffered -v -i warn
+  --train.time_limit_s $TRAIN_S --train.steps 200000 --train.log_every 200 --no-progress --resume $TRAIN_ARGS 2>&1 | grep --line-buffered -v -i warn
 cp runs/grasp_h100/metrics.jsonl $OUT/grasp_metrics.jsonl
 [ "$EVAL_S" -gt 0 ] || exit 0  # EVAL_S=0: train only
 # the checkout's records are the CPU's: never send them back as this run's

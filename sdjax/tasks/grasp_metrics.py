@@ -10,8 +10,6 @@ Conventions:
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 
@@ -55,20 +53,11 @@ def diversity(joints: np.ndarray, success: np.ndarray, object_names: np.ndarray)
     return float(np.mean(per)) if per else float("nan")
 
 
-@jax.jit
-def _max_pen(hand_pts, obj_pts, obj_nrm):
-    def one(p):
-        d2 = jnp.sum((p[:, None, :] - obj_pts[None]) ** 2, -1)
-        i = jnp.argmin(d2, axis=1)
-        diff = obj_pts[i] - p
-        sign = jnp.where(jnp.sum(diff * obj_nrm[i], -1) > 0, 1.0, -1.0)
-        return jnp.max(sign * jnp.sqrt(jnp.sum(diff * diff, -1)))
-
-    return jax.lax.map(one, hand_pts)
-
-
 def penetration_depth(hand_pts: np.ndarray, obj_pts: np.ndarray, obj_normals: np.ndarray) -> np.ndarray:
     """Per-grasp max signed depth of hand surface points inside the object (nearest-point rule), m.
+
+    Each hand point takes the nearest object point (a k-d tree over the object's points, queried on all cores);
+    its depth is the distance to it, positive where the point lies on the inner side of that point's normal.
 
     Args:
       hand_pts: (G, P, 3) hand surface points (world = object frame), m.
@@ -76,12 +65,18 @@ def penetration_depth(hand_pts: np.ndarray, obj_pts: np.ndarray, obj_normals: np
     Returns:
       (G,) m; negative when every hand point is outside.
     """
-    hp = np.asarray(hand_pts, np.float32)
+    from scipy.spatial import cKDTree
+
+    hp = np.asarray(hand_pts, np.float64)
     if hp.ndim != 3 or hp.shape[-1] != 3:
         raise ValueError(f"hand_pts: expected (G, P, 3), got {hp.shape}")
-    op = np.asarray(obj_pts, np.float32)[:4096]
-    on = np.asarray(obj_normals, np.float32)[:4096]
-    return np.asarray(_max_pen(hp, op, on), np.float64)
+    op = np.asarray(obj_pts, np.float64)[:4096]
+    on = np.asarray(obj_normals, np.float64)[:4096]
+    if not hp.size:
+        return np.zeros(len(hp))
+    dist, idx = cKDTree(op).query(hp.reshape(-1, 3), workers=-1)
+    inside = np.einsum("ij,ij->i", op[idx] - hp.reshape(-1, 3), on[idx]) > 0
+    return np.max(np.where(inside, dist, -dist).reshape(hp.shape[:2]), axis=1)
 
 
 def grasp_metrics(joints: np.ndarray, success: np.ndarray, object_names: np.ndarray, *, penetration: np.ndarray | None
