@@ -353,8 +353,22 @@ def sample_grasps_sweep(cfg: ExperimentConfig, loaded, object_names: list[str], 
             for i in range(len(scales))]
 
 
+def eval_objects(cfg: ExperimentConfig, objects) -> list[str]:
+    """The objects to sample: ``objects`` as given, where ``seen`` / ``unseen`` (alone) stand for the split's
+    training / test objects; None or empty = unseen."""
+    seen, unseen = _split_objects(cfg.data.split)
+    objects = list(objects or ["unseen"])
+    if objects == ["seen"]:
+        return list(seen)
+    if objects == ["unseen"]:
+        return list(unseen)
+    return objects
+
+
 def add_sample_arguments(parser) -> None:
-    parser.add_argument("--objects", nargs="*", default=None, help="object names (default: the unseen test objects)")
+    parser.add_argument("--objects", nargs="*", default=None,
+                        help="object names, or `seen` / `unseen` for the split's training / test objects (default: "
+                             "unseen); `seen` shows how well the model fits the objects it was trained on")
     parser.add_argument("--per-object", type=int, default=64, help="grasps (random object rotations) per object")
     parser.add_argument("--guidance-scale", type=float, default=0.1, help="lambda of the penetration guidance (0=off)")
     parser.add_argument("--guidance-clip", type=float, default=0.1, help="clip of lambda*grad (the original's 0.1)")
@@ -371,8 +385,7 @@ def add_sample_arguments(parser) -> None:
 
 
 def sample(cfg: ExperimentConfig, loaded, args) -> Path:
-    _, unseen = _split_objects(cfg.data.split)
-    names = args.objects or unseen
+    names = eval_objects(cfg, args.objects)
     res = sample_grasps(cfg, loaded, names, args.per_object, guidance_scale=args.guidance_scale, seed=args.seed,
                         euler_rotations=args.euler_rotations, clip=args.guidance_clip,
                         original_frame=args.original_frame, original_back_transform=args.original_back_transform,
@@ -517,8 +530,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     from sdjax.robots import build_kinematics, load_hand
     from sdjax.sim import get_protocol
 
-    _, unseen = _split_objects(cfg.data.split)
-    names = args.objects or unseen
+    names = eval_objects(cfg, args.objects)
     hand = load_hand(cfg.data.hand)
     kin = build_kinematics(hand)
     mu = np.asarray(loaded.meta.get("joint_mean", np.zeros(24)))

@@ -226,3 +226,13 @@ def test_render_grasp_device_records_list_every_row_and_check_goals_on_the_lates
     # the goals are checked on the latest step's record: 89 % with guidance, 9 mm
     assert "(h100, lambda = 0.1), `grasp_multidex_h100_mujoco_s2.json`" in md
     assert "success (all) 89.00 % with guidance: meets >= 75 %" in md and "penetration 9.00 mm: meets < 10 mm" in md
+
+
+def test_eval_objects_expands_the_split_names():
+    import experiments
+    from sdjax.data import objects
+
+    cfg = experiments.load_config("grasp_multidex", "demo", {})
+    assert gm.eval_objects(cfg, None) == gm.eval_objects(cfg, ["unseen"]) == objects.list_objects("unseen")
+    assert gm.eval_objects(cfg, ["seen"]) == objects.list_objects("seen")
+    assert gm.eval_objects(cfg, ["ycb+pear", "seen"]) == ["ycb+pear", "seen"]  # names as given when mixed
