@@ -271,3 +271,33 @@ def test_stream_slots_gives_each_slot_about_three_grasps():
 
     assert [stream_slots(n) for n in (1, 2, 3, 4, 7, 128, 384, 640)] == [1, 1, 1, 2, 4, 64, 128, 256]
     assert stream_slots(640, multiple=3) == 258 and stream_slots(5, multiple=4) == 4
+
+
+def test_early_exit_with_the_warp_route_runs_whole_rollouts(monkeypatch):
+    """MuJoCo Warp has no early-exit stream: with ``mjx_impl='warp'`` the batched route runs (programs faked here,
+    so nothing compiles)."""
+    import dataclasses
+    import types
+
+    from sdjax.sim import _mjx_backend as X
+    from sdjax.sim import _mjx_stream as S
+    from sdjax.sim import evaluate_grasps_multi
+
+    hand, pr = get_hand(), dataclasses.replace(SCENEDIFFUSER, mjx_impl="warp")
+    objs = [cylinder_object()]
+    qs = np.stack([close_grasp(hand, objs[0], half_width=CYL_RADIUS)] * 2)
+    F, calls = pr.num_frames, []
+    monkeypatch.setattr(X, "program_for_scenes", lambda scenes, nd=None: types.SimpleNamespace(num_devices=1))
+    monkeypatch.setattr(X, "precompile", lambda jobs, buckets=None: 0.0)
+
+    def batched(prog, oi, q30, **kw):
+        calls.append(len(q30))
+        return np.zeros((len(q30), F + 1, 3)), np.zeros(len(q30)), np.zeros((len(q30), 30)), np.ones(len(q30), bool)
+
+    def stream(*a, **k):
+        raise AssertionError("the stream must not run for the warp route")
+
+    monkeypatch.setattr(X, "run_batch_mjx_multi", batched)
+    monkeypatch.setattr(S, "run_stream_mjx", stream)
+    v = evaluate_grasps_multi(hand, objs, qs, np.zeros(2, int), protocol=pr, backend="mjx", early_exit=True)
+    assert calls == [2] and v.success.tolist() == [True, True]  # an object that never moves passes

@@ -212,7 +212,8 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
         ``targets`` are unchanged, the phases not simulated have ``displacement`` NaN and ``direction_ok`` False.
         C MuJoCo: ``run_one(..., early_exit=True)``, the same verdicts bit for bit. MJX: the streaming test
         (``sdjax.sim._mjx_stream.run_stream_mjx``, a fixed batch of ``slots`` whose finished grasps are replaced by
-        pending ones), another XLA program than the batched test, so verdicts agree as two batch sizes of it do.
+        pending ones), another XLA program than the batched test, so verdicts agree as two batch sizes of it do;
+        with ``protocol.mjx_impl == "warp"`` (no stream there) every grasp runs the whole protocol.
       slots: MJX with ``early_exit``: simulation slots per piece bucket (default ``stream_slots`` of the bucket's
         grasp count: each slot serves about three grasps).
       backend_kwargs: passed to ``run_batch_mjx_multi`` (``buckets``, ``timings``; with ``early_exit`` only
@@ -255,7 +256,8 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
         say("piece buckets: " + ", ".join(f"{scenes[ks[0]].padding.n_pieces} pieces x {len(rows)} grasps "
                                           f"({len(ks)} objects)" for ks, rows, _ in jobs))
         timings = backend_kwargs.get("timings")
-        if early_exit:
+        stream = early_exit and protocol.mjx_impl == "jax"  # the Warp route has no stream: whole rollouts
+        if stream:
             from sdjax.sim._mjx_stream import _empty_result, precompile_stream, run_stream_mjx
 
             nd = jobs[0][2].num_devices if jobs else 1
@@ -273,7 +275,7 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
             local = np.full(len(objects), -1)
             local[ks] = np.arange(len(ks))
             t0 = time.perf_counter()
-            if early_exit:
+            if stream:
                 st: dict = {}
                 r = run_stream_mjx(prog, local[oi[rows]], q30[rows], slots=n_slots[j], timings=st)
                 for name, arr in streamed.items():
