@@ -135,7 +135,7 @@ def rows_to_sim(scenes, qpos33: np.ndarray, obj_idx: np.ndarray) -> np.ndarray:
     return q30
 
 
-def _multi_mujoco(scenes: dict, q: np.ndarray, rows_of: dict, workers: int | None, early_exit: bool,
+def _multi_mujoco(hand, scenes: dict, q: np.ndarray, rows_of: dict, workers: int | None, early_exit: bool,
                   protocol: GraspProtocol, say: Callable[[str], None]) -> GraspVerdicts:
     """C MuJoCo part of ``evaluate_grasps_multi``: every object's grasps queued at once on one process pool
     (``MujocoTestPool``: small chunks, so the cores stay busy across objects and early exits), or in this process
@@ -151,9 +151,8 @@ def _multi_mujoco(scenes: dict, q: np.ndarray, rows_of: dict, workers: int | Non
 
     if (workers or os.cpu_count() or 1) <= 1 or len(q) <= 1:
         for k, rows in rows_of.items():
-            sc = scenes[k]
-            pos, pen, tg, fin = _run_mujoco(sc, sc.to_sim(qpos33_to_sim(q[rows])), 1, early_exit)
-            done(k, verdicts_from_trajectories(pos, pen, sc.from_sim(tg), fin, protocol, "mujoco"))
+            done(k, evaluate_grasps(hand, None, q[rows], protocol=protocol, scene=scenes[k], backend="mujoco",
+                                    workers=1, early_exit=early_exit))
     else:
         with MujocoTestPool(workers) as pool:
             pending = {k: pool.submit(scenes[k], q[rows], early_exit=early_exit) for k, rows in rows_of.items()}
@@ -230,19 +229,19 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
         raise ValueError(f"qpos33 / obj_idx: expected (B, 33) and (B,), got {q.shape} and {oi.shape}")
     if len(oi) and (oi.min() < 0 or oi.max() >= len(objects)):
         raise ValueError(f"obj_idx: expected values in 0..{len(objects) - 1}, got {oi.min()}..{oi.max()}")
-    F = protocol.num_frames
-    out_pos, out_pen = np.zeros((len(q), F + 1, 3)), np.zeros(len(q))
-    out_tg, out_fin = np.zeros((len(q), 30)), np.zeros(len(q), bool)
     used = sorted(set(oi.tolist()))
     scenes = {k: build_grasp_scene(hand, objects[k], protocol, padding=shared_padding(objects[k], n_verts))
               for k in used}
     rows_of = {k: np.where(oi == k)[0] for k in used}
-    q30 = rows_to_sim(scenes, q, oi)
     say = log or (lambda line: None)
-    streamed = None  # MJX early exit: the stream's per-row verdict fields, filled bucket by bucket
     if backend == "mujoco":
-        return _multi_mujoco(scenes, q, rows_of, workers, early_exit, protocol, say)
-    elif backend == "mjx":
+        return _multi_mujoco(hand, scenes, q, rows_of, workers, early_exit, protocol, say)
+    F = protocol.num_frames
+    out_pos, out_pen = np.zeros((len(q), F + 1, 3)), np.zeros(len(q))
+    out_tg, out_fin = np.zeros((len(q), 30)), np.zeros(len(q), bool)
+    q30 = rows_to_sim(scenes, q, oi)
+    streamed = None  # MJX early exit: the stream's per-row verdict fields, filled bucket by bucket
+    if backend == "mjx":
         from sdjax.sim._mjx_backend import DEFAULT_BUCKETS, precompile, program_for_scenes, run_batch_mjx_multi
 
         num_devices = backend_kwargs.pop("num_devices", None)
