@@ -234,3 +234,16 @@ def test_bench_synth_records_a_steady_rate_and_keeps_a_single_round_apart(tmp_pa
     empty.write_text(json.dumps({"run": {"rounds": 0, "machine": "h200"}}))
     with pytest.raises(SystemExit, match="no synthesis round"):
         bs.record_run(str(empty), str(out))
+
+
+def test_objects_flag_expands_split_names():
+    from sdjax.cli.synth import build_parser, expand_objects
+    from sdjax.data.objects import list_objects
+
+    seen = list_objects("seen")
+    assert len(seen) == 48 and len(list_objects("unseen")) == 10
+    assert expand_objects(["seen"]) == tuple(seen)
+    # a split mixed with names: the split's order, then new names; repeats dropped
+    got = expand_objects(["unseen", "cube_small", list_objects("unseen")[0]])
+    assert got == tuple(list_objects("unseen")) + ("cube_small",)
+    assert build_parser().parse_args(["--objects", "seen"]).objects == ["seen"]

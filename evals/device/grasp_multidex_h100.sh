@@ -6,7 +6,7 @@
 # "GPU device records"); SIM=mjx tests scenediffuser in MJX (strict in MJX runs in float64, slower still).
 # Every setting's grasps share one physics call per protocol. The eval is bounded by EVAL_S seconds; it saves its
 # record after the scenediffuser test (marked "partial"), so a cut-off run still returns that. TRAIN_S=0 skips
-# training (evaluate runs/grasp_h100 as it is, e.g. on a warm machine after an earlier call trained it), EVAL_S=0
+# training (evaluate CKPT, default runs/grasp_h100, as it is, e.g. on a warm machine after an earlier call trained it), EVAL_S=0
 # the evaluation. On a cold machine, setup, data loading and the first compile took roughly 150 s before the
 # training clock started (2026-12-21, judged from the output folder's time; that call's trace was lost), so keep
 # TRAIN_S below the call's limit minus 200 s; a cut-off training keeps
@@ -26,11 +26,11 @@ source evals/device/setup.sh || exit 1
 [ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (python evals/device/make_carry.py)"; exit 1; }
 TRAIN_S=${TRAIN_S:-300}; PER_OBJECT=${PER_OBJECT:-64}; LAMBDA=${LAMBDA:-0.1}; SWEEP=${SWEEP-0.0025,0.00625,0.02,0.5,1.0}
 EVAL_S=${EVAL_S:-420}; SIM=${SIM:-mujoco}; STRICT_SIM=${STRICT_SIM:-mujoco}; BOTH_SIMS=${BOTH_SIMS:-0}; MUJOCO_WORKERS=${MUJOCO_WORKERS:-12}
-DATA=${DATA:-runs/data/multidex_like/grasps.npz}
+DATA=${DATA:-runs/data/multidex_like/grasps.npz}; CKPT=${CKPT:-runs/grasp_h100}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
-[ "$TRAIN_S" -gt 0 ] && python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out runs/grasp_h100 \
+[ "$TRAIN_S" -gt 0 ] && python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out $CKPT \
   --train.time_limit_s $TRAIN_S --train.steps 200000 --train.log_every 200 --no-progress --resume $TRAIN_ARGS 2>&1 | grep --line-buffered -v -i warn
-cp runs/grasp_h100/metrics.jsonl $OUT/grasp_metrics.jsonl
+cp $CKPT/metrics.jsonl $OUT/grasp_metrics.jsonl
 [ "$EVAL_S" -gt 0 ] || exit 0  # EVAL_S=0: train only
 # the checkout's records are the CPU's: never send them back as this run's
 rm -f docs/results/grasp_multidex.json docs/results/grasp_multidex_mujoco.json
@@ -44,7 +44,7 @@ if [ "$BOTH_SIMS" = 1 ]; then
   PROTOCOLS=scenediffuser SIM=mjx
   # memory on demand in both processes: sampling 640 grasps took a 30 GiB buffer, more than a 0.3 fraction
   XLA_PYTHON_CLIENT_PREALLOCATE=false timeout $EVAL_S python3 -m sdjax.cli.eval --exp grasp_multidex \
-    --ckpt runs/grasp_h100 --sim mujoco --workers $MUJOCO_WORKERS --protocol scenediffuser strict \
+    --ckpt $CKPT --sim mujoco --workers $MUJOCO_WORKERS --protocol scenediffuser strict \
     --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" \
     --out docs/results/grasp_multidex_mujoco.json $EVAL_ARGS 2>&1 | grep --line-buffered -v -i warn \
     | sed -u 's/^/[mujoco] /' | tee /tmp/mujoco_eval.log &
@@ -53,7 +53,7 @@ if [ "$BOTH_SIMS" = 1 ]; then
   for i in $(seq 120); do grep -q "physics test" /tmp/mujoco_eval.log 2>/dev/null && break; sleep 1; done
 fi
 [ "$BOTH_SIMS" = 1 ] && export XLA_PYTHON_CLIENT_PREALLOCATE=false
-timeout $((EVAL_S - SECONDS + T_EVAL0)) python3 -m sdjax.cli.eval --exp grasp_multidex --ckpt runs/grasp_h100 \
+timeout $((EVAL_S - SECONDS + T_EVAL0)) python3 -m sdjax.cli.eval --exp grasp_multidex --ckpt $CKPT \
   --sim $SIM --protocol $PROTOCOLS --per-object $PER_OBJECT --guidance-scale $LAMBDA --guidance-sweep "$SWEEP" \
   --out docs/results/grasp_multidex.json $EVAL_ARGS 2>&1 | grep --line-buffered -v -i warn
 [ "$BOTH_SIMS" = 1 ] && wait $MJ

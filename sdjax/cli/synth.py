@@ -25,12 +25,27 @@ import time
 from pathlib import Path
 
 
+def expand_objects(names) -> tuple[str, ...]:
+    """``--objects`` values as library names: a split name ("seen", "unseen", "all") stands for its objects, in the
+    library's order; other names are kept (duplicates dropped, first occurrence kept)."""
+    from sdjax.data.objects import list_objects
+
+    out: list[str] = []
+    for n in names:
+        for m in (list_objects(n) if n in ("seen", "unseen", "all") else [n]):
+            if m not in out:
+                out.append(m)
+    return tuple(out)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sdjax-synth", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--preset", default="small", choices=("small", "multidex_like"), help="named settings")
     p.add_argument("--out", default=None, help="output folder (required unless --markdown)")
-    p.add_argument("--objects", nargs="*", default=None, help="library object names (default: the preset's)")
+    p.add_argument("--objects", nargs="*", default=None,
+                   help="library object names, or a split name (seen, unseen, all) for all of its objects, e.g. "
+                        "`--objects seen` for the 48 training objects (default: the preset's)")
     p.add_argument("--per-object", type=int, default=None, help="validated grasps wanted per object")
     p.add_argument("--batch", type=int, default=None, help="candidates per synthesis batch")
     p.add_argument("--steps", type=int, default=None, help="optimisation steps per candidate")
@@ -92,7 +107,7 @@ def config_from_args(args: argparse.Namespace):
                         ("filter_protocol", "filter_protocol")):
         v = getattr(args, flag)
         if v is not None:
-            kw[field] = tuple(v) if field == "objects" else v
+            kw[field] = expand_objects(v) if field == "objects" else v
     synth = {}
     if args.steps is not None:
         synth["num_steps"] = int(args.steps)
