@@ -324,6 +324,19 @@ def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_ob
     return res
 
 
+def sweep_program(sampler, G: int):
+    """The guided sampler vmapped over lambda, jitted: ``run(lams (S,), points, extra, key) -> x0 (S, G, 1, 27)``.
+
+    The clouds, the per-grasp inputs and the key are arguments, not values the traced function closes over: closed
+    over, they become constants of the XLA program, and XLA then folds the PointNet++ encoder's sorts over them at
+    compile time (on 2026-12-22 the H100 spent more than 380 s compiling a sweep of 640 grasps that way)."""
+
+    def one(lam, points, extra, key):
+        return sampler(points, {**extra, "guide_lambda": jnp.full((G,), lam)}, key, (G, 1, 27))
+
+    return jax.jit(jax.vmap(one, in_axes=(0, None, None, None)))
+
+
 def sample_grasps_sweep(cfg: ExperimentConfig, loaded, object_names: list[str], per_object: int, scales, *,
                         seed: int = 0, euler_rotations: bool = False, clip: float = 0.1, original_frame: bool = False,
                         original_back_transform: bool = False, timing: dict | None = None,
@@ -345,10 +358,9 @@ def sample_grasps_sweep(cfg: ExperimentConfig, loaded, object_names: list[str], 
     sampler = make_sampler(loaded.module(), loaded.schedule, guides=(guide,), clip_x0=clip_x0)
     G = len(obj_index)
     extra = {"obj_index": obj_index, "obj_rot": R}
-    run = jax.jit(jax.vmap(lambda lam: sampler(points, {**extra, "guide_lambda": jnp.full((G,), lam)}, k_sample,
-                                               (G, 1, 27))))
+    run = sweep_program(sampler, G)
     lams = jnp.asarray(scales, jnp.float32)
-    x0 = _run_timed(lambda: run(lams), timing)
+    x0 = _run_timed(lambda: run(lams, points, extra, k_sample), timing)
     return [_grasps_from_x0(norm, x0[i], R, object_names, per_object, original_back_transform)
             for i in range(len(scales))]
 

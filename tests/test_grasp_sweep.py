@@ -236,3 +236,30 @@ def test_eval_objects_expands_the_split_names():
     assert gm.eval_objects(cfg, None) == gm.eval_objects(cfg, ["unseen"]) == objects.list_objects("unseen")
     assert gm.eval_objects(cfg, ["seen"]) == objects.list_objects("seen")
     assert gm.eval_objects(cfg, ["ycb+pear", "seen"]) == ["ycb+pear", "seen"]  # names as given when mixed
+
+
+def test_sweep_program_takes_the_clouds_as_arguments_not_constants():
+    """The jitted sweep must not bake the object clouds into its XLA program (XLA folds the encoder's sorts over
+    constants at compile time, minutes for PointNet++ on 640 x 2048 points), and each lambda's row must equal the
+    sampler run alone with that lambda."""
+    import jax
+    import jax.numpy as jnp
+
+    G = 3
+    points = jnp.arange(G * 5 * 3, dtype=jnp.float32).reshape(G, 5, 3)
+
+    def sampler(pts, extra, key, shape):  # a stand-in with the real sampler's signature
+        noise = jax.random.normal(key, shape)
+        return noise + jnp.sort(pts, axis=1).sum((1, 2))[:, None, None] * extra["guide_lambda"][:, None, None]
+
+    run = gm.sweep_program(sampler, G)
+    extra = {"obj_index": jnp.arange(G)}
+    key = jax.random.key(1)
+    lams = jnp.array([0.5, 2.0])
+    jaxpr = jax.make_jaxpr(run)(lams, points, extra, key)
+    assert not any(np.shape(c) == points.shape for c in jaxpr.consts)
+    out = run(lams, points, extra, key)
+    assert out.shape == (2, G, 1, 27)
+    for i, lam in enumerate([0.5, 2.0]):
+        ref = sampler(points, {**extra, "guide_lambda": jnp.full((G,), lam)}, key, (G, 1, 27))
+        np.testing.assert_allclose(np.asarray(out[i]), np.asarray(ref), rtol=1e-6)
