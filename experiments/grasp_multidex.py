@@ -67,7 +67,10 @@ PRESETS = {
             "model.num_tokens": 8, "model.n_points": 1024, "data.num_points": 1024, "train.log_every": 100,
             "train.ckpt_every": 500, "train.lr": 3e-4},
     # about one 10-minute GPU run: the H200 trained this network at 1,400 samples/s (11 steps/s at batch 128;
-    # docs/results/grasp_train_h200_metrics.jsonl, 2026-12-20), so 6000 steps take about 9 minutes there
+    # docs/results/grasp_train_h200_metrics.jsonl, 2026-12-20), so 6000 steps take about 9 minutes there.
+    # Measured weaker than "cpu" at equal GPU time: trained side by side on one H100 for 420 s on the same grasps
+    # (2026-12-22), "cpu" reached 31.4 % unguided success on the unseen objects, this one (lr 3e-4, 3,296 steps)
+    # 9.4 % (docs/results_grasp.md, GPU device records), so evals/device/grasp_multidex_h100.sh trains "cpu"
     "h100": {"train.steps": 6000, "train.batch_size": 128, "train.ckpt_every": 1500},
 }
 

@@ -15,6 +15,9 @@
 # redraws docs/img/grasp_guidance_sweep.png from the json).
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/grasps.npz"] (the dataset: `sdjax-synth --preset
 # multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle).
+# PRESET (default cpu): the sdjax-train preset. On 2026-12-22 the two presets trained side by side for 420 s on the
+# same 1,204 grasps (evals/device/grasp_train_pair_h100.sh): cpu's PointNet / d_model 256 x 1 network reached 31.4 %
+# unguided success in C MuJoCo, h100's PointNet++ / 512 x 4 network (lr 3e-4) 9.4 % (docs/results_grasp.md).
 # TRAIN_ARGS: more sdjax-train flags, e.g. "--data.max_penetration_mm 10" (docs/data.md). EVAL_ARGS: more
 # sdjax-eval flags, e.g. "--mjx-impl warp" (MuJoCo Warp; stage warp-lang first, evals/device/warp_stage.sh).
 # BOTH_SIMS=1: a second eval process alongside the MJX one tests the same grasps (same seed) under both protocols in
@@ -26,9 +29,9 @@ source evals/device/setup.sh || exit 1
 [ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (python evals/device/make_carry.py)"; exit 1; }
 TRAIN_S=${TRAIN_S:-300}; PER_OBJECT=${PER_OBJECT:-64}; LAMBDA=${LAMBDA:-0.1}; SWEEP=${SWEEP-0.0025,0.00625,0.02,0.5,1.0}
 EVAL_S=${EVAL_S:-420}; SIM=${SIM:-mujoco}; STRICT_SIM=${STRICT_SIM:-mujoco}; BOTH_SIMS=${BOTH_SIMS:-0}; MUJOCO_WORKERS=${MUJOCO_WORKERS:-12}
-DATA=${DATA:-runs/data/multidex_like/grasps.npz}; CKPT=${CKPT:-runs/grasp_h100}
+DATA=${DATA:-runs/data/multidex_like/grasps.npz}; CKPT=${CKPT:-runs/grasp_h100}; PRESET=${PRESET:-cpu}
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
-[ "$TRAIN_S" -gt 0 ] && python3 -m sdjax.cli.train --exp grasp_multidex --preset h100 --data.dataset $DATA --out $CKPT \
+[ "$TRAIN_S" -gt 0 ] && python3 -m sdjax.cli.train --exp grasp_multidex --preset $PRESET --data.dataset $DATA --out $CKPT \
   --train.time_limit_s $TRAIN_S --train.steps 200000 --train.log_every 200 --no-progress --resume $TRAIN_ARGS 2>&1 | grep --line-buffered -v -i warn
 cp $CKPT/metrics.jsonl $OUT/grasp_metrics.jsonl
 [ "$EVAL_S" -gt 0 ] || exit 0  # EVAL_S=0: train only
