@@ -96,6 +96,22 @@ def _split_objects(split: str) -> tuple[list[str], list[str]]:
     return objects.list_objects("seen"), objects.list_objects("unseen")
 
 
+DEFAULT_DATASET = GraspData.dataset
+# The validated grasps of the default dataset as far as it has been built, shipped in the repository (with its
+# resumable shards) so that a fresh clone trains without synthesizing first; assets/grasps_multidex_like/README.md
+SHIPPED_DATASET = Path(__file__).resolve().parents[1] / "assets" / "grasps_multidex_like" / "grasps.npz"
+
+
+def resolve_dataset(dataset: str) -> Path:
+    """The dataset file to read: ``dataset`` itself, except that the default path, when nothing was built there,
+    falls back to the shipped ``assets/grasps_multidex_like/grasps.npz`` (said on stderr)."""
+    path = Path(dataset)
+    if not path.exists() and dataset == DEFAULT_DATASET and SHIPPED_DATASET.exists():
+        print(f"grasp_multidex: {dataset} not built; training on the shipped {SHIPPED_DATASET}", file=sys.stderr)
+        return SHIPPED_DATASET
+    return path
+
+
 def load_grasps(d: GraspData):
     """The configured grasps as an object-frame ``GraspDataset`` (verdicts all True for MultiDex)."""
     from sdjax.data import grasp_dataset as gd
@@ -106,7 +122,7 @@ def load_grasps(d: GraspData):
         md = multidex.load_multidex_dir(d.data_dir)
         return gd.make_grasp_dataset(md["qpos"], md["object_name"],
                                      success_scenediffuser=np.ones(len(md["qpos"]), bool))
-    path = Path(d.dataset)
+    path = resolve_dataset(d.dataset)
     if not path.exists():
         raise FileNotFoundError(
             f"grasp dataset {path} not found. Build it with `sdjax-synth --preset multidex_like --out {path.parent}` "
@@ -144,7 +160,8 @@ class GraspTrainData:
 
 def _pcds_file(d: GraspData) -> Path | None:
     cands = [Path(d.object_pcds)] if d.object_pcds else []
-    cands += [Path(d.data_dir) / "object_pcds_nors.pkl"] if d.data_dir else [Path(d.dataset).parent / "object_pcds_nors.pkl"]
+    beside = Path(d.data_dir) if d.data_dir else resolve_dataset(d.dataset).parent
+    cands += [beside / "object_pcds_nors.pkl"]
     return next((c for c in cands if c.exists()), None)
 
 
@@ -537,7 +554,8 @@ def training_summary(cfg: ExperimentConfig) -> dict:
     m, t = cfg.model, cfg.train
     return {"encoder": m.encoder, "attention": m.attention, "d_model": m.d_model, "nblocks": m.nblocks,
             "n_points": m.n_points, "T": cfg.diffusion.steps, "batch_size": t.batch_size, "lr": t.lr,
-            "max_steps": t.steps, "time_limit_s": t.time_limit_s, "dataset": cfg.data.data_dir or cfg.data.dataset,
+            "max_steps": t.steps, "time_limit_s": t.time_limit_s,
+            "dataset": cfg.data.data_dir or str(resolve_dataset(cfg.data.dataset)),
             "max_penetration_mm": cfg.data.max_penetration_mm}
 
 

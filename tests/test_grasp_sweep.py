@@ -263,3 +263,18 @@ def test_sweep_program_takes_the_clouds_as_arguments_not_constants():
     for i, lam in enumerate([0.5, 2.0]):
         ref = sampler(points, {**extra, "guide_lambda": jnp.full((G,), lam)}, key, (G, 1, 27))
         np.testing.assert_allclose(np.asarray(out[i]), np.asarray(ref), rtol=1e-6)
+
+
+def test_default_dataset_falls_back_to_the_shipped_one_only_when_unbuilt(tmp_path, monkeypatch, capsys):
+    shipped = tmp_path / "shipped" / "grasps.npz"
+    shipped.parent.mkdir()
+    shipped.write_bytes(b"x")
+    monkeypatch.setattr(gm, "SHIPPED_DATASET", shipped)
+    monkeypatch.chdir(tmp_path)
+    assert gm.resolve_dataset(gm.DEFAULT_DATASET) == shipped  # nothing built at runs/...: the shipped file
+    assert "shipped" in capsys.readouterr().err
+    assert gm.resolve_dataset("other/grasps.npz").as_posix() == "other/grasps.npz"  # an explicit path is kept
+    built = tmp_path / gm.DEFAULT_DATASET
+    built.parent.mkdir(parents=True)
+    built.write_bytes(b"y")
+    assert gm.resolve_dataset(gm.DEFAULT_DATASET).as_posix() == gm.DEFAULT_DATASET  # a built dataset wins

@@ -29,4 +29,9 @@ if [ ! -d /tmp/site_warp/warp ] && [ -f /root/wp/.wp1.part ] && [ -f /root/wp/.w
 fi
 [ -d /tmp/site_warp/warp ] && export PYTHONPATH=$PYTHONPATH:/tmp/site_warp
 mkdir -p runs/cache
+# the shipped shards of the default dataset seed synthesis on a fresh machine (a carried or warm-machine
+# runs/data/multidex_like/parts wins); training on the default path falls back to the shipped grasps.npz by itself
+if [ ! -d runs/data/multidex_like/parts ] && [ -d assets/grasps_multidex_like/parts ]; then
+  mkdir -p runs/data/multidex_like && cp -r assets/grasps_multidex_like/parts runs/data/multidex_like/
+fi
 python3 -c "import jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)"
