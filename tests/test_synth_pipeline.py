@@ -3,6 +3,7 @@ dataset that round-trips through load_grasp_dataset; resume skips finished objec
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -247,3 +248,26 @@ def test_objects_flag_expands_split_names():
     got = expand_objects(["unseen", "cube_small", list_objects("unseen")[0]])
     assert got == tuple(list_objects("unseen")) + ("cube_small",)
     assert build_parser().parse_args(["--objects", "seen"]).objects == ["seen"]
+
+
+def test_shipped_multidex_like_dataset_matches_its_resumable_shards():
+    """``assets/grasps_multidex_like``: the assembled ``grasps.npz`` is exactly its shards (rows, verdicts, in the
+    dataset's object order), the shards carry the current preset's settings hash (so ``--resume`` continues them)
+    and ``stats.json`` counts what the file holds."""
+    root = Path(__file__).resolve().parents[1] / "assets/grasps_multidex_like"
+    ds = gd.load_grasp_dataset(root / "grasps.npz")
+    parts = sorted((root / "parts").glob("*.npz"))
+    assert len(parts) == len(set(ds.object_name.tolist())) >= 48
+    rows = 0
+    for f in parts:
+        s = load_shard(f)
+        assert s.settings == settings_hash(PRESETS["multidex_like"])
+        m = ds.object_name == s.name
+        np.testing.assert_array_equal(ds.qpos[m], s.qpos)
+        np.testing.assert_array_equal(ds.success_scenediffuser[m], s.success_scenediffuser)
+        np.testing.assert_array_equal(ds.success_strict[m], s.success_strict)
+        rows += len(s.qpos)
+    assert rows == len(ds.qpos)
+    stats = json.loads((root / "stats.json").read_text())
+    assert stats["grasps_total"] == int(ds.success_scenediffuser.sum())
+    assert stats["candidates"] == len(ds.qpos)
