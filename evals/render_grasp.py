@@ -140,12 +140,14 @@ def earlier_records_markdown(results: Path, extras: list[tuple[str, dict]]) -> l
          "Headline records of earlier checkpoints trained and evaluated on this project's 2-core CPU, each with the "
          "sweep files (`grasp_multidex_sweep_*.json`) run on the same checkpoint merged in.", "",
          "| record | machine | date | step | model | protocol | lambda | success all % | penetration (mm) | "
-         "mean depth, all grasps (mm) | diversity (rad) | grasps |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "mean depth, all grasps (mm) | diversity (rad) | grasps |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     cmds = []
     for name, rec in recs:
         rec["sweep_commands"] = merge_sweeps(rec, extras, quiet=True) if rec.get("sweep") else []
         tr = rec.get("training", {})
-        model = f"{tr.get('encoder', '?')} {tr.get('n_points', '?')} pts, d {tr.get('d_model', '?')} x {tr.get('nblocks', '?')}"
+        model = (f"{tr.get('encoder', '?')} {tr.get('n_points', '?')} pts, "
+                 f"d {tr.get('d_model', '?')} x {tr.get('nblocks', '?')}")
         for proto in ("scenediffuser", "strict"):
             for row in sorted(rec.get("sweep", []), key=lambda r: r["lambda"]):
                 m = rec.get(proto, {}).get(row["label"])

@@ -104,10 +104,9 @@ SHIPPED_DATASET = Path(__file__).resolve().parents[1] / "assets" / "grasps_multi
 
 def resolve_dataset(dataset: str) -> Path:
     """The dataset file to read: ``dataset`` itself, except that the default path, when nothing was built there,
-    falls back to the shipped ``assets/grasps_multidex_like/grasps.npz`` (said on stderr)."""
+    falls back to the shipped ``assets/grasps_multidex_like/grasps.npz`` (``load_grasps`` says so on stderr)."""
     path = Path(dataset)
     if not path.exists() and dataset == DEFAULT_DATASET and SHIPPED_DATASET.exists():
-        print(f"grasp_multidex: {dataset} not built; training on the shipped {SHIPPED_DATASET}", file=sys.stderr)
         return SHIPPED_DATASET
     return path
 
@@ -123,6 +122,8 @@ def load_grasps(d: GraspData):
         return gd.make_grasp_dataset(md["qpos"], md["object_name"],
                                      success_scenediffuser=np.ones(len(md["qpos"]), bool))
     path = resolve_dataset(d.dataset)
+    if path == SHIPPED_DATASET and d.dataset == DEFAULT_DATASET:
+        print(f"grasp_multidex: {d.dataset} not built; training on the shipped {path}", file=sys.stderr)
     if not path.exists():
         raise FileNotFoundError(
             f"grasp dataset {path} not found. Build it with `sdjax-synth --preset multidex_like --out {path.parent}` "

@@ -272,9 +272,15 @@ def test_default_dataset_falls_back_to_the_shipped_one_only_when_unbuilt(tmp_pat
     monkeypatch.setattr(gm, "SHIPPED_DATASET", shipped)
     monkeypatch.chdir(tmp_path)
     assert gm.resolve_dataset(gm.DEFAULT_DATASET) == shipped  # nothing built at runs/...: the shipped file
-    assert "shipped" in capsys.readouterr().err
     assert gm.resolve_dataset("other/grasps.npz").as_posix() == "other/grasps.npz"  # an explicit path is kept
     built = tmp_path / gm.DEFAULT_DATASET
     built.parent.mkdir(parents=True)
     built.write_bytes(b"y")
     assert gm.resolve_dataset(gm.DEFAULT_DATASET).as_posix() == gm.DEFAULT_DATASET  # a built dataset wins
+
+
+def test_load_grasps_reads_the_shipped_dataset_when_the_default_is_unbuilt(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # no runs/data/multidex_like/grasps.npz here
+    ds = gm.load_grasps(gm.GraspData())
+    assert "shipped" in capsys.readouterr().err
+    assert ds.success_scenediffuser.sum() > 0 and set(ds.object_name.tolist()) <= set(gm._split_objects("multidex")[0])

@@ -22,9 +22,7 @@ train() {  # name preset args...
   cp runs/grasp_$name/metrics.jsonl $OUT/grasp_${name}_metrics.jsonl
 }
 train a $A_PRESET $A_ARGS &
-A=$!
 train b $B_PRESET $B_ARGS &
-wait $A
 wait
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv
 true
