@@ -1,6 +1,6 @@
 # One device call that uses the GPU and the host's cores at once (issues 10 and 4). With the C MuJoCo filter the
-# synthesizer's rounds are almost all CPU physics (2026-12-22 on the H100: 0.5 s of GPU synthesis against 57-68 s of
-# physics a round, docs/data.md), so the GPU trains grasp_multidex meanwhile:
+# synthesizer's rounds are almost all CPU physics (2026-12-22 on the H100: 23.3 s of GPU synthesis against 248.8 s of
+# physics over four rounds, docs/data.md), so the GPU trains grasp_multidex meanwhile:
 # * synthesis: evals/device/synth_h100.sh with the C MuJoCo filter (`--sim mujoco --allocation fixed`, WORKERS
 #   processes, ROUND candidates per object and round, SYNTH_ARGS on top, default "--objects seen": the training
 #   objects) continues the default dataset's shards (runs/data/multidex_like/parts; on a fresh machine setup.sh seeds
@@ -8,7 +8,8 @@
 # * training: PRESET (default cpu) for TRAIN_S seconds into CKPT (resumed when there), on a snapshot of the dataset
 #   as the call starts (DATA, else the shipped assets/grasps_multidex_like/grasps.npz), TRAIN_ARGS on top (default
 #   "--data.max_penetration_mm 10").
-# The dataset assembly after the synthesis took ~100 s for 6,144 candidates on the H100 host, hence SYNTH_S 360.
+# SYNTH_S defaults to 360: the dataset assembly after the synthesis (penetration of every validated grasp) also
+# takes minutes.
 # Evaluate in the next call on the same warm machine: `TRAIN_S=0 CKPT=... bash evals/device/grasp_multidex_h100.sh`.
 # Carry [".whl", ".objbundle"] (plus "runs/data/multidex_like/parts" to continue newer shards than the shipped ones).
 # Returns in $OUT what synth_h100.sh returns (parts.tgz, stats.json, grasp_data.json, synth.log, xla_cache.tgz),
