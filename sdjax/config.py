@@ -60,6 +60,9 @@ class TrainConfig:
     out_dir: str = ""  # default runs/<experiment name>
     grad_clip: float = 0.0  # 0 = off (the original has none)
     time_limit_s: float = 0.0  # stop (and checkpoint) after this much wall time; 0 = off
+    # exponential moving average of the weights, sampled from instead of the raw weights; 0 = off (the original has
+    # none). Per step the decay is min(ema_decay, (1 + step) / (10 + step)), so early averages forget the init.
+    ema_decay: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -42,6 +42,7 @@ class TrainState:
     params: Any  # pure dict of nnx.Param values
     stats: Any  # pure dict of nnx.BatchStat values (BatchNorm running statistics)
     opt_state: Any
+    ema_params: Any = None  # the weights' moving average (``TrainConfig.ema_decay`` > 0), else None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,15 +152,28 @@ def make_loss_and_grad(cfg: config_lib.ExperimentConfig, model: Model) -> Callab
     return loss_and_grad
 
 
+def ema_decay_at(decay: float, step: jax.Array) -> jax.Array:
+    """The moving average's decay for the update made at ``step`` (0-based): ``min(decay, (1 + step) / (10 + step))``."""
+    s = jnp.asarray(step, jnp.float32)
+    return jnp.minimum(decay, (1.0 + s) / (10.0 + s))
+
+
 def make_train_step(cfg: config_lib.ExperimentConfig, model: Model, tx: optax.GradientTransformation) -> Callable:
-    """The pure step ``(state, batch) -> (state, metrics)`` (not yet jitted)."""
+    """The pure step ``(state, batch) -> (state, metrics)`` (not yet jitted). With ``cfg.train.ema_decay`` > 0 the
+    step also updates ``ema_params <- d * ema_params + (1 - d) * params`` with the new params, d = ``ema_decay_at``."""
     loss_and_grad = make_loss_and_grad(cfg, model)
+    decay = cfg.train.ema_decay
 
     def step_fn(state: TrainState, batch: dict[str, jax.Array]):
         loss, new_stats, grads = loss_and_grad(state, batch)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
-        new_state = TrainState(step=state.step + 1, params=params, stats=new_stats, opt_state=opt_state)
+        ema = state.ema_params
+        if decay > 0:
+            d = ema_decay_at(decay, state.step)
+            ema = jax.tree.map(lambda e, p: d * e + (1.0 - d) * p, ema, params)
+        new_state = TrainState(step=state.step + 1, params=params, stats=new_stats, opt_state=opt_state,
+                               ema_params=ema)
         return new_state, {"loss": loss, "grad_norm": optax.global_norm(grads)}
 
     return step_fn
@@ -190,8 +204,22 @@ def init_state(cfg: config_lib.ExperimentConfig) -> tuple[Model, TrainState, opt
     module = build_module(cfg.model, seed=cfg.train.seed)
     model, params, stats = split_module(module)
     tx = make_optimizer(cfg.train)
-    state = TrainState(step=jnp.zeros((), jnp.int32), params=params, stats=stats, opt_state=tx.init(params))
+    ema = jax.tree.map(jnp.array, params) if cfg.train.ema_decay > 0 else None
+    state = TrainState(step=jnp.zeros((), jnp.int32), params=params, stats=stats, opt_state=tx.init(params),
+                       ema_params=ema)
     return model, state, tx
+
+
+def _restore_for_resume(out: Path, state: TrainState) -> TrainState:
+    """The latest checkpoint in ``out`` as ``state``'s structure. A checkpoint written without the weights' moving
+    average, resumed with ``train.ema_decay`` > 0, starts the average at its restored weights."""
+    if state.ema_params is None:
+        return ckpt.restore(out, state)[1]
+    try:
+        return ckpt.restore(out, state)[1]
+    except ValueError:
+        restored = ckpt.restore(out, state.replace(ema_params=None))[1]
+        return restored.replace(ema_params=jax.tree.map(jnp.array, restored.params))
 
 
 def numpy_batch(data: TrainData, cfg: config_lib.ExperimentConfig, step: int) -> dict[str, np.ndarray]:
@@ -237,8 +265,7 @@ def train(
     if hasattr(data, "metadata"):  # e.g. normalisation bounds derived from the training set
         cfg_dict["data_meta"] = data.metadata()
     if resume and mgr is not None and mgr.latest_step() is not None:
-        _, restored = ckpt.restore(out, state)
-        state = jax.tree.map(jnp.asarray, restored)
+        state = jax.tree.map(jnp.asarray, _restore_for_resume(out, state))
     elif mgr is not None and mgr.latest_step() is not None and not resume:
         raise FileExistsError(f"{out} already holds checkpoints; pass --resume to continue or choose another --out")
 
@@ -300,6 +327,7 @@ class LoadedModel:
     meta: dict = dataclasses.field(default_factory=dict)  # the TrainData's metadata() saved with the checkpoint
     command: str = ""  # the command line that trained it ("" for checkpoints written before it was saved)
     trained_data: Any = None  # the data config it was trained with, where sdjax-eval overrode ``data.*`` (else cfg.data)
+    weights: str = "raw"  # "ema" when ``params`` are the moving average of the training weights
 
     def module(self) -> nnx.Module:
         m = self.model.module(self.params, self.stats)
@@ -311,14 +339,26 @@ class LoadedModel:
         return make_schedule(self.cfg.diffusion)
 
 
-def load_checkpoint(out_dir: str | Path, step: int | None = None) -> LoadedModel:
-    """Rebuild the model from the checkpoint's own config and restore every weight (encoder included)."""
+def load_checkpoint(out_dir: str | Path, step: int | None = None, *, weights: str = "auto") -> LoadedModel:
+    """Rebuild the model from the checkpoint's own config and restore every weight (encoder included).
+
+    ``weights``: "auto" samples with the moving average where the checkpoint has one (trained with
+    ``--train.ema_decay`` > 0), else the raw weights; "ema" requires the average; "raw" takes the raw weights.
+    """
     import experiments
 
+    if weights not in ("auto", "ema", "raw"):
+        raise ValueError(f"weights: expected auto, ema or raw, got {weights!r}")
     meta = ckpt.read_config(out_dir, step)
     template = experiments.get(meta["experiment"]).CONFIG
     cfg = config_lib.from_dict(template, meta["config"])
     model, state, _ = init_state(cfg)
     got_step, restored = ckpt.restore(out_dir, state, step)
-    return LoadedModel(cfg=cfg, model=model, params=restored.params, stats=restored.stats, step=got_step,
-                       meta=meta.get("data_meta", {}), command=meta.get("command", ""))
+    has_ema = restored.ema_params is not None
+    if weights == "ema" and not has_ema:
+        raise ValueError(f"{out_dir} step {got_step} has no moving average of its weights (trained with "
+                         "train.ema_decay = 0); evaluate its raw weights (weights 'raw' or 'auto')")
+    use_ema = has_ema and weights != "raw"
+    return LoadedModel(cfg=cfg, model=model, params=restored.ema_params if use_ema else restored.params,
+                       stats=restored.stats, step=got_step, meta=meta.get("data_meta", {}),
+                       command=meta.get("command", ""), weights="ema" if use_ema else "raw")

@@ -78,6 +78,37 @@ def test_checkpoint_roundtrip_includes_scene_encoder(tmp_path):
     assert not _leaves_equal(fresh.params, loaded.params)
 
 
+def test_ema_follows_its_recursion_is_saved_and_sampled_from(tmp_path):
+    cfg = tiny_cfg(tmp_path, **{"train.ema_decay": 0.6})
+    data = experiments.get("toy2d").train_data(cfg)
+    model, state, tx = train_lib.init_state(cfg)
+    assert _leaves_equal(state.ema_params, state.params)  # the average starts at the init
+    step_fn = jax.jit(train_lib.make_train_step(cfg, model, tx))
+    ema = jax.tree.map(np.asarray, state.ema_params)
+    for i in range(3):
+        state, _ = step_fn(state, train_lib.numpy_batch(data, cfg, i))
+        d = min(0.6, (1 + i) / (10 + i))  # 0.1, 0.18..., 0.25: the warm-up caps the decay on early steps
+        ema = jax.tree.map(lambda e, p: d * e + (1 - d) * np.asarray(p), ema, state.params)
+        assert _leaves_equal(state.ema_params, ema, atol=1e-6)
+    assert not _leaves_equal(state.ema_params, state.params, atol=1e-6)
+    # a checkpoint keeps both; sampling takes the average unless told otherwise
+    res = train_lib.train(cfg, data, out_dir=tmp_path / "a", progress=False)
+    auto = train_lib.load_checkpoint(tmp_path / "a")
+    raw = train_lib.load_checkpoint(tmp_path / "a", weights="raw")
+    assert auto.weights == "ema" and raw.weights == "raw"
+    assert _leaves_equal(auto.params, res.state.ema_params) and _leaves_equal(raw.params, res.state.params)
+    # a checkpoint without the average: auto falls back to the raw weights, ema is refused
+    plain = train_lib.train(tiny_cfg(tmp_path), data, out_dir=tmp_path / "b", progress=False)
+    assert plain.state.ema_params is None
+    assert train_lib.load_checkpoint(tmp_path / "b").weights == "raw"
+    with pytest.raises(ValueError, match="no moving average"):
+        train_lib.load_checkpoint(tmp_path / "b", weights="ema")
+    # resuming it with the average on starts the average at the restored weights
+    more = train_lib.train(config_lib.replace(cfg, {"train.steps": 5}), data, out_dir=tmp_path / "b", resume=True,
+                           progress=False)
+    assert int(more.state.step) == 5 and more.state.ema_params is not None
+
+
 def test_loss_falls_on_toy_task(tmp_path):
     cfg = tiny_cfg(tmp_path, **{"train.steps": 80, "train.log_every": 10, "train.ckpt_every": 80})
     data = experiments.get("toy2d").train_data(cfg)

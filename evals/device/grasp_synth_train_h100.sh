@@ -13,7 +13,7 @@
 # Evaluate in the next call on the same warm machine: `TRAIN_S=0 CKPT=... bash evals/device/grasp_multidex_h100.sh`.
 # Carry [".whl", ".objbundle"] (plus "runs/data/multidex_like/parts" to continue newer shards than the shipped ones).
 # Returns in $OUT what synth_h100.sh returns (parts.tgz, stats.json, grasp_data.json, synth.log, xla_cache.tgz),
-# plus grasp_metrics.jsonl.
+# plus grasp_metrics.jsonl and ckpt.tgz (the latest checkpoint, when under 16 MB).
 set -x
 source evals/device/setup.sh || exit 1
 [ -n "$SDJAX_OBJECT_BUNDLE" ] || { echo "carry .objbundle (python evals/device/make_carry.py)"; exit 1; }
@@ -31,4 +31,7 @@ SYNTH_S=${SYNTH_S:-360} SYNTH_ARGS="--sim mujoco --allocation fixed --round-size
   bash evals/device/synth_h100.sh
 wait
 cp $CKPT/metrics.jsonl $OUT/grasp_metrics.jsonl
+# the latest checkpoint too, when it fits $OUT's 16 MiB per file (the cpu preset's does), for evaluations at home
+LAST=$(ls $CKPT/checkpoints | sort -n | tail -1)
+tar czf /tmp/ckpt.tgz -C $CKPT metrics.jsonl checkpoints/$LAST && [ $(stat -c %s /tmp/ckpt.tgz) -lt 16000000 ] && cp /tmp/ckpt.tgz $OUT/
 true

@@ -47,3 +47,11 @@ def resolve_config(args: argparse.Namespace, prog: str):
         return experiments.load_config(args.exp, args.preset, config_lib.overrides_from_args(args))
     except ValueError as e:
         sys.exit(f"{prog}: {e}")
+
+
+def add_weights_argument(parser) -> None:
+    """``--weights auto|ema|raw`` of the commands that sample a checkpoint (``sdjax.train.load_checkpoint``)."""
+    parser.add_argument("--weights", choices=("auto", "ema", "raw"), default="auto",
+                        help="which weights sample: the moving average of the training weights (ema; a checkpoint "
+                             "trained with --train.ema_decay > 0), the raw weights (raw), or ema where the checkpoint "
+                             "has it, else raw (auto, default)")

@@ -69,6 +69,7 @@ def main(argv=None) -> None:
         argv,
     )
     parser.add_argument("--ckpt", required=True, help="training output directory holding checkpoints/")
+    _common.add_weights_argument(parser)
     parser.add_argument("--out", default=None, help="where to write eval.json (default: <ckpt>/eval.json)")
     parser.add_argument("--figures", action="store_true",
                         help="also write the experiment's figures (PNG) next to eval.json: grasps on the unseen "
@@ -79,7 +80,7 @@ def main(argv=None) -> None:
     from sdjax import results, train
 
     try:
-        loaded = train.load_checkpoint(args.ckpt)
+        loaded = train.load_checkpoint(args.ckpt, weights=args.weights)
     except (FileNotFoundError, ValueError) as e:
         sys.exit(f"sdjax-eval: {e}")
     if loaded.cfg.name != args.exp:
@@ -91,12 +92,14 @@ def main(argv=None) -> None:
         """Write the record so far, marked ``"partial": true`` (an experiment calls it between its long stages, so
         a run cut off later keeps what it measured); the final write replaces it."""
         results.write_json(out, results.stamp({"experiment": args.exp, "checkpoint": str(args.ckpt),
-                                               "step": loaded.step, **_public(res), "partial": True}))
+                                               "step": loaded.step, "weights": loaded.weights, **_public(res),
+                                               "partial": True}))
 
     args.on_partial = on_partial
     res = mod.evaluate(loaded.cfg, loaded, args)
     figs = write_figures(mod, loaded.cfg, res, out.parent) if args.figures else []
-    rec = results.stamp({"experiment": args.exp, "checkpoint": str(args.ckpt), "step": loaded.step, **_public(res)})
+    rec = results.stamp({"experiment": args.exp, "checkpoint": str(args.ckpt), "step": loaded.step,
+                         "weights": loaded.weights, **_public(res)})
     if figs:
         rec["figures"] = [str(f) for f in figs]
     results.write_json(out, rec)

@@ -16,6 +16,7 @@ def main(argv=None) -> None:
         argv,
     )
     parser.add_argument("--ckpt", required=True, help="training output directory holding checkpoints/")
+    _common.add_weights_argument(parser)
     parser.add_argument("--out", required=False, default=None, help="output file (default: <ckpt>/samples.npz)")
     if mod is not None and hasattr(mod, "add_sample_arguments"):
         mod.add_sample_arguments(parser)
@@ -25,7 +26,7 @@ def main(argv=None) -> None:
     from sdjax import train
 
     try:
-        loaded = train.load_checkpoint(args.ckpt)
+        loaded = train.load_checkpoint(args.ckpt, weights=args.weights)
     except (FileNotFoundError, ValueError) as e:
         sys.exit(f"sdjax-sample: {e}")
     path = mod.sample(loaded.cfg, loaded, args)
