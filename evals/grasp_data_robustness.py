@@ -1,6 +1,7 @@
 """How precise must a grasp be to pass the physics test? Pass rate of a dataset's validated grasps under Gaussian
-noise on the hand's translation and finger joints, in the same C MuJoCo test (protocol ``scenediffuser``, the
-padded scenes of ``sdjax-eval``) that validated them.
+noise on the hand's translation and finger joints, in the C MuJoCo test (protocol ``scenediffuser``) that validated
+them: on the padded scenes of ``sdjax-eval`` (default) or on the objects' own pieces, the synthesis filter's
+geometry (``--unpadded``).
 
 A generative model reproduces its training grasps only up to some error; if grasps that passed stop passing under
 errors of a few millimetres or a few hundredths of a radian, the model's success rate is bounded by its precision
@@ -53,6 +54,9 @@ def main(argv=None) -> int:
     p.add_argument("--trans-mm", type=float, default=2.0, help="translation noise std per level, mm")
     p.add_argument("--joint-rad", type=float, default=0.05, help="finger joint noise std per level, rad")
     p.add_argument("--workers", type=int, default=None, help="C MuJoCo processes (default: all cores)")
+    p.add_argument("--unpadded", action="store_true",
+                   help="test the objects' own collision pieces (the geometry `sdjax-synth --sim mujoco` validated "
+                        "on) instead of the evaluation's padded scenes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=str(RESULTS_DIR / "grasp_data_robustness.json"), help="JSON output")
     a = p.parse_args(argv)
@@ -75,10 +79,11 @@ def main(argv=None) -> int:
     objs = sorted(set(names.tolist()))
     print(f"{K} validated grasps on {len(objs)} objects x {len(levels)} noise levels = {len(q)} physics tests ...")
     success, secs = mod.physics_test(load_hand(cfg.data.hand), objs, q, names, "scenediffuser", "mujoco",
-                                     workers=a.workers, early_exit=True)
+                                     workers=a.workers, early_exit=True, padded=not a.unpadded)
     table = pass_table(np.asarray(success, bool), level_of, levels, a.trans_mm, a.joint_rad)
     rec = stamp({"dataset": a.dataset, "grasps": K, "objects": len(objs), "per_object": a.per_object,
-                 "protocol": "scenediffuser", "backend": "mujoco", "seed": a.seed, "simulate_s": secs,
+                 "protocol": "scenediffuser", "backend": "mujoco", "padded": not a.unpadded, "seed": a.seed,
+                 "simulate_s": secs,
                  "levels": table})
     write_json(a.out, rec)
     print("level | translation std (mm) | finger joint std (rad) | grasps | pass rate")

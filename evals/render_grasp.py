@@ -101,6 +101,7 @@ def main() -> None:
     con = ROOT / "docs/results/grasp_guidance_contacts.json"
     if con.exists():
         L += contacts_markdown(json.loads(con.read_text()), rec)
+    L += limits_markdown(ROOT / "docs/results")
     shared = any("grasps_in_batch" in v for v in rec["timing"].values())
     L += ["## Timing", ""] + (["Simulate: the physics call, which holds the grasps of every setting of the run (its "
                                "size is the last column) in one batch per protocol.", ""] if shared else []) + [
@@ -172,19 +173,22 @@ def device_records_markdown(results: Path) -> list[str]:
     if not recs:
         return []
     L = ["## GPU device records", "",
-         "Complete records of `sdjax-eval --exp grasp_multidex` run on a GPU device call, 10 unseen objects x 64 "
-         "rotations each; 'mean depth' is the mean over all grasps of the per-grasp max signed depth (mm). Same "
-         "checkpoint step and seed means the same grasps, so two backends' rows of one step test identical grasps.",
-         "", "| record | machine | step | backend | early exit | protocol | sampling | 1 sigma % | 2 sigma % | "
-         "3 sigma % | all % | diversity (rad) | penetration (mm) | mean depth (mm) | grasps |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "Complete records of `sdjax-eval --exp grasp_multidex` run on a GPU device call; 'objects' is objects x "
+         "rotations each (10 x 64: the unseen objects; 48 x 16: the seen, training objects), 'weights' the weights "
+         "sampled (ema: their moving average), 'mean depth' the mean over all grasps of the per-grasp max signed "
+         "depth (mm). Same checkpoint step and seed means the same grasps, so two backends' rows of one step test "
+         "identical grasps.",
+         "", "| record | machine | step | weights | objects | backend | early exit | protocol | sampling | "
+         "1 sigma % | 2 sigma % | 3 sigma % | all % | diversity (rad) | penetration (mm) | mean depth (mm) | grasps |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in recs:
         for proto in ("scenediffuser", "strict"):
             for label in ("without_guidance", "with_guidance"):
                 m = r.get(proto, {}).get(label)
                 if m is None:
                     continue
-                L.append(f"| `{name}` | {r['machine']} | {r['step']} | {r['backend_by_protocol'][proto]} | "
+                L.append(f"| `{name}` | {r['machine']} | {r['step']} | {r.get('weights', 'raw')} | "
+                         f"{len(r['objects'])} x {r['per_object']} | {r['backend_by_protocol'][proto]} | "
                          f"{'yes' if r.get('early_exit') else 'no'} | {proto} | {label.replace('_', ' ')} | "
                          f"{_pct_short(m['success_1sigma'])} | {_pct_short(m['success_2sigma'])} | "
                          f"{_pct_short(m['success_3sigma'])} | {_pct_short(m['success_all'])} | "
@@ -372,6 +376,48 @@ def sweep_markdown(rec: dict) -> list[str]:
                 continue
             L.append(f"| {row['lambda']:g} | {_pct(m['success_all'])} | {m['penetration_mm']:.2f} | "
                      f"{m['mean_penetration_all_mm']:.2f} | {m['diversity_rad']:.4f} | {m['grasps']} |")
+        L.append("")
+    return L
+
+
+def limits_markdown(results: Path) -> list[str]:
+    """What bounds the success rate: the seen (training) objects against the unseen ones on one checkpoint (device
+    records of the same machine and step, 48 x 16 against 10 x 64), and how precise a validated grasp must be to
+    pass again (``docs/results/grasp_data_robustness.json``, evals/grasp_data_robustness.py)."""
+    recs = [json.loads(f.read_text()) for f in sorted(results.glob("grasp_multidex_h*_*.json"))]
+    pairs = []
+    for seen in (r for r in recs if len(r.get("objects", [])) == 48):
+        for un in recs:
+            if (un.get("machine"), un.get("step"), len(un.get("objects", []))) == (seen["machine"], seen["step"], 10):
+                pairs.append((seen, un))
+    rob = results / "grasp_data_robustness.json"
+    if not pairs and not rob.exists():
+        return []
+    L = ["## What limits the success rate", ""]
+    if pairs:
+        L += ["Seen (training) objects against the unseen ones, one checkpoint, protocol `scenediffuser`, C MuJoCo "
+              "(device records above). A model that had learned its training grasps but not to generalise would "
+              "score higher on the seen objects.", "",
+              "| machine | step | sampling | seen: success all % | seen: penetration (mm) | unseen: success all % | "
+              "unseen: penetration (mm) |", "|---|---|---|---|---|---|---|"]
+        for seen, un in pairs:
+            for label in ("without_guidance", "with_guidance"):
+                a, b = seen["scenediffuser"].get(label), un.get("scenediffuser", {}).get(label)
+                if a and b:
+                    L.append(f"| {seen['machine']} | {seen['step']} | {label.replace('_', ' ')} | "
+                             f"{_pct_short(a['success_all'])} | {_num(a['penetration_mm'])} | "
+                             f"{_pct_short(b['success_all'])} | {_num(b['penetration_mm'])} |")
+        L.append("")
+    if rob.exists():
+        r = json.loads(rob.read_text())
+        L += [f"How precise must a grasp be? `{r['command']}` ({r['machine']}, {r['date']}): {r['grasps']} validated "
+              f"grasps of `{r['dataset']}` ({r['per_object']} per object on {r['objects']} objects), re-tested in C "
+              "MuJoCo (protocol `scenediffuser`, the evaluation's padded scenes) after Gaussian noise on the hand's "
+              "translation and its 22 finger joints (rotation and wrist unchanged).", "",
+              "| noise level | translation std (mm) | finger joint std (rad) | grasps | pass rate % |",
+              "|---|---|---|---|---|"]
+        L += [f"| {x['level']:g} | {x['trans_std_mm']:.1f} | {x['joint_std_rad']:.3f} | {x['grasps']} | "
+              f"{100 * x['pass_rate']:.1f} |" for x in r["levels"]]
         L.append("")
     return L
 

@@ -61,17 +61,19 @@ PRESETS = {
              "model.num_tokens": 4, "model.n_points": 512, "data.num_points": 512, "train.log_every": 20,
              "train.ckpt_every": 200, "train.lr": 3e-4},
     # about an hour on a 2-core CPU (bound it with --train.time_limit_s): the demo network, twice as wide a
-    # PointNet over 1024 points, a larger batch
+    # PointNet over 1024 points, a larger batch. Sampled from the weights' moving average: on one checkpoint (H200,
+    # step 9,053, 2026-12-22) it gave 26.6 % unguided / 20.3 % guided success on the unseen objects against the raw
+    # weights' 23.6 % / 15.8 % (docs/results/grasp_multidex_h200_{ema,raw}_step9053.json)
     "cpu": {"train.steps": 8000, "train.batch_size": 64, "model.d_model": 256, "model.nblocks": 1,
             "model.num_heads": 4, "model.dim_head": 64, "model.encoder": "pointnet", "model.encoder_width": 0.5,
             "model.num_tokens": 8, "model.n_points": 1024, "data.num_points": 1024, "train.log_every": 100,
-            "train.ckpt_every": 500, "train.lr": 3e-4},
+            "train.ckpt_every": 500, "train.lr": 3e-4, "train.ema_decay": 0.999},
     # about one 10-minute GPU run: the H200 trained this network at 1,400 samples/s (11 steps/s at batch 128;
     # docs/results/grasp_train_h200_metrics.jsonl, 2026-12-20), so 6000 steps take about 9 minutes there.
     # Measured weaker than "cpu" at equal GPU time: trained side by side on one H100 for 420 s on the same grasps
     # (2026-12-22), "cpu" reached 31.4 % unguided success on the unseen objects, this one (lr 3e-4, 3,296 steps)
     # 9.4 % (docs/results_grasp.md, GPU device records), so evals/device/grasp_multidex_h100.sh trains "cpu"
-    "h100": {"train.steps": 6000, "train.batch_size": 128, "train.ckpt_every": 1500},
+    "h100": {"train.steps": 6000, "train.batch_size": 128, "train.ckpt_every": 1500, "train.ema_decay": 0.999},
 }
 
 # Ablations of appendix Tables A1-A3 (one command each: sdjax-train --exp grasp_multidex --preset ablate_pointnet ...)
@@ -451,6 +453,12 @@ def add_eval_arguments(parser) -> None:
                         help="simulate every grasp through all six load phases; by default a grasp stops at its "
                              "first failed phase, which decides its verdict (C MuJoCo: the same verdicts; MJX: the "
                              "streaming test, sdjax.sim._mjx_stream)")
+    parser.add_argument("--unpadded", action="store_true",
+                        help="C MuJoCo protocols: test each object's own collision pieces, the geometry "
+                             "`sdjax-synth --sim mujoco` validated the training grasps on, instead of the pieces padded "
+                             "to a shared shape (MJX needs that padding to batch objects; by default C MuJoCo uses it "
+                             "too, so both backends test the same geometry). The test is chaotic: 0.5 mm of padding "
+                             "changes verdicts (docs/results_grasp.md, 'What limits the success rate')")
     parser.add_argument("--guidance-sweep", type=_scales, default=(0.5, 1.0), metavar="L1,L2,...",
                         help="further guidance scales evaluated beside 0 and --guidance-scale, with the same rotations "
                              "and noise, for the success-against-penetration figure (appendix Table A3's grid with "
@@ -482,12 +490,13 @@ def sweep_labels(guidance_scale: float, sweep=()) -> list[tuple[str, float]]:
 
 
 def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None, timings: dict | None = None,
-                 log=None, early_exit: bool = False):
+                 log=None, early_exit: bool = False, padded: bool = True):
     """Run the grasp test on every grasp at once (``sdjax.sim.evaluate_grasps_multi``: hulls padded to a shared
     structure, so the MJX backend runs one batch per piece bucket and compiles once per bucket, the C backend the same
     padded scenes); returns (success (G,), seconds). ``timings`` (MJX) receives ``compile_s`` and ``run_s``;
     ``log`` gets ``evaluate_grasps_multi``'s stage lines (buckets, compile, each bucket's run); ``early_exit``: each
-    grasp stops at its first failed load phase (its verdict is then decided)."""
+    grasp stops at its first failed load phase (its verdict is then decided); ``padded=False`` (C MuJoCo): the
+    objects' own collision pieces instead of the shared padding."""
     from sdjax.data import objects
     from sdjax.sim import evaluate_grasps_multi
 
@@ -497,7 +506,8 @@ def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None
     kw = {"timings": timings} if backend == "mjx" and timings is not None else {}
     t0 = time.perf_counter()
     v = evaluate_grasps_multi(hand, objects.get_objects(names), qpos, idx, protocol=protocol,
-                              backend=backend, workers=workers, log=log, early_exit=early_exit, **kw)
+                              backend=backend, workers=workers, log=log, early_exit=early_exit, padded=padded,
+                              **kw)
     return v.success, time.perf_counter() - t0
 
 
@@ -572,6 +582,10 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     mjx_impl = getattr(args, "mjx_impl", "jax")
     sim_of = {p: (getattr(args, "strict_sim", None) or args.sim) if p == "strict" else args.sim for p in args.protocol}
     on_partial = getattr(args, "on_partial", None)  # the CLI's writer of the record so far (a cut-off run keeps it)
+    padded = not getattr(args, "unpadded", False)
+    if not padded and "mjx" in sim_of.values():
+        raise ValueError("--unpadded needs C MuJoCo for every protocol (--sim mujoco, and --strict-sim mujoco if "
+                         "given): MJX batches objects through their shared padding")
     t_start = time.perf_counter()
 
     def log(msg: str) -> None:
@@ -580,7 +594,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     out: dict = {"guidance_scale": args.guidance_scale, "objects": list(names), "per_object": args.per_object,
                  "backend": args.sim, "mjx_impl": mjx_impl if args.sim == "mjx" else None,
                  "backend_by_protocol": sim_of,
-                 "early_exit": not getattr(args, "full_rollouts", False),
+                 "early_exit": not getattr(args, "full_rollouts", False), "padded_hulls": padded,
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
@@ -621,7 +635,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         pr = dataclasses.replace(get_protocol(proto), mjx_impl=mjx_impl)
         log(f"physics test, protocol {proto}, {sim_of[proto]}: {len(q_all)} grasps ...")
         success_all, sim_s = physics_test(hand, names, q_all, name_all, pr, sim_of[proto], args.workers, timings=st,
-                                         log=lambda line: log("  " + line), early_exit=out["early_exit"])
+                                         log=lambda line: log("  " + line), early_exit=out["early_exit"],
+                                         padded=padded)
         log(f"  done in {sim_s:.1f} s" + (f" ({st['compile_s']:.1f} s compiling, {st['run_s']:.1f} s running)"
                                           if "compile_s" in st else ""))
         i = 0
@@ -633,7 +648,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
             out.setdefault(proto, {})[label] = summarize(kin, g["qpos"], g["object_name"], success, names, mu, sd,
                                                          pen=pen)
             out["timing"][f"{label}_{proto}"] = {
-                "sample_s": timing["sample_s"], "grasps": int(k), "padded_hulls": True,
+                "sample_s": timing["sample_s"], "grasps": int(k), "padded_hulls": padded,
                 # > 1: sample_s is that of one call drawing the grasps of this many lambdas
                 **({"scales_in_call": timing["scales_in_call"]} if "scales_in_call" in timing else {}),
                 # the physics call holds every setting's grasps (grasps_in_batch); MJX: run time of the compiled

@@ -107,6 +107,27 @@ def test_evaluate_grasps_multi_keeps_row_order_and_padded_geometry():
         evaluate_grasps_multi(hand, objs, qs, np.array([0, 1, 2, 0]), protocol=pr, backend="mujoco")
 
 
+def test_evaluate_grasps_multi_unpadded_tests_each_objects_own_pieces():
+    """padded=False (C MuJoCo): the verdicts of each object's own scene (sdjax-synth --sim mujoco's geometry), which
+    differ in the rollout from the padded scene's; MJX refuses it."""
+    from sdjax.sim import evaluate_grasps_multi
+
+    hand, pr = get_hand(), SCENEDIFFUSER
+    objs = [cylinder_object(), thin_cylinder()]
+    qs = np.stack([close_grasp(hand, objs[0], half_width=CYL_RADIUS), close_grasp(hand, objs[1], half_width=0.022)])
+    idx = np.array([0, 1])
+    own = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1, padded=False)
+    pad = evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mujoco", workers=1)
+    for k in range(2):
+        r = evaluate_grasps(hand, objs[k], qs[idx == k], protocol=pr, backend="mujoco", workers=1)
+        np.testing.assert_array_equal(own.success[idx == k], r.success)
+        np.testing.assert_allclose(own.displacement[idx == k], r.displacement, atol=1e-12)
+    assert own.success.all() and pad.success.all()
+    assert not np.allclose(own.displacement, pad.displacement, atol=1e-9, rtol=0)  # another geometry
+    with pytest.raises(ValueError, match="padded=False"):
+        evaluate_grasps_multi(hand, objs, qs, idx, protocol=pr, backend="mjx", padded=False)
+
+
 def test_library_objects_of_one_bucket_have_one_program_structure():
     """Objects whose piece frames differ (MuJoCo's static ``geom_sameframe``), or whose inertial frame is or is not
     the body frame (a centred cube vs a pyramid: ``body_simple``, the mass-matrix structure), still get equal

@@ -146,7 +146,8 @@ def _multi_mujoco(hand, scenes: dict, q: np.ndarray, rows_of: dict, workers: int
 
     def done(k, v):
         parts[k] = v
-        say(f"object {scenes[k].object_name} ({scenes[k].padding.n_pieces} pieces): {len(rows_of[k])} grasps in "
+        pieces = len(scenes[k].obj_mesh_ids)
+        say(f"object {scenes[k].object_name} ({pieces} pieces): {len(rows_of[k])} grasps in "
             f"{time.perf_counter() - t0:.1f} s")
 
     if (workers or os.cpu_count() or 1) <= 1 or len(q) <= 1:
@@ -189,7 +190,7 @@ def stream_slots(n_grasps: int, multiple: int = 1) -> int:
 def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProtocol | str = "scenediffuser",
                           backend: str = "mjx", workers: int | None = None, n_verts: int = 64,
                           log: Callable[[str], None] | None = None, early_exit: bool = False,
-                          slots: int | None = None, **backend_kwargs) -> GraspVerdicts:
+                          slots: int | None = None, padded: bool = True, **backend_kwargs) -> GraspVerdicts:
     """Physics grasp test of grasps of several objects, the MJX backend running all rows of a piece bucket in one batch.
 
     Every object is padded with ``shared_padding`` (its collision pieces grown by at most 0.5 mm, see
@@ -215,6 +216,9 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
         with ``protocol.mjx_impl == "warp"`` (no stream there) every grasp runs the whole protocol.
       slots: MJX with ``early_exit``: simulation slots per piece bucket (default ``stream_slots`` of the bucket's
         grasp count: each slot serves about three grasps).
+      padded: False (C MuJoCo only) tests each object's own collision pieces, the geometry ``sdjax-synth --sim
+        mujoco`` validated its grasps on; the test is chaotic enough that the 0.5 mm of padding changes verdicts
+        (docs/results/grasp_data_robustness*.json).
       backend_kwargs: passed to ``run_batch_mjx_multi`` (``buckets``, ``timings``; with ``early_exit`` only
         ``timings`` and ``num_devices``).
     Returns:
@@ -230,8 +234,10 @@ def evaluate_grasps_multi(hand, objects, qpos33, obj_idx, *, protocol: GraspProt
     if len(oi) and (oi.min() < 0 or oi.max() >= len(objects)):
         raise ValueError(f"obj_idx: expected values in 0..{len(objects) - 1}, got {oi.min()}..{oi.max()}")
     used = sorted(set(oi.tolist()))
-    scenes = {k: build_grasp_scene(hand, objects[k], protocol, padding=shared_padding(objects[k], n_verts))
-              for k in used}
+    if not padded and backend != "mujoco":
+        raise ValueError("padded=False needs backend 'mujoco': MJX batches objects through their shared padding")
+    scenes = {k: build_grasp_scene(hand, objects[k], protocol,
+                                   padding=shared_padding(objects[k], n_verts) if padded else None) for k in used}
     rows_of = {k: np.where(oi == k)[0] for k in used}
     say = log or (lambda line: None)
     if backend == "mujoco":
