@@ -390,8 +390,8 @@ def limits_markdown(results: Path) -> list[str]:
         for un in recs:
             if (un.get("machine"), un.get("step"), len(un.get("objects", []))) == (seen["machine"], seen["step"], 10):
                 pairs.append((seen, un))
-    rob = results / "grasp_data_robustness.json"
-    if not pairs and not rob.exists():
+    robs = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_data_robustness*.json"))]
+    if not pairs and not robs:
         return []
     L = ["## What limits the success rate", ""]
     if pairs:
@@ -408,17 +408,28 @@ def limits_markdown(results: Path) -> list[str]:
                              f"{_pct_short(a['success_all'])} | {_num(a['penetration_mm'])} | "
                              f"{_pct_short(b['success_all'])} | {_num(b['penetration_mm'])} |")
         L.append("")
-    if rob.exists():
-        r = json.loads(rob.read_text())
-        L += [f"How precise must a grasp be? `{r['command']}` ({r['machine']}, {r['date']}): {r['grasps']} validated "
-              f"grasps of `{r['dataset']}` ({r['per_object']} per object on {r['objects']} objects), re-tested in C "
-              "MuJoCo (protocol `scenediffuser`, the evaluation's padded scenes) after Gaussian noise on the hand's "
-              "translation and its 22 finger joints (rotation and wrist unchanged).", "",
-              "| noise level | translation std (mm) | finger joint std (rad) | grasps | pass rate % |",
-              "|---|---|---|---|---|"]
-        L += [f"| {x['level']:g} | {x['trans_std_mm']:.1f} | {x['joint_std_rad']:.3f} | {x['grasps']} | "
-              f"{100 * x['pass_rate']:.1f} |" for x in r["levels"]]
-        L.append("")
+    if robs:
+        L += ["How precise must a grasp be? Validated grasps of the training set (`evals/grasp_data_robustness.py`), "
+              "re-tested in C MuJoCo (protocol `scenediffuser`) after Gaussian noise on the hand's translation and "
+              "its 22 finger joints (rotation and wrist unchanged). Scene: `padded` is the evaluation's default "
+              "geometry (pieces grown by at most 0.5 mm to a shared shape), `own` the objects' own pieces, on which "
+              "`sdjax-synth --sim mujoco` validated the grasps (`sdjax-eval --unpadded`).", "",
+              "| record | scene | translation std (mm) | finger joint std (rad) | grasps | pass rate % |",
+              "|---|---|---|---|---|---|"]
+        for name, r in robs:
+            L += [f"| `{name}` | {'padded' if r.get('padded', True) else 'own'} | {x['trans_std_mm']:.1f} | "
+                  f"{x['joint_std_rad']:.3f} | {x['grasps']} | {100 * x['pass_rate']:.1f} |" for x in r["levels"]]
+        exact = {("padded" if r.get("padded", True) else "own"): x["pass_rate"] for _, r in robs for x in r["levels"]
+                 if x["trans_std_mm"] == 0 and x["joint_std_rad"] == 0}
+        if {"padded", "own"} <= exact.keys():
+            L += ["", f"Unperturbed, {100 * exact['own']:.1f} % of the validated grasps pass again on their own "
+                  f"geometry but {100 * exact['padded']:.1f} % on the padded one: the evaluation's default scene alone "
+                  "costs an exact copy of the training set that much. Once the grasps carry noise, both scenes pass "
+                  "about the same share, so a model's samples, which are never exact copies, gain little from "
+                  "`--unpadded`; the success rate is bounded by how close the samples come to grasps that hold."]
+        L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` ({r['machine']}, {r['date']}; {r['grasps']} "
+                                      f"grasps, {r['per_object']} per object on {r['objects']} objects)"
+                                      for name, r in robs] + [""]
     return L
 
 
