@@ -9,7 +9,9 @@
 # training (evaluate CKPT, default runs/grasp_h100, as it is, e.g. on a warm machine after an earlier call trained it), EVAL_S=0
 # the evaluation. On a cold machine, setup, data loading and the first compile took roughly 150 s before the
 # training clock started (2026-12-21, judged from the output folder's time; that call's trace was lost), so keep
-# TRAIN_S below the call's limit minus 200 s; a cut-off training keeps
+# TRAIN_S below the call's limit minus 200 s (2026-12-22, a cold H200: TRAIN_S=270 EVAL_S=170 with both protocols
+# ran past the 600 s limit in the strict test, so keep TRAIN_S + EVAL_S within about 380 s on a cold machine
+# and evaluate strict in a second call); a cut-off training keeps
 # only its last checkpoint (every 1,500 steps, about 150 s). Writes
 # docs/results/grasp_multidex.json + docs/results_grasp.md into $OUT (at home, `python evals/render_grasp.py`
 # redraws docs/img/grasp_guidance_sweep.png from the json).
