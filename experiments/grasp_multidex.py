@@ -321,11 +321,12 @@ def _run_timed(call, timing: dict | None):
 def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_object: int, *, guidance_scale: float,
                   seed: int = 0, euler_rotations: bool = False, clip: float = 0.1, original_frame: bool = False,
                   original_back_transform: bool = False, return_trajectory: bool = False, timing: dict | None = None,
-                  clip_x0: float | None = 1.0):
+                  clip_x0: float | None = 1.0, method: str = "ddpm", ddim_steps: int | None = None, eta: float = 0.0):
     """Sample ``per_object`` grasps for each object in one jitted call.
 
     ``clip_x0`` clips the predicted x0 to the normalised box at every step (default 1.0; None = the original, which
-    never clips). Returns a dict with ``qpos`` (G, 33) object-frame grasps, ``object_name`` (G,), ``object_rot_mat`` (G, 3, 3)
+    never clips). ``method``: "ddpm" (all T steps, the original) or "ddim" (``ddim_steps`` steps, default T, noise
+    ``eta``: 0 = deterministic). Returns a dict with ``qpos`` (G, 33) object-frame grasps, ``object_name`` (G,), ``object_rot_mat`` (G, 3, 3)
     and, with ``return_trajectory``, ``trajectory`` (G, T+1, 27) de-normalised UR-frame states.
     """
     from sdjax.sampling import make_sampler
@@ -336,7 +337,7 @@ def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_ob
     if callable(guidance_scale) or guidance_scale > 0:  # a callable = a lambda(t) schedule (appendix F)
         guides = (_penetration_guide(cfg, objs, norm, scale=guidance_scale, clip=clip, original_frame=original_frame),)
     sampler = make_sampler(loaded.module(), loaded.schedule, guides=guides, return_trajectory=return_trajectory,
-                           clip_x0=clip_x0)
+                           clip_x0=clip_x0, **_method_kwargs(loaded, method, ddim_steps, eta))
     extra = {"obj_index": obj_index, "obj_rot": R}
     shape = (len(obj_index), 1, 27)
     out = _run_timed(lambda: sampler(points, extra, k_sample, shape), timing)
@@ -345,6 +346,13 @@ def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_ob
     if traj is not None:
         res["trajectory"] = np.asarray(jnp.swapaxes(norm.denormalize(traj[:, :, 0, :]), 0, 1))
     return res
+
+
+def _method_kwargs(loaded, method: str, ddim_steps: int | None, eta: float) -> dict:
+    """``make_sampler``'s method arguments: DDIM's step count defaults to the model's T."""
+    if method == "ddpm":
+        return {"method": "ddpm"}
+    return {"method": "ddim", "ddim_steps": int(ddim_steps or loaded.schedule.num_steps), "eta": float(eta)}
 
 
 def sweep_program(sampler, G: int):
@@ -363,7 +371,8 @@ def sweep_program(sampler, G: int):
 def sample_grasps_sweep(cfg: ExperimentConfig, loaded, object_names: list[str], per_object: int, scales, *,
                         seed: int = 0, euler_rotations: bool = False, clip: float = 0.1, original_frame: bool = False,
                         original_back_transform: bool = False, timing: dict | None = None,
-                        clip_x0: float | None = 1.0) -> list[dict]:
+                        clip_x0: float | None = 1.0, method: str = "ddpm", ddim_steps: int | None = None,
+                        eta: float = 0.0) -> list[dict]:
     """:func:`sample_grasps` for several guidance scales (floats > 0) in one compiled program: the guided sampler
     vmapped over lambda, every scale with the same rotations and noise as ``sample_grasps`` of that ``seed``.
 
@@ -378,7 +387,8 @@ def sample_grasps_sweep(cfg: ExperimentConfig, loaded, object_names: list[str], 
     norm, objs, R, obj_index, points, k_sample = _sampling_inputs(cfg, loaded, object_names, per_object, seed,
                                                                   euler_rotations)
     guide = _penetration_guide(cfg, objs, norm, scale=1.0, clip=clip, original_frame=original_frame, per_sample=True)
-    sampler = make_sampler(loaded.module(), loaded.schedule, guides=(guide,), clip_x0=clip_x0)
+    sampler = make_sampler(loaded.module(), loaded.schedule, guides=(guide,), clip_x0=clip_x0,
+                           **_method_kwargs(loaded, method, ddim_steps, eta))
     G = len(obj_index)
     extra = {"obj_index": obj_index, "obj_rot": R}
     run = sweep_program(sampler, G)
@@ -408,6 +418,12 @@ def add_sample_arguments(parser) -> None:
     parser.add_argument("--guidance-scale", type=float, default=0.1, help="lambda of the penetration guidance (0=off)")
     parser.add_argument("--guidance-clip", type=float, default=0.1, help="clip of lambda*grad (the original's 0.1)")
     parser.add_argument("--seed", type=int, default=0, help="sampling seed")
+    parser.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddpm",
+                        help="reverse process: ddpm (all T steps, the original's) or ddim (--ddim-steps steps with "
+                             "noise --eta; eta 0 is deterministic)")
+    parser.add_argument("--ddim-steps", type=int, default=None, help="--sampler ddim: steps (default: the model's T)")
+    parser.add_argument("--eta", type=float, default=0.0,
+                        help="--sampler ddim: noise of each step, 0 (deterministic) to 1 (DDPM-like)")
     parser.add_argument("--euler-rotations", action="store_true",
                         help="draw test rotations as the original did (Euler U[0,2pi)^3) instead of uniform on SO(3)")
     parser.add_argument("--original-frame", action="store_true",
@@ -419,12 +435,26 @@ def add_sample_arguments(parser) -> None:
                         help="do not clip the predicted x0 to [-1, 1] at each step (the original never clips)")
 
 
+def sampler_kwargs(args) -> dict:
+    """The reverse process the sample / eval flags ask for (``--sampler``, ``--ddim-steps``, ``--eta``)."""
+    method = getattr(args, "sampler", "ddpm")
+    steps, eta = getattr(args, "ddim_steps", None), float(getattr(args, "eta", 0.0))
+    if method == "ddpm" and (steps is not None or eta != 0.0):
+        raise ValueError("--ddim-steps and --eta apply to --sampler ddim")
+    if steps is not None and steps < 1:
+        raise ValueError(f"--ddim-steps: expected >= 1, got {steps}")
+    if not 0.0 <= eta <= 1.0:
+        raise ValueError(f"--eta: expected a value in [0, 1], got {eta}")
+    return {"method": method, "ddim_steps": steps, "eta": eta}
+
+
 def sample(cfg: ExperimentConfig, loaded, args) -> Path:
     names = eval_objects(cfg, args.objects)
     res = sample_grasps(cfg, loaded, names, args.per_object, guidance_scale=args.guidance_scale, seed=args.seed,
                         euler_rotations=args.euler_rotations, clip=args.guidance_clip,
                         original_frame=args.original_frame, original_back_transform=args.original_back_transform,
-                        return_trajectory=args.trajectory, clip_x0=None if args.no_clip_x0 else 1.0)
+                        return_trajectory=args.trajectory, clip_x0=None if args.no_clip_x0 else 1.0,
+                        **sampler_kwargs(args))
     out = Path(args.out or Path(args.ckpt) / "grasps.npz")
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez(out, kind="grasps", hand=cfg.data.hand, guidance_scale=args.guidance_scale, **res)
@@ -595,6 +625,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                  "backend": args.sim, "mjx_impl": mjx_impl if args.sim == "mjx" else None,
                  "backend_by_protocol": sim_of,
                  "early_exit": not getattr(args, "full_rollouts", False), "padded_hulls": padded,
+                 "sampler": sampler_kwargs(args),
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
@@ -602,7 +633,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     samples = []
     kw = dict(seed=args.seed, euler_rotations=args.euler_rotations, clip=args.guidance_clip,
               original_frame=args.original_frame, original_back_transform=args.original_back_transform,
-              clip_x0=None if args.no_clip_x0 else 1.0)
+              clip_x0=None if args.no_clip_x0 else 1.0, **sampler_kwargs(args))
     # the two main rows each in a call of their own (their timings are the 640-grasp figures); the further lambdas
     # of the sweep together in one vmapped program (one compile for all of them)
     main = [(lab, lam) for lab, lam in settings if lab in ("without_guidance", "with_guidance") or lam <= 0]

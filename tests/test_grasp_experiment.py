@@ -93,6 +93,15 @@ def test_tiny_train_loss_falls_and_samples_stay_in_joint_limits(tmp_path):
     # the sampled hand rotation is the inverse of the test rotation (back-transform)
     Rh = np.asarray(jax.vmap(rot6d_to_matrix)(jnp.asarray(g["qpos"][:, 3:9])))
     np.testing.assert_allclose(Rh, np.swapaxes(g["object_rot_mat"], 1, 2), atol=1e-4)
+    # deterministic DDIM (eta 0, 10 steps) through the same entry points: inside the limits, and the sweep runs it
+    d = mod.sample_grasps(cfg, loaded, list(OBJECTS), 8, guidance_scale=0.0, seed=0, method="ddim", ddim_steps=10)
+    qd = d["qpos"][:, 9:]
+    assert np.all((qd >= hand.lower - 1e-4) & (qd <= hand.upper + 1e-4), axis=1).mean() >= 0.9
+    assert not np.allclose(d["qpos"], g["qpos"], atol=1e-3)  # another reverse process than DDPM's
+    dd = mod.sample_grasps_sweep(cfg, loaded, list(OBJECTS), 4, [0.05], seed=1, method="ddim", ddim_steps=10)[0]
+    one_d = mod.sample_grasps(cfg, loaded, list(OBJECTS), 4, guidance_scale=0.05, seed=1, method="ddim",
+                              ddim_steps=10)
+    np.testing.assert_allclose(dd["qpos"], one_d["qpos"], atol=2e-4)
 
 
 def test_max_penetration_trains_on_the_shallow_grasps_only():
