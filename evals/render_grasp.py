@@ -391,7 +391,7 @@ def limits_markdown(results: Path) -> list[str]:
             if (un.get("machine"), un.get("step"), len(un.get("objects", []))) == (seen["machine"], seen["step"], 10):
                 pairs.append((seen, un))
     robs = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_data_robustness*.json"))]
-    if not pairs and not robs:
+    if not pairs and not robs and not list(results.glob("grasp_variants_*.json")):
         return []
     L = ["## What limits the success rate", ""]
     if pairs:
@@ -430,6 +430,26 @@ def limits_markdown(results: Path) -> list[str]:
         L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` ({r['machine']}, {r['date']}; {r['grasps']} "
                                       f"grasps, {r['per_object']} per object on {r['objects']} objects)"
                                       for name, r in robs] + [""]
+    variants = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_variants_*.json"))]
+    if variants:
+        L += ["One checkpoint, the same rotations and noise, evaluated with the evaluation's padded scene or the "
+              "objects' own pieces (`--unpadded`), and with DDPM or deterministic DDIM (`--sampler ddim`, eta 0, T "
+              "steps); protocol `scenediffuser`, C MuJoCo.", "",
+              "| record | machine | step | weights | scene | sampler | sampling | success all % | penetration (mm) | "
+              "diversity (rad) | grasps |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for name, r in variants:
+            smp = r.get("sampler", {"method": "ddpm"})
+            method = smp["method"] + (f" {smp.get('ddim_steps') or 'T'} steps, eta {smp.get('eta', 0):g}"
+                                      if smp["method"] == "ddim" else "")
+            for label in ("without_guidance", "with_guidance"):
+                m = r.get("scenediffuser", {}).get(label)
+                if m:
+                    L.append(f"| `{name}` | {r['machine']} | {r['step']} | {r.get('weights', 'raw')} | "
+                             f"{'padded' if r.get('padded_hulls', True) else 'own'} | {method} | "
+                             f"{label.replace('_', ' ')} | {_pct_short(m['success_all'])} | "
+                             f"{_num(m['penetration_mm'])} | {_num(m['diversity_rad'], digits=4)} | {m['grasps']} |")
+        L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` (training: `{r['training'].get('command', '')}`)"
+                                      for name, r in variants] + [""]
     return L
 
 
