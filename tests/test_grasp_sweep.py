@@ -100,7 +100,8 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
                 "object_rot_mat": np.tile(np.eye(3), (len(q), 1, 1))}
 
     def fake_physics(hand, nm, qpos, object_name, protocol, backend, workers=None, timings=None, log=None,
-                     early_exit=False):
+                     early_exit=False, padded=True):
+        assert padded  # the default scene: the pieces padded to the shared shape
         calls.append((protocol.name, backend, len(qpos), sorted(set(np.round(qpos[:, 0], 6)))))
         exits.append(early_exit)
         timings.update(run_s=2.0, compile_s=1.0)
@@ -211,6 +212,7 @@ def test_render_grasp_device_records_list_every_row_and_check_goals_on_the_lates
         t = {"sample_s": 0.4, "grasps": 640, "grasps_in_batch": 1280, "simulate_s": 32.0, "backend": backend,
              **({"compile_s": 120.0} if backend == "mjx" else {})}
         return {"machine": "h100", "step": step, "backend_by_protocol": {"scenediffuser": backend},
+                "objects": [f"o{i}" for i in range(10)], "per_object": 64, **({"weights": "ema"} if step == 200 else {}),
                 "early_exit": True, "guidance_scale": 0.1, "command": f"eval {backend} {step}",
                 "training": {"command": "train"}, "sweep": [],
                 "scenediffuser": {"without_guidance": metrics(succ, 20.0), "with_guidance": metrics(succ - 0.01, 9.0)},
@@ -223,6 +225,8 @@ def test_render_grasp_device_records_list_every_row_and_check_goals_on_the_lates
     md = "\n".join(rg.device_records_markdown(tmp_path))
     assert md.count("| scenediffuser | with guidance |") == 3 and md.count("| scenediffuser | without guidance |") == 3
     assert "| `grasp_multidex_h100_mjx_s1.json` | scenediffuser | mjx | 0.40 / 0.40 | 1280 | 32.0 | 120.0 |" in md
+    # which weights sampled (raw where the record does not say) and objects x rotations
+    assert md.count("| h100 | 100 | raw | 10 x 64 |") == 4 and md.count("| h100 | 200 | ema | 10 x 64 |") == 2
     # the goals are checked on the latest step's record: 89 % with guidance, 9 mm
     assert "(h100, lambda = 0.1), `grasp_multidex_h100_mujoco_s2.json`" in md
     assert "success (all) 89.00 % with guidance: meets >= 75 %" in md and "penetration 9.00 mm: meets < 10 mm" in md
