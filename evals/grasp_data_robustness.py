@@ -9,6 +9,13 @@ rather than by what it learned of the grasp distribution (issue 4).
 
     python evals/grasp_data_robustness.py --per-object 4 --workers 2
 
+With ``--refine-steps N`` every perturbed grasp is also tested after the test-time refinement of
+``sdjax-eval --refine-steps`` (``sdjax.synth.refine_grasps``), so the table shows how much of the lost pass rate
+refinement wins back:
+
+    python evals/grasp_data_robustness.py --per-object 4 --workers 2 --refine-steps 60 \
+        --out docs/results/grasp_data_robustness_refine.json
+
 Noise levels: level L adds std ``L * trans_mm`` (mm) to each translation axis and ``L * joint_rad`` (rad) to each
 of the 22 finger joints (``sdjax.sim._handmade.perturb_grasps``); the wrist and the hand's rotation are unchanged.
 Writes ``docs/results/grasp_data_robustness.json`` (``--out``) and prints a table.
@@ -17,6 +24,7 @@ Writes ``docs/results/grasp_data_robustness.json`` (``--out``) and prints a tabl
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -34,11 +42,19 @@ def pick_rows(names: np.ndarray, ok: np.ndarray, per_object: int, seed: int) -> 
     return np.concatenate(out) if out else np.zeros(0, int)
 
 
-def pass_table(success: np.ndarray, level_of: np.ndarray, levels, trans_mm: float, joint_rad: float) -> list[dict]:
-    """One row per noise level: its stds and the pass rate of its rows."""
-    return [{"level": float(L), "trans_std_mm": float(L * trans_mm), "joint_std_rad": float(L * joint_rad),
-             "grasps": int((level_of == L).sum()), "pass_rate": float(success[level_of == L].mean())}
-            for L in levels]
+def pass_table(success: np.ndarray, level_of: np.ndarray, levels, trans_mm: float, joint_rad: float,
+               refined: np.ndarray | None = None) -> list[dict]:
+    """One row per noise level: its stds and the pass rate of its rows (and, given ``refined`` verdicts of the same
+    rows after refinement, ``pass_rate_refined``)."""
+    rows = []
+    for L in levels:
+        m = level_of == L
+        r = {"level": float(L), "trans_std_mm": float(L * trans_mm), "joint_std_rad": float(L * joint_rad),
+             "grasps": int(m.sum()), "pass_rate": float(success[m].mean())}
+        if refined is not None:
+            r["pass_rate_refined"] = float(refined[m].mean())
+        rows.append(r)
+    return rows
 
 
 def main(argv=None) -> int:
@@ -57,6 +73,8 @@ def main(argv=None) -> int:
     p.add_argument("--unpadded", action="store_true",
                    help="test the objects' own collision pieces (the geometry `sdjax-synth --sim mujoco` validated "
                         "on) instead of the evaluation's padded scenes")
+    mod = experiments.get("grasp_multidex")
+    mod.add_refine_arguments(p)  # --refine-steps N: also test every perturbed grasp after the refinement
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=str(RESULTS_DIR / "grasp_data_robustness.json"), help="JSON output")
     a = p.parse_args(argv)
@@ -64,7 +82,6 @@ def main(argv=None) -> int:
     if not levels or min(levels) < 0:
         raise SystemExit(f"grasp_data_robustness: --levels needs non-negative numbers, got {a.levels!r}")
 
-    mod = experiments.get("grasp_multidex")
     cfg = experiments.load_config("grasp_multidex", None, {"data.dataset": a.dataset})
     ds = mod.load_grasps(cfg.data)
     ok = np.ones(len(ds.qpos), bool) if ds.success_scenediffuser is None else ds.success_scenediffuser.astype(bool)
@@ -77,19 +94,37 @@ def main(argv=None) -> int:
     level_of = np.repeat(np.asarray(levels), K)
     names = np.tile(ds.object_name[rows], len(levels))
     objs = sorted(set(names.tolist()))
-    print(f"{K} validated grasps on {len(objs)} objects x {len(levels)} noise levels = {len(q)} physics tests ...")
-    success, secs = mod.physics_test(load_hand(cfg.data.hand), objs, q, names, "scenediffuser", "mujoco",
+    rcfg = mod.refine_config(a)
+    extra: dict = {}
+    if rcfg is not None:
+        timing: dict = {}
+        q_ref = mod.refine_sampled(cfg, {"qpos": q, "object_name": names}, objs, rcfg, timing)["qpos"]
+        extra = {"refine": dataclasses.asdict(rcfg), "refine_s": timing["refine_s"],
+                 "refine_moved_mm": float(1000 * np.linalg.norm(q_ref[:, :3] - q[:, :3], axis=1).mean()),
+                 "refine_moved_rad": float(np.abs(q_ref[:, 9:] - q[:, 9:]).mean())}
+        print(f"refined {len(q)} grasps in {timing['refine_s']:.1f} s: translation moved "
+              f"{extra['refine_moved_mm']:.2f} mm, joints {extra['refine_moved_rad']:.3f} rad on average")
+        q_test, names_test = np.concatenate([q, q_ref]), np.concatenate([names, names])
+    else:
+        q_test, names_test = q, names
+    print(f"{K} validated grasps on {len(objs)} objects x {len(levels)} noise levels = {len(q_test)} physics "
+          "tests ...")
+    success, secs = mod.physics_test(load_hand(cfg.data.hand), objs, q_test, names_test, "scenediffuser", "mujoco",
                                      workers=a.workers, early_exit=True, padded=not a.unpadded)
-    table = pass_table(np.asarray(success, bool), level_of, levels, a.trans_mm, a.joint_rad)
+    success = np.asarray(success, bool)
+    refined = success[len(q):] if rcfg is not None else None
+    table = pass_table(success[:len(q)], level_of, levels, a.trans_mm, a.joint_rad, refined)
     rec = stamp({"dataset": a.dataset, "grasps": K, "objects": len(objs), "per_object": a.per_object,
                  "protocol": "scenediffuser", "backend": "mujoco", "padded": not a.unpadded, "seed": a.seed,
-                 "simulate_s": secs,
+                 "simulate_s": secs, **extra,
                  "levels": table})
     write_json(a.out, rec)
-    print("level | translation std (mm) | finger joint std (rad) | grasps | pass rate")
+    print("level | translation std (mm) | finger joint std (rad) | grasps | pass rate"
+          + (" | refined" if refined is not None else ""))
     for r in table:
         print(f"{r['level']:g} | {r['trans_std_mm']:.1f} | {r['joint_std_rad']:.3f} | {r['grasps']} | "
-              f"{100 * r['pass_rate']:.1f} %")
+              f"{100 * r['pass_rate']:.1f} %" + (f" | {100 * r['pass_rate_refined']:.1f} %"
+                                                  if "pass_rate_refined" in r else ""))
     print(f"{len(q)} tests in {secs:.1f} s; wrote {a.out}")
     return 0
 

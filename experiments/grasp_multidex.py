@@ -410,6 +410,26 @@ def eval_objects(cfg: ExperimentConfig, objects) -> list[str]:
     return objects
 
 
+def add_refine_arguments(parser) -> None:
+    """The --refine-* flags of test-time refinement (sample, eval, evals/grasp_data_robustness.py)."""
+    parser.add_argument("--refine-steps", type=int, default=0,
+                        help="after sampling, refine each grasp by this many steps of a contact energy (pull the "
+                             "fingers that lie within --refine-attract-mm of the object onto its surface, push the "
+                             "hand out of it beyond --refine-tolerance-mm, stay near the sample; "
+                             "sdjax.synth.refine_grasps); 0 = off, the original's raw samples")
+    parser.add_argument("--refine-attract-mm", type=float, default=10.0,
+                        help="--refine-steps: links whose nearest contact point is this close to the surface are "
+                             "pulled onto it, mm")
+    parser.add_argument("--refine-tolerance-mm", type=float, default=4.0,
+                        help="--refine-steps: penetration depth left alone, mm (grasps that pass the physics test "
+                             "typically sit a few mm deep in the mesh)")
+    parser.add_argument("--refine-joints-only", action="store_true",
+                        help="--refine-steps: move only the joints, not the hand's translation")
+    parser.add_argument("--refine-close-steps", type=int, default=0,
+                        help="after the refinement, curl the fingers onto the object for up to this many 0.02 rad "
+                             "steps (the synthesizer's kinematic closing); 0 = off")
+
+
 def add_sample_arguments(parser) -> None:
     parser.add_argument("--objects", nargs="*", default=None,
                         help="object names, or `seen` / `unseen` for the split's training / test objects (default: "
@@ -424,6 +444,7 @@ def add_sample_arguments(parser) -> None:
     parser.add_argument("--ddim-steps", type=int, default=None, help="--sampler ddim: steps (default: the model's T)")
     parser.add_argument("--eta", type=float, default=0.0,
                         help="--sampler ddim: noise of each step, 0 (deterministic) to 1 (DDPM-like)")
+    add_refine_arguments(parser)
     parser.add_argument("--euler-rotations", action="store_true",
                         help="draw test rotations as the original did (Euler U[0,2pi)^3) instead of uniform on SO(3)")
     parser.add_argument("--original-frame", action="store_true",
@@ -448,6 +469,52 @@ def sampler_kwargs(args) -> dict:
     return {"method": method, "ddim_steps": steps, "eta": eta}
 
 
+def refine_config(args):
+    """The ``sdjax.synth.RefineConfig`` the --refine-* flags ask for, or None when refinement is off."""
+    from sdjax.synth import RefineConfig
+
+    steps, close = int(getattr(args, "refine_steps", 0)), int(getattr(args, "refine_close_steps", 0))
+    attract = float(getattr(args, "refine_attract_mm", 10.0))
+    tol = float(getattr(args, "refine_tolerance_mm", 4.0))
+    if steps < 0 or close < 0:
+        raise ValueError(f"--refine-steps / --refine-close-steps: expected >= 0, got {steps} / {close}")
+    if attract <= 0 or tol < 0:
+        raise ValueError(f"--refine-attract-mm > 0 and --refine-tolerance-mm >= 0 expected, got {attract} / {tol}")
+    if steps == 0 and close == 0:
+        return None
+    return RefineConfig(steps=steps, attract_mm=attract, pen_tolerance_mm=tol, close_steps=close,
+                        refine_translation=not getattr(args, "refine_joints_only", False))
+
+
+def refine_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str], rcfg, timing: dict | None = None,
+                   ) -> dict:
+    """``grasps`` (a sampled grasps dict) with ``qpos`` refined by ``rcfg`` (``sdjax.synth.refine_grasps``, one
+    jitted call for all objects); ``qpos_sampled`` keeps the samples as drawn. ``timing`` receives ``refine_s``
+    (steady state) and ``compile_and_refine_s``."""
+    from sdjax.data import objects
+    from sdjax.synth import refine_grasps, stack_objects, synth_object
+
+    sh = _synth_hand(cfg.data.hand)
+    objs = stack_objects([synth_object(o) for o in objects.get_objects(object_names)])
+    pos = {n: i for i, n in enumerate(object_names)}
+    idx = jnp.asarray([pos[n] for n in grasps["object_name"]], jnp.int32)
+    q = jnp.asarray(grasps["qpos"], jnp.float32)
+    t: dict = {}
+    out = _run_timed(lambda: refine_grasps(sh, objs, idx, q, rcfg), t)
+    if timing is not None:
+        timing["refine_s"], timing["compile_and_refine_s"] = t["sample_s"], t["compile_and_sample_s"]
+    return {**grasps, "qpos": np.asarray(out, np.float64), "qpos_sampled": grasps["qpos"]}
+
+
+@functools.lru_cache(maxsize=4)
+def _synth_hand(hand_name: str):
+    """The synthesizer's view of a hand (contact candidates, sphere proxies), built once per process."""
+    from sdjax.robots import load_hand
+    from sdjax.synth import build_synth_hand
+
+    return build_synth_hand(load_hand(hand_name))
+
+
 def sample(cfg: ExperimentConfig, loaded, args) -> Path:
     names = eval_objects(cfg, args.objects)
     res = sample_grasps(cfg, loaded, names, args.per_object, guidance_scale=args.guidance_scale, seed=args.seed,
@@ -455,6 +522,9 @@ def sample(cfg: ExperimentConfig, loaded, args) -> Path:
                         original_frame=args.original_frame, original_back_transform=args.original_back_transform,
                         return_trajectory=args.trajectory, clip_x0=None if args.no_clip_x0 else 1.0,
                         **sampler_kwargs(args))
+    rcfg = refine_config(args)
+    if rcfg is not None:
+        res = refine_sampled(cfg, res, names, rcfg)
     out = Path(args.out or Path(args.ckpt) / "grasps.npz")
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez(out, kind="grasps", hand=cfg.data.hand, guidance_scale=args.guidance_scale, **res)
@@ -626,6 +696,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                  "backend_by_protocol": sim_of,
                  "early_exit": not getattr(args, "full_rollouts", False), "padded_hulls": padded,
                  "sampler": sampler_kwargs(args),
+                 "refine": None if refine_config(args) is None else dataclasses.asdict(refine_config(args)),
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
@@ -652,8 +723,12 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
             drawn[label] = (g, {**timing, "scales_in_call": len(rest)})
         log(f"sampled {len(rest)} x {len(many[0]['qpos'])} grasps, lambdas {', '.join(f'{v:g}' for _, v in rest)} "
             f"in one call: {timing['compile_and_sample_s']:.1f} s with the compile, {timing['sample_s']:.2f} s without")
+    rcfg = refine_config(args)
     for label, lam in settings:
         g, timing = drawn[label]
+        if rcfg is not None:
+            g = refine_sampled(cfg, g, names, rcfg, timing)
+            log(f"refined {len(g['qpos'])} grasps, lambda {lam:g}: {timing['refine_s']:.2f} s")
         pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
         samples.append((label, g, timing, pen))
@@ -680,6 +755,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                                                          pen=pen)
             out["timing"][f"{label}_{proto}"] = {
                 "sample_s": timing["sample_s"], "grasps": int(k), "padded_hulls": padded,
+                **({"refine_s": timing["refine_s"]} if "refine_s" in timing else {}),
                 # > 1: sample_s is that of one call drawing the grasps of this many lambdas
                 **({"scales_in_call": timing["scales_in_call"]} if "scales_in_call" in timing else {}),
                 # the physics call holds every setting's grasps (grasps_in_batch); MJX: run time of the compiled

@@ -288,3 +288,18 @@ def test_load_grasps_reads_the_shipped_dataset_when_the_default_is_unbuilt(tmp_p
     ds = gm.load_grasps(gm.GraspData())
     assert "shipped" in capsys.readouterr().err
     assert ds.success_scenediffuser.sum() > 0 and set(ds.object_name.tolist()) <= set(gm._split_objects("multidex")[0])
+
+
+def test_refine_flags_map_to_a_refine_config_and_default_to_off():
+    p = argparse.ArgumentParser()
+    gm.add_eval_arguments(p)
+    assert gm.refine_config(p.parse_args([])) is None  # the original's raw samples by default
+    rc = gm.refine_config(p.parse_args(["--refine-steps", "30", "--refine-attract-mm", "6", "--refine-tolerance-mm",
+                                        "2", "--refine-joints-only", "--refine-close-steps", "5"]))
+    assert (rc.steps, rc.attract_mm, rc.pen_tolerance_mm, rc.refine_translation, rc.close_steps) == (
+        30, 6.0, 2.0, False, 5)
+    assert gm.refine_config(p.parse_args(["--refine-close-steps", "4"])).steps == 0  # closing alone
+    with pytest.raises(ValueError, match="expected >= 0"):
+        gm.refine_config(p.parse_args(["--refine-steps", "-1"]))
+    with pytest.raises(ValueError, match="attract"):
+        gm.refine_config(p.parse_args(["--refine-steps", "5", "--refine-attract-mm", "0"]))

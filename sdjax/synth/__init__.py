@@ -31,10 +31,15 @@ from sdjax.synth._pipeline import (
     settings_hash,
     shard_path,
 )
+from sdjax.synth._refine import RefineConfig, refine_energy, refine_grasp, refine_grasps
 from sdjax.synth._rounds import candidate_keys, pipeline_synth_hand, shard_complete, synthesize_objects
 from sdjax.synth._stats import dataset_statistics, grasp_penetration
 
 __all__ = [
+    "RefineConfig",
+    "refine_energy",
+    "refine_grasp",
+    "refine_grasps",
     "PRESETS",
     "SHORT_SCHEDULE",
     "EnergyWeights",
