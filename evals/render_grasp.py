@@ -430,13 +430,26 @@ def limits_markdown(results: Path) -> list[str]:
         L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` ({r['machine']}, {r['date']}; {r['grasps']} "
                                       f"grasps, {r['per_object']} per object on {r['objects']} objects)"
                                       for name, r in robs] + [""]
+    refs = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_refine_robustness*.json"))]
+    if refs:
+        L += ["Test-time refinement (`--refine-steps`, `sdjax.synth.refine_grasps`) on the same kind of perturbed "
+              "validated grasps: each grasp tested as perturbed and after the refinement (own pieces).", "",
+              "| record | refinement | translation std (mm) | finger joint std (rad) | grasps | pass rate % | "
+              "refined: pass rate % | moved (mm / rad) |", "|---|---|---|---|---|---|---|---|"]
+        for name, r in refs:
+            L += [f"| `{name}` | {_refine_label(r.get('refine'))} | {x['trans_std_mm']:.1f} | "
+                  f"{x['joint_std_rad']:.3f} | {x['grasps']} | {100 * x['pass_rate']:.1f} | "
+                  f"{100 * x['pass_rate_refined']:.1f} | {r['refine_moved_mm']:.2f} / {r['refine_moved_rad']:.3f} |"
+                  for x in r["levels"] if "pass_rate_refined" in x]
+        L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` ({r['machine']}, {r['date']})"
+                                      for name, r in refs] + [""]
     variants = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_variants_*.json"))]
     if variants:
         L += ["One checkpoint, the same rotations and noise, evaluated with the evaluation's padded scene or the "
               "objects' own pieces (`--unpadded`), and with DDPM or deterministic DDIM (`--sampler ddim`, eta 0, T "
               "steps); protocol `scenediffuser`, C MuJoCo.", "",
-              "| record | machine | step | weights | scene | sampler | sampling | success all % | penetration (mm) | "
-              "diversity (rad) | grasps |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| record | machine | step | weights | scene | sampler | refinement | sampling | success all % | "
+              "penetration (mm) | diversity (rad) | grasps |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for name, r in variants:
             smp = r.get("sampler", {"method": "ddpm"})
             method = smp["method"] + (f" {smp.get('ddim_steps') or 'T'} steps, eta {smp.get('eta', 0):g}"
@@ -446,11 +459,26 @@ def limits_markdown(results: Path) -> list[str]:
                 if m:
                     L.append(f"| `{name}` | {r['machine']} | {r['step']} | {r.get('weights', 'raw')} | "
                              f"{'padded' if r.get('padded_hulls', True) else 'own'} | {method} | "
+                             f"{_refine_label(r.get('refine'))} | "
                              f"{label.replace('_', ' ')} | {_pct_short(m['success_all'])} | "
                              f"{_num(m['penetration_mm'])} | {_num(m['diversity_rad'], digits=4)} | {m['grasps']} |")
         L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` (training: `{r['training'].get('command', '')}`)"
                                       for name, r in variants] + [""]
     return L
+
+
+def _refine_label(rc: dict | None) -> str:
+    """A RefineConfig record (``dataclasses.asdict``) in a few words; "none" when refinement was off."""
+    if not rc:
+        return "none"
+    parts = []
+    if rc.get("steps", 0) > 0:
+        what = "joints" if not rc.get("refine_translation", True) else "translation + joints"
+        parts.append(f"{rc['steps']} steps, {what}, band {rc['attract_mm']:g} mm, tolerance "
+                     f"{rc.get('pen_tolerance_mm', 0):g} mm")
+    if rc.get("close_steps", 0) > 0:
+        parts.append(f"closing {rc['close_steps']} x {rc['close_step']:g} rad")
+    return "; ".join(parts) or "none"
 
 
 def contacts_markdown(con: dict, rec: dict) -> list[str]:

@@ -608,6 +608,8 @@ def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None
     v = evaluate_grasps_multi(hand, objects.get_objects(names), qpos, idx, protocol=protocol,
                               backend=backend, workers=workers, log=log, early_exit=early_exit, padded=padded,
                               **kw)
+    if timings is not None:
+        timings["verdicts"] = v
     return v.success, time.perf_counter() - t0
 
 
@@ -672,7 +674,7 @@ def training_summary(cfg: ExperimentConfig) -> dict:
 
 def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     from sdjax.robots import build_kinematics, load_hand
-    from sdjax.sim import get_protocol
+    from sdjax.sim import failure_phases, get_protocol, phase_counts
 
     names = eval_objects(cfg, args.objects)
     hand = load_hand(cfg.data.hand)
@@ -745,6 +747,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                                          padded=padded)
         log(f"  done in {sim_s:.1f} s" + (f" ({st['compile_s']:.1f} s compiling, {st['run_s']:.1f} s running)"
                                           if "compile_s" in st else ""))
+        if "verdicts" in st:
+            phases = failure_phases(st.pop("verdicts"), pr.max_displacement, pr.max_init_penetration)
         i = 0
         for label, g, timing, pen in samples:
             k = len(g["qpos"])
@@ -753,6 +757,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
             g.setdefault("success", success)  # verdicts of the first protocol, for figures and the viewer
             out.setdefault(proto, {})[label] = summarize(kin, g["qpos"], g["object_name"], success, names, mu, sd,
                                                          pen=pen)
+            if "verdicts" in st:  # where each failing grasp let go (sdjax.sim.failure_phases)
+                out[proto][label]["failure_phases"] = phase_counts(phases[i - k:i])
             out["timing"][f"{label}_{proto}"] = {
                 "sample_s": timing["sample_s"], "grasps": int(k), "padded_hulls": padded,
                 **({"refine_s": timing["refine_s"]} if "refine_s" in timing else {}),
@@ -787,6 +793,11 @@ def print_table(rec: dict) -> None:
                                                                             "success_3sigma", "success_all")),
                       f"{m['diversity_rad']:.4f}", f"{m['penetration_mm']:.2f}", str(m["grasps"]))
         Console().print(t)
+        for label in ("without_guidance", "with_guidance"):
+            fp = rec[proto][label].get("failure_phases")
+            if fp:
+                lost = ", ".join(f"{k} {v}" for k, v in fp.items() if k != "pass" and v)
+                print(f"  {label.replace('_', ' ')}: {fp['pass']} passed; failures by phase: {lost or 'none'}")
 
 
 def figures(cfg: ExperimentConfig, res: dict, out_dir, *, n: int = 8, max_faces: int = 2500) -> list[Path]:

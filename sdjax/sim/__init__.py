@@ -9,6 +9,8 @@ from sdjax.sim._evaluate import (
     agreement_rate,
     evaluate_grasps,
     evaluate_grasps_multi,
+    failure_phases,
+    phase_counts,
     shared_padding,
     verdicts_from_trajectories,
 )
@@ -30,6 +32,8 @@ __all__ = [
     "build_grasp_scene",
     "evaluate_grasps",
     "evaluate_grasps_multi",
+    "failure_phases",
+    "phase_counts",
     "HullPadding",
     "MujocoTestPool",
     "PendingVerdicts",

@@ -13,7 +13,7 @@ import numpy as np
 
 from sdjax.sim._common import qpos33_to_sim
 from sdjax.sim._padding import HullPadding, pieces_bucket
-from sdjax.sim._protocol import DIRECTIONS, GraspProtocol, get_protocol
+from sdjax.sim._protocol import DIRECTION_NAMES, DIRECTIONS, GraspProtocol, get_protocol
 from sdjax.sim._scene import GraspScene, build_grasp_scene
 
 
@@ -42,6 +42,33 @@ class GraspVerdicts:
     finite: np.ndarray
     protocol: str
     backend: str
+
+
+PHASE_LABELS = ("pass", "non-finite", "penetration", "squeeze") + DIRECTION_NAMES
+"""What `failure_phases` calls each grasp: passed; the simulation went non-finite; (strict) the initial penetration
+exceeded the limit; the object moved at least the pass threshold during the squeeze / settle phase (the grasp fell
+apart before any load); otherwise the first load direction that moved it that far."""
+
+
+def failure_phases(v: GraspVerdicts, max_displacement: float, max_init_penetration: float | None = None,
+                   ) -> np.ndarray:
+    """(B,) label per grasp from `PHASE_LABELS`, in that order of precedence."""
+    B = len(v.success)
+    out = np.full(B, "pass", dtype=object)
+    failed = ~np.asarray(v.success, bool)
+    first = np.argmax(~np.asarray(v.direction_ok, bool), axis=1)  # first phase not passed
+    out[failed] = np.asarray(PHASE_LABELS[4:], dtype=object)[first[failed]]
+    out[failed & (np.asarray(v.settle_displacement) >= max_displacement)] = "squeeze"
+    if max_init_penetration is not None:
+        out[failed & (np.asarray(v.init_penetration) > max_init_penetration)] = "penetration"
+    out[failed & ~np.asarray(v.finite, bool)] = "non-finite"
+    return out
+
+
+def phase_counts(labels: np.ndarray) -> dict[str, int]:
+    """Counts of each `PHASE_LABELS` entry among ``labels`` (all keys present, in order)."""
+    labels = np.asarray(labels, dtype=object)
+    return {k: int(np.sum(labels == k)) for k in PHASE_LABELS}
 
 
 def verdicts_from_trajectories(frame_pos: np.ndarray, init_pen: np.ndarray, targets: np.ndarray, finite: np.ndarray,
