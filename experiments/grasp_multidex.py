@@ -747,8 +747,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                                          padded=padded)
         log(f"  done in {sim_s:.1f} s" + (f" ({st['compile_s']:.1f} s compiling, {st['run_s']:.1f} s running)"
                                           if "compile_s" in st else ""))
-        if "verdicts" in st:
-            phases = failure_phases(st.pop("verdicts"), pr.max_displacement, pr.max_init_penetration)
+        v = st.pop("verdicts", None)  # None from a physics function that does not report them
+        phases = None if v is None else failure_phases(v, pr.max_displacement, pr.max_init_penetration)
         i = 0
         for label, g, timing, pen in samples:
             k = len(g["qpos"])
@@ -757,7 +757,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
             g.setdefault("success", success)  # verdicts of the first protocol, for figures and the viewer
             out.setdefault(proto, {})[label] = summarize(kin, g["qpos"], g["object_name"], success, names, mu, sd,
                                                          pen=pen)
-            if "verdicts" in st:  # where each failing grasp let go (sdjax.sim.failure_phases)
+            if phases is not None:  # where each failing grasp let go (sdjax.sim.failure_phases)
                 out[proto][label]["failure_phases"] = phase_counts(phases[i - k:i])
             out["timing"][f"{label}_{proto}"] = {
                 "sample_s": timing["sample_s"], "grasps": int(k), "padded_hulls": padded,

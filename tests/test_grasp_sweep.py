@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from experiments import grasp_multidex as gm
+from sdjax.sim import GraspVerdicts
 from sdjax.viz.figures import guidance_sweep
 
 
@@ -108,7 +109,16 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
         log(f"stage line of {protocol.name}")  # the physics test's own stage lines reach the eval's stderr log
         # a setting passes its rows with an odd row index under "strict", all of its rows under "scenediffuser"
         ok = np.ones(len(qpos), bool) if protocol.name == "scenediffuser" else qpos[:, 1] % 2 == 1
-        return ok & (qpos[:, 0] < 0.5), 3.0  # lambda 1 fails everything
+        ok = ok & (qpos[:, 0] < 0.5)  # lambda 1 fails everything
+        if protocol.name == "strict":  # the verdicts behind them: failing rows let go in the +y push (third phase)
+            B = len(qpos)
+            d_ok = np.ones((B, 6), bool)
+            d_ok[~ok, 2] = False
+            timings["verdicts"] = GraspVerdicts(success=ok, displacement=np.zeros((B, 6)), direction_ok=d_ok,
+                                                init_penetration=np.zeros(B), settle_displacement=np.zeros(B),
+                                                targets=np.zeros((B, 30)), finite=np.ones(B, bool),
+                                                protocol="strict", backend=backend)
+        return ok, 3.0
 
     sweeps = []
 
@@ -151,6 +161,10 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
             assert m["lam"] == [lam] and m["rows"] == list(range(6))
         assert rec["scenediffuser"][label]["success_all"] == (0.0 if lam == 1.0 else 1.0)
         assert rec["strict"][label]["success_all"] == (0.0 if lam == 1.0 else 0.5)
+        # each setting counts the failure phases of its own rows; a physics call without verdicts counts none
+        fp = rec["strict"][label]["failure_phases"]
+        assert (fp["pass"], fp["+y"], sum(fp.values())) == ((0, 6, 6) if lam == 1.0 else (3, 3, 6))
+        assert "failure_phases" not in rec["scenediffuser"][label]
         t = rec["timing"][f"{label}_strict"]
         assert t["grasps"] == 6 and t["grasps_in_batch"] == 18 and t["simulate_s"] == 2.0 and t["compile_s"] == 1.0
     exits.clear()
