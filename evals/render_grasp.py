@@ -441,15 +441,23 @@ def limits_markdown(results: Path) -> list[str]:
                   f"{x['joint_std_rad']:.3f} | {x['grasps']} | {100 * x['pass_rate']:.1f} | "
                   f"{100 * x['pass_rate_refined']:.1f} | {r['refine_moved_mm']:.2f} / {r['refine_moved_rad']:.3f} |"
                   for x in r["levels"] if "pass_rate_refined" in x]
-        L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` ({r['machine']}, {r['date']})"
-                                      for name, r in refs] + [""]
+        L += ["", "On grasps that already hold (noise 0) the refinement loses some (it moves fingers and the hand "
+              "by a few hundredths of a radian and a few millimetres, as much as the noise that costs the same share "
+              "above); on perturbed ones it wins back little or nothing. Its gain is on a model's samples, whose "
+              "errors are not random (below: they sit too deep).", "",
+              "Commands:", ""] + [f"- `{name}`: `{r['command']}` ({r['machine']}, {r['date']})" for name, r in refs]
+        L += [""]
     variants = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_variants_*.json"))]
     if variants:
         L += ["One checkpoint, the same rotations and noise, evaluated with the evaluation's padded scene or the "
-              "objects' own pieces (`--unpadded`), and with DDPM or deterministic DDIM (`--sampler ddim`, eta 0, T "
-              "steps); protocol `scenediffuser`, C MuJoCo.", "",
+              "objects' own pieces (`--unpadded`), with DDPM or deterministic DDIM (`--sampler ddim`, eta 0, T "
+              "steps), and with or without test-time refinement (`--refine-steps`); protocol `scenediffuser`, C "
+              "MuJoCo. Failures by phase: `squeeze` = the object moved at least the 2 cm pass threshold while the "
+              "fingers closed, before any load; `+x` ... `-z` = the first push that moved it that far "
+              "(`sdjax.sim.failure_phases`).", "",
               "| record | machine | step | weights | scene | sampler | refinement | sampling | success all % | "
-              "penetration (mm) | diversity (rad) | grasps |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "penetration (mm) | diversity (rad) | grasps | failures by phase |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for name, r in variants:
             smp = r.get("sampler", {"method": "ddpm"})
             method = smp["method"] + (f" {smp.get('ddim_steps') or 'T'} steps, eta {smp.get('eta', 0):g}"
@@ -461,10 +469,60 @@ def limits_markdown(results: Path) -> list[str]:
                              f"{'padded' if r.get('padded_hulls', True) else 'own'} | {method} | "
                              f"{_refine_label(r.get('refine'))} | "
                              f"{label.replace('_', ' ')} | {_pct_short(m['success_all'])} | "
-                             f"{_num(m['penetration_mm'])} | {_num(m['diversity_rad'], digits=4)} | {m['grasps']} |")
+                             f"{_num(m['penetration_mm'])} | {_num(m['diversity_rad'], digits=4)} | {m['grasps']} | "
+                             f"{_phases(m.get('failure_phases'))} |")
+        L += refine_pairs_markdown(variants)
         L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` (training: `{r['training'].get('command', '')}`)"
                                       for name, r in variants] + [""]
     return L
+
+
+def _setting_key(r: dict) -> tuple:
+    """What must match for two records to hold the same samples: checkpoint, weights, scene, reverse process,
+    objects and rotations (the eval's seed is the default in every record)."""
+    return (r.get("machine"), r.get("step"), r.get("weights", "raw"), r.get("padded_hulls", True),
+            json.dumps(r.get("sampler", {"method": "ddpm"}), sort_keys=True), tuple(r.get("objects", [])),
+            r.get("per_object"), r.get("guidance_scale"))
+
+
+def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
+    """Refined records against the unrefined record of the same samples: success and penetration before -> after,
+    and the share of failures lost in the squeeze (``sdjax.sim.failure_phases``)."""
+    base = {_setting_key(r): (n, r) for n, r in variants if not r.get("refine")}
+    L = []
+    for name, r in variants:
+        if not r.get("refine") or _setting_key(r) not in base:
+            continue
+        bname, b = base[_setting_key(r)]
+        for label in ("without_guidance", "with_guidance"):
+            m0, m1 = b.get("scenediffuser", {}).get(label), r.get("scenediffuser", {}).get(label)
+            if not (m0 and m1):
+                continue
+            t = r.get("timing", {}).get(f"{label}_scenediffuser", {})
+            L.append(f"- `{name}` against `{bname}` ({label.replace('_', ' ')}, the same {m1['grasps']} samples): "
+                     f"success {_pct_short(m0['success_all'])} -> {_pct_short(m1['success_all'])} %, penetration "
+                     f"{_num(m0['penetration_mm'])} -> {_num(m1['penetration_mm'])} mm, diversity "
+                     f"{_num(m0['diversity_rad'], digits=3)} -> {_num(m1['diversity_rad'], digits=3)} rad"
+                     + (f"; refinement {t['refine_s']:.1f} s on {r['machine']}" if "refine_s" in t else ""))
+    if L:
+        L = ["", "Refinement on the same samples (`--refine-steps`; one record without it, one with):", ""] + L
+    squeeze = [(n, lab, m["failure_phases"]) for n, r in variants for lab, m in r.get("scenediffuser", {}).items()
+               if m.get("failure_phases")]
+    if squeeze:
+        fails = sum(sum(v for k, v in fp.items() if k != "pass") for _, _, fp in squeeze)
+        sq = sum(fp.get("squeeze", 0) for _, _, fp in squeeze)
+        L += ["", f"Where the failing grasps let go, over these records: {sq} of {fails} failures "
+              f"({100 * sq / max(fails, 1):.1f} %) lost the object during the squeeze, before any load was applied "
+              "(the object moved at least the 2 cm pass threshold while the fingers closed); the rest failed one "
+              "of the six pushes. Grasps fail by falling apart as the fingers close, not by being too weak."]
+    return L
+
+
+def _phases(fp: dict | None) -> str:
+    """Failure-phase counts (``sdjax.sim.phase_counts``) as "squeeze 12, +x 3"; blank for records without them."""
+    if not fp:
+        return ""
+    return ", ".join(f"{k} {v}" for k, v in fp.items() if k != "pass" and v) or "none"
 
 
 def _refine_label(rc: dict | None) -> str:
