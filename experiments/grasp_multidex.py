@@ -425,6 +425,9 @@ def add_refine_arguments(parser) -> None:
                              "typically sit a few mm deep in the mesh)")
     parser.add_argument("--refine-joints-only", action="store_true",
                         help="--refine-steps: move only the joints, not the hand's translation")
+    parser.add_argument("--refine-fc-weight", type=float, default=0.0,
+                        help="--refine-steps: weight of a force-closure term over the contact links (the net wrench "
+                             "their squeeze would put on the object); 0 = off")
     parser.add_argument("--refine-close-steps", type=int, default=0,
                         help="after the refinement, curl the fingers onto the object for up to this many 0.02 rad "
                              "steps (the synthesizer's kinematic closing); 0 = off")
@@ -478,11 +481,14 @@ def refine_config(args):
     tol = float(getattr(args, "refine_tolerance_mm", 4.0))
     if steps < 0 or close < 0:
         raise ValueError(f"--refine-steps / --refine-close-steps: expected >= 0, got {steps} / {close}")
+    w_fc = float(getattr(args, "refine_fc_weight", 0.0))
+    if w_fc < 0:
+        raise ValueError(f"--refine-fc-weight: expected >= 0, got {w_fc}")
     if attract <= 0 or tol < 0:
         raise ValueError(f"--refine-attract-mm > 0 and --refine-tolerance-mm >= 0 expected, got {attract} / {tol}")
     if steps == 0 and close == 0:
         return None
-    return RefineConfig(steps=steps, attract_mm=attract, pen_tolerance_mm=tol, close_steps=close,
+    return RefineConfig(steps=steps, attract_mm=attract, pen_tolerance_mm=tol, close_steps=close, w_fc=w_fc,
                         refine_translation=not getattr(args, "refine_joints_only", False))
 
 

@@ -133,3 +133,24 @@ def test_energy_gradient_matches_finite_differences(setup):
         h = 1e-4
         fd = (float(f(y + h * v)) - float(f(y - h * v))) / (2 * h)
         np.testing.assert_allclose(float(g @ np.asarray(v)), fd, rtol=0.05, atol=0.02)
+
+
+def test_force_closure_term_is_the_per_contact_net_wrench(setup):
+    """With w_fc > 0 the energy grows by w_fc x force_closure_energy / n_c over the contact links' candidates
+    (unit forces along the SDF gradient); the palm alone pressing one face is far from balanced."""
+    from sdjax.synth import force_closure_energy
+
+    hand, sh, so = setup
+    q33 = _palm_at(hand, sh, so, 0.001)
+    t0, R, q0 = qpos33_to_pose(q33)
+    contact = jnp.zeros(len(hand.link_names)).at[_palm(hand)].set(1.0)
+    off = refine_energy(sh, so, t0, q0, R, contact, t0, q0, CFG)
+    on = refine_energy(sh, so, t0, q0, R, contact, t0, q0, CFG.replace(w_fc=2.0))
+    pos, rot = fk(sh.kin, t0, R, q0)
+    sel = np.asarray(sh.contact_link) == _palm(hand)
+    cp = (pos[sh.contact_link] + jnp.einsum("kij,kj->ki", rot[sh.contact_link], sh.contact_local))[sel]
+    g = jax.vmap(jax.grad(lambda p: sdf_value(so.sdf, p)))(cp)
+    n = g / jnp.linalg.norm(g, axis=1, keepdims=True)
+    want = 2.0 * float(force_closure_energy(cp, n, so.centre)) / int(sel.sum())
+    np.testing.assert_allclose(float(on - off), want, rtol=1e-4)
+    assert want > 1.0  # one face pressed: |sum n| is near n_c, so the term is near w_fc

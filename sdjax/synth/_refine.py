@@ -12,6 +12,11 @@ pushes the object away. Refinement moves each grasp a little, keeping what it in
            + w_pen (E_pen_hand + E_pen_obj)                                   (beyond ``pen_tolerance_mm``, m)
            + w_spen E_spen + w_joint E_joint                                  (as ``sdjax.synth._energy``)
            + w_anchor (|t - t0|^2 / s_t^2 + |q - q0|^2 / s_q^2)                (stay near the grasp as given)
+           + w_fc E_fc / n_c                                                  (optional, off by default)
+
+    with E_fc the relaxed force closure of ``sdjax.synth._energy.force_closure_energy`` over the n_c contact
+    candidates of the contact links (unit normal forces along the SDF gradient): the net wrench a squeeze of those
+    links would put on the object, which pushes the object out of the hand when it does not vanish;
 
     The contact term only pulls (a link already touching or inside is left to the penetration term), and the
     penetration terms count only depth beyond a tolerance: the physics test's squeeze grips through shallow
@@ -36,7 +41,7 @@ from flax import struct
 from sdjax.data.sdf import sdf_value
 from sdjax.robots import fk, link_points, pose_to_qpos33, qpos33_to_pose
 from sdjax.synth._closing import close_fingers
-from sdjax.synth._energy import SynthHand, SynthObject, _safe_norm
+from sdjax.synth._energy import SynthHand, SynthObject, _safe_norm, force_closure_energy
 
 
 @struct.dataclass
@@ -55,6 +60,7 @@ class RefineConfig:
       refine_translation: False: only the joints move (the hand's root stays where it was sampled).
       w_anchor: weight of the distance to the given grasp, in units of ``anchor_mm`` / ``anchor_rad``.
       anchor_mm, anchor_rad: the translation / joint displacement that costs ``w_anchor``.
+      w_fc: weight of the per-contact force-closure term (0: off).
       close_steps, close_step, close_margin: kinematic finger closing afterwards (``sdjax.synth._closing``).
     """
 
@@ -72,6 +78,7 @@ class RefineConfig:
     w_anchor: float = struct.field(pytree_node=False, default=0.1)
     anchor_mm: float = struct.field(pytree_node=False, default=5.0)
     anchor_rad: float = struct.field(pytree_node=False, default=0.1)
+    w_fc: float = struct.field(pytree_node=False, default=0.0)
     close_steps: int = struct.field(pytree_node=False, default=0)
     close_step: float = struct.field(pytree_node=False, default=0.02)
     close_margin: float = struct.field(pytree_node=False, default=0.002)
@@ -106,8 +113,16 @@ def refine_energy(sh: SynthHand, obj: SynthObject, t: jax.Array, q: jax.Array, R
     spen = jnp.sum(sh.self_pairs * jax.nn.relu(sh.sphere_radius[:, None] + sh.sphere_radius[None, :] - dss))
     joint = jnp.sum(jax.nn.relu(q - sh.kin.upper) + jax.nn.relu(sh.kin.lower - q))
     anchor = (jnp.sum((t - t0) ** 2) / (1e-3 * cfg.anchor_mm) ** 2 + jnp.sum((q - q0) ** 2) / cfg.anchor_rad ** 2)
-    return (cfg.w_dis * dis + cfg.w_pen * (pen_hand + pen_obj) + cfg.w_spen * spen + cfg.w_joint * joint
-            + cfg.w_anchor * anchor)
+    e = (cfg.w_dis * dis + cfg.w_pen * (pen_hand + pen_obj) + cfg.w_spen * spen + cfg.w_joint * joint
+         + cfg.w_anchor * anchor)
+    if cfg.w_fc > 0:  # static: the term is not traced when off
+        cl = sh.contact_link
+        cp = pos[cl] + jnp.einsum("kij,kj->ki", rot[cl], sh.contact_local)
+        g = jax.vmap(jax.grad(lambda p: sdf_value(obj.sdf, p)))(cp)
+        m = contact[cl]
+        fc = force_closure_energy(cp, g / _safe_norm(g)[:, None], obj.centre, forces=m)
+        e = e + cfg.w_fc * fc / jnp.maximum(jnp.sum(m), 1.0)
+    return e
 
 
 def refine_grasp(sh: SynthHand, obj: SynthObject, qpos: jax.Array, cfg: RefineConfig = RefineConfig()) -> jax.Array:
