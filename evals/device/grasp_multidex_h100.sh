@@ -21,7 +21,9 @@
 # same 1,204 grasps (evals/device/grasp_train_pair_h100.sh): cpu's PointNet / d_model 256 x 1 network reached 31.4 %
 # unguided success in C MuJoCo, h100's PointNet++ / 512 x 4 network (lr 3e-4) 9.4 % (docs/results_grasp.md).
 # TRAIN_ARGS: more sdjax-train flags, e.g. "--data.max_penetration_mm 10" (docs/data.md). EVAL_ARGS: more
-# sdjax-eval flags, e.g. "--mjx-impl warp" (MuJoCo Warp; stage warp-lang first, evals/device/warp_stage.sh).
+# sdjax-eval flags, e.g. "--mjx-impl warp" (MuJoCo Warp; stage warp-lang first, evals/device/warp_stage.sh), or
+# "--refine-steps 60" (test-time refinement: on the CPU, 2026-12-22, it raised the same 320 samples of a CPU model
+# from 24.4 % to 33.8 % success, docs/results_grasp.md; not yet timed on a GPU).
 # BOTH_SIMS=1: a second eval process alongside the MJX one tests the same grasps (same seed) under both protocols in
 # C MuJoCo, a pool of MUJOCO_WORKERS processes on the host's cores (docs/results/grasp_multidex_mujoco.json); the
 # MJX process then runs scenediffuser alone, and starts once the C MuJoCo process has sampled (so the two never
