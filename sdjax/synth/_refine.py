@@ -1,12 +1,14 @@
 """Test-time refinement of given grasps: a short, deterministic descent of a contact energy from each grasp.
 
 A generative model reproduces grasps only up to some error, and the physics test is sensitive to errors of a few
-millimetres (``evals/grasp_data_robustness.py``): a finger 3 mm off the surface is not squeezed, one 5 mm inside
-pushes the object away. Refinement moves each grasp a little, keeping what it intends:
+millimetres: validated training grasps perturbed by 2 mm / 0.05 rad pass again only about half the time
+(``evals/grasp_data_robustness.py``), and the test squeezes only fingers within 5 mm of the object. Refinement moves
+each grasp a little, keeping what it intends:
 
   * the **contact links** are those of its finger phalanges and palm whose nearest contact candidate lies within
     ``attract_mm`` of the object surface in the grasp as given (x0); they are fixed for the whole descent;
-  * the energy, per grasp, is
+  * the energy, per grasp, over the translation t (m) and the 24 joints q (rad) (the hand's rotation is the
+    sample's and is not changed), is
 
       E(x) = w_dis sum_{l contact link} max(min_{c on l} sdf(p_c), 0)      (touch the surface, m)
            + w_pen (E_pen_hand + E_pen_obj)                                   (beyond ``pen_tolerance_mm``, m)
@@ -16,20 +18,20 @@ pushes the object away. Refinement moves each grasp a little, keeping what it in
 
     with E_fc the relaxed force closure of ``sdjax.synth._energy.force_closure_energy`` over the n_c contact
     candidates of the contact links (unit normal forces along the SDF gradient): the net wrench a squeeze of those
-    links would put on the object, which pushes the object out of the hand when it does not vanish;
+    links would put on the object.
 
     The contact term only pulls (a link already touching or inside is left to the penetration term), and the
     penetration terms count only depth beyond a tolerance: the physics test's squeeze grips through shallow
     contact, and grasps that pass it typically sit a few millimetres deep in the object's mesh (the shipped
     dataset's validated grasps: median max depth 4.1 mm, docs/data.md), so pushing every point out of the mesh
     loosens good grasps;
-
-    over the translation t (m) and the 24 joints q (rad); the hand's rotation is not changed (it is the sample's);
   * ``steps`` RMSProp-normalised gradient steps of ``step_trans_mm`` (translation) and ``step_joint_rad`` (joints),
     decayed geometrically to ``final_fraction`` of that, then the joints are clipped to their limits;
   * optionally (``close_steps`` > 0) the kinematic finger closing of ``sdjax.synth._closing`` afterwards.
 
 No randomness, so the same grasps refine the same way. Everything is per grasp (``vmap`` over a batch, one jit).
+Measured effect (docs/results_grasp.md, "What limits the success rate"): on the samples of a trained model it raises
+the physics success rate; on grasps that already pass it loses some.
 """
 
 from __future__ import annotations
