@@ -495,17 +495,16 @@ def refine_config(args):
 def refine_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str], rcfg, timing: dict | None = None,
                    ) -> dict:
     """``grasps`` (a sampled grasps dict) with ``qpos`` refined by ``rcfg`` (``sdjax.synth.refine_grasps``, one
-    jitted call for all objects); ``qpos_sampled`` keeps the samples as drawn. ``timing`` receives ``refine_s``
-    (steady state) and ``compile_and_refine_s``."""
-    from sdjax.data import objects
-    from sdjax.synth import refine_grasps, stack_objects, synth_object
+    jitted call for all objects); ``qpos_sampled`` keeps the samples as drawn. With ``timing`` the call runs twice
+    (``_run_timed``) and ``timing`` receives ``refine_s`` (steady state) and ``compile_and_refine_s``."""
+    from sdjax.synth import refine_grasps
 
     sh = _synth_hand(cfg.data.hand)
-    objs = stack_objects([synth_object(o) for o in objects.get_objects(object_names)])
+    objs = _synth_objects(tuple(object_names))
     pos = {n: i for i, n in enumerate(object_names)}
     idx = jnp.asarray([pos[n] for n in grasps["object_name"]], jnp.int32)
     q = jnp.asarray(grasps["qpos"], jnp.float32)
-    t: dict = {}
+    t: dict | None = None if timing is None else {}
     out = _run_timed(lambda: refine_grasps(sh, objs, idx, q, rcfg), t)
     if timing is not None:
         timing["refine_s"], timing["compile_and_refine_s"] = t["sample_s"], t["compile_and_sample_s"]
@@ -519,6 +518,16 @@ def _synth_hand(hand_name: str):
     from sdjax.synth import build_synth_hand
 
     return build_synth_hand(load_hand(hand_name))
+
+
+@functools.lru_cache(maxsize=4)
+def _synth_objects(object_names: tuple[str, ...]):
+    """The objects ``object_names`` as the synthesizer sees them, stacked (``sdjax.synth.stack_objects``), built once
+    per process for every setting an evaluation refines."""
+    from sdjax.data import objects
+    from sdjax.synth import stack_objects, synth_object
+
+    return stack_objects([synth_object(o) for o in objects.get_objects(list(object_names))])
 
 
 def sample(cfg: ExperimentConfig, loaded, args) -> Path:
@@ -689,6 +698,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     sd = np.asarray(loaded.meta.get("joint_std", np.ones(24)))
     mjx_impl = getattr(args, "mjx_impl", "jax")
     sim_of = {p: (getattr(args, "strict_sim", None) or args.sim) if p == "strict" else args.sim for p in args.protocol}
+    rcfg = refine_config(args)
     on_partial = getattr(args, "on_partial", None)  # the CLI's writer of the record so far (a cut-off run keeps it)
     padded = not getattr(args, "unpadded", False)
     if not padded and "mjx" in sim_of.values():
@@ -704,7 +714,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                  "backend_by_protocol": sim_of,
                  "early_exit": not getattr(args, "full_rollouts", False), "padded_hulls": padded,
                  "sampler": sampler_kwargs(args),
-                 "refine": None if refine_config(args) is None else dataclasses.asdict(refine_config(args)),
+                 "refine": None if rcfg is None else dataclasses.asdict(rcfg),
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
@@ -731,7 +741,6 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
             drawn[label] = (g, {**timing, "scales_in_call": len(rest)})
         log(f"sampled {len(rest)} x {len(many[0]['qpos'])} grasps, lambdas {', '.join(f'{v:g}' for _, v in rest)} "
             f"in one call: {timing['compile_and_sample_s']:.1f} s with the compile, {timing['sample_s']:.2f} s without")
-    rcfg = refine_config(args)
     for label, lam in settings:
         g, timing = drawn[label]
         if rcfg is not None:

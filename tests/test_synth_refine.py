@@ -49,7 +49,7 @@ def _palm_at(hand, sh, so, d):
 def _link_dist(sh, so, q33):
     t, R, q = qpos33_to_pose(q33)
     pos, rot = fk(sh.kin, t, R, q)
-    return np.asarray(_link_contact_distance(sh, so, pos, rot))
+    return np.asarray(_link_contact_distance(sh, so, pos, rot)[0])
 
 
 def _max_depth(sh, so, q33):

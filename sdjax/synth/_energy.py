@@ -248,26 +248,37 @@ def energy_terms(sh: SynthHand, obj: SynthObject, qpos: jax.Array, contact_idx: 
         raise ValueError(f"qpos: expected (33,), got {qpos.shape}")
     t, R, q = qpos33_to_pose(qpos)
     pos, rot = fk(sh.kin, t, R, q)
-    sdf_fn = jax.vmap(lambda p: sdf_value(obj.sdf, p))
-    # Contacts.
-    cl = sh.contact_link[contact_idx]
-    cp = pos[cl] + jnp.einsum("kij,kj->ki", rot[cl], sh.contact_local[contact_idx])
+    cp = contact_points(sh, pos, rot, contact_idx)
     d, g = jax.vmap(jax.value_and_grad(lambda p: sdf_value(obj.sdf, p)))(cp)
     n = g / _safe_norm(g)[:, None]
     forces = jnp.ones(cp.shape[0], cp.dtype).at[0].set(first_force)
     fc = force_closure_energy(cp, n, obj.centre, forces)
     dis = jnp.sum(jnp.abs(d))
-    # Hand into object.
+    return dict(fc=fc, dis=dis, **collision_terms(sh, obj, pos, rot, q))
+
+
+def contact_points(sh: SynthHand, pos: jax.Array, rot: jax.Array, idx: jax.Array | None = None) -> jax.Array:
+    """(K, 3) world positions of the contact candidates ``idx`` (all C when None) at link poses (L, 3), (L, 3, 3)."""
+    local, link = (sh.contact_local, sh.contact_link) if idx is None else (sh.contact_local[idx],
+                                                                            sh.contact_link[idx])
+    return pos[link] + jnp.einsum("kij,kj->ki", rot[link], local)
+
+
+def collision_terms(sh: SynthHand, obj: SynthObject, pos: jax.Array, rot: jax.Array, q: jax.Array,
+                    tolerance: float = 0.0) -> dict[str, jax.Array]:
+    """The terms that keep a grasp physical, at link poses ``pos`` (L, 3), ``rot`` (L, 3, 3) and joints ``q``:
+    ``pen_hand`` (hand surface points into the object), ``pen_obj`` (object points into the hand's sphere proxies),
+    both counting only depth beyond ``tolerance`` (m); ``spen`` (self-penetration of sphere pairs) and ``joint``
+    (limit violations, rad)."""
     hp, _ = link_points(sh.kin, pos, rot)
-    pen_hand = jnp.sum(jax.nn.relu(-sdf_fn(hp)))
-    # Object into hand (sphere proxies) and self-penetration.
+    pen_hand = jnp.sum(jax.nn.relu(-jax.vmap(lambda p: sdf_value(obj.sdf, p))(hp) - tolerance))
     sw = pos[sh.sphere_link] + jnp.einsum("sij,sj->si", rot[sh.sphere_link], sh.sphere_local)
     do = _safe_norm(obj.points[:, None, :] - sw[None, :, :])
-    pen_obj = jnp.sum(jax.nn.relu(sh.sphere_radius[None, :] - do))
+    pen_obj = jnp.sum(jax.nn.relu(sh.sphere_radius[None, :] - do - tolerance))
     dss = _safe_norm(sw[:, None, :] - sw[None, :, :])
     spen = jnp.sum(sh.self_pairs * jax.nn.relu(sh.sphere_radius[:, None] + sh.sphere_radius[None, :] - dss))
     joint = jnp.sum(jax.nn.relu(q - sh.kin.upper) + jax.nn.relu(sh.kin.lower - q))
-    return dict(fc=fc, dis=dis, pen_hand=pen_hand, pen_obj=pen_obj, spen=spen, joint=joint)
+    return dict(pen_hand=pen_hand, pen_obj=pen_obj, spen=spen, joint=joint)
 
 
 def grasp_energy(

@@ -41,9 +41,16 @@ import jax.numpy as jnp
 from flax import struct
 
 from sdjax.data.sdf import sdf_value
-from sdjax.robots import fk, link_points, pose_to_qpos33, qpos33_to_pose
+from sdjax.robots import fk, pose_to_qpos33, qpos33_to_pose
 from sdjax.synth._closing import close_fingers
-from sdjax.synth._energy import SynthHand, SynthObject, _safe_norm, force_closure_energy
+from sdjax.synth._energy import (
+    SynthHand,
+    SynthObject,
+    _safe_norm,
+    collision_terms,
+    contact_points,
+    force_closure_energy,
+)
 
 
 @struct.dataclass
@@ -90,38 +97,28 @@ class RefineConfig:
         return self.steps > 0 or self.close_steps > 0
 
 
-def _link_contact_distance(sh: SynthHand, obj: SynthObject, pos: jax.Array, rot: jax.Array) -> jax.Array:
+def _link_contact_distance(sh: SynthHand, obj: SynthObject, pos: jax.Array, rot: jax.Array,
+                           ) -> tuple[jax.Array, jax.Array]:
     """(L,) signed distance of each link's nearest contact candidate to the surface, m (+inf for links without
-    candidates)."""
-    cl = sh.contact_link
-    cp = pos[cl] + jnp.einsum("kij,kj->ki", rot[cl], sh.contact_local)
+    candidates), and the (C, 3) candidate positions it was taken over."""
+    cp = contact_points(sh, pos, rot)
     d = jax.vmap(lambda p: sdf_value(obj.sdf, p))(cp)
-    return jax.ops.segment_min(d, cl, num_segments=pos.shape[0])
+    return jax.ops.segment_min(d, sh.contact_link, num_segments=pos.shape[0]), cp
 
 
 def refine_energy(sh: SynthHand, obj: SynthObject, t: jax.Array, q: jax.Array, R: jax.Array, contact: jax.Array,
                   t0: jax.Array, q0: jax.Array, cfg: RefineConfig) -> jax.Array:
     """E(t, q) of one grasp (module docstring); ``contact`` (L,) 1 for the links pulled onto the surface."""
     pos, rot = fk(sh.kin, t, R, q)
-    dl = _link_contact_distance(sh, obj, pos, rot)
+    dl, cp = _link_contact_distance(sh, obj, pos, rot)
     dis = jnp.sum(contact * jax.nn.relu(jnp.where(contact > 0, dl, 0.0)))  # where: links without candidates: +inf
-    tol = 1e-3 * cfg.pen_tolerance_mm
-    hp, _ = link_points(sh.kin, pos, rot)
-    pen_hand = jnp.sum(jax.nn.relu(-jax.vmap(lambda p: sdf_value(obj.sdf, p))(hp) - tol))
-    sw = pos[sh.sphere_link] + jnp.einsum("sij,sj->si", rot[sh.sphere_link], sh.sphere_local)
-    do = _safe_norm(obj.points[:, None, :] - sw[None, :, :])
-    pen_obj = jnp.sum(jax.nn.relu(sh.sphere_radius[None, :] - do - tol))
-    dss = _safe_norm(sw[:, None, :] - sw[None, :, :])
-    spen = jnp.sum(sh.self_pairs * jax.nn.relu(sh.sphere_radius[:, None] + sh.sphere_radius[None, :] - dss))
-    joint = jnp.sum(jax.nn.relu(q - sh.kin.upper) + jax.nn.relu(sh.kin.lower - q))
+    c = collision_terms(sh, obj, pos, rot, q, tolerance=1e-3 * cfg.pen_tolerance_mm)
     anchor = (jnp.sum((t - t0) ** 2) / (1e-3 * cfg.anchor_mm) ** 2 + jnp.sum((q - q0) ** 2) / cfg.anchor_rad ** 2)
-    e = (cfg.w_dis * dis + cfg.w_pen * (pen_hand + pen_obj) + cfg.w_spen * spen + cfg.w_joint * joint
-         + cfg.w_anchor * anchor)
+    e = (cfg.w_dis * dis + cfg.w_pen * (c["pen_hand"] + c["pen_obj"]) + cfg.w_spen * c["spen"]
+         + cfg.w_joint * c["joint"] + cfg.w_anchor * anchor)
     if cfg.w_fc > 0:  # static: the term is not traced when off
-        cl = sh.contact_link
-        cp = pos[cl] + jnp.einsum("kij,kj->ki", rot[cl], sh.contact_local)
         g = jax.vmap(jax.grad(lambda p: sdf_value(obj.sdf, p)))(cp)
-        m = contact[cl]
+        m = contact[sh.contact_link]
         fc = force_closure_energy(cp, g / _safe_norm(g)[:, None], obj.centre, forces=m)
         e = e + cfg.w_fc * fc / jnp.maximum(jnp.sum(m), 1.0)
     return e
@@ -135,7 +132,7 @@ def refine_grasp(sh: SynthHand, obj: SynthObject, qpos: jax.Array, cfg: RefineCo
     t, q = t0, q0
     if cfg.steps > 0:
         pos, rot = fk(sh.kin, t0, R, q0)
-        contact = (_link_contact_distance(sh, obj, pos, rot) < 1e-3 * cfg.attract_mm).astype(t0.dtype)
+        contact = (_link_contact_distance(sh, obj, pos, rot)[0] < 1e-3 * cfg.attract_mm).astype(t0.dtype)
         grad = jax.grad(lambda y: refine_energy(sh, obj, y[:3], y[3:], R, contact, t0, q0, cfg))
         base = jnp.concatenate([jnp.full(3, 1e-3 * cfg.step_trans_mm * float(cfg.refine_translation)),
                                 jnp.full(q0.shape, cfg.step_joint_rad)])
