@@ -125,7 +125,7 @@ def main(argv=None) -> int:
         print(f"{r['level']:g} | {r['trans_std_mm']:.1f} | {r['joint_std_rad']:.3f} | {r['grasps']} | "
               f"{100 * r['pass_rate']:.1f} %" + (f" | {100 * r['pass_rate_refined']:.1f} %"
                                                   if "pass_rate_refined" in r else ""))
-    print(f"{len(q)} tests in {secs:.1f} s; wrote {a.out}")
+    print(f"{len(q_test)} tests in {secs:.1f} s; wrote {a.out}")
     return 0
 
 
