@@ -433,6 +433,16 @@ def add_refine_arguments(parser) -> None:
                              "steps (the synthesizer's kinematic closing); 0 = off")
 
 
+def add_rerank_arguments(parser) -> None:
+    """The --rerank-* flags: draw several candidates per requested grasp and keep the best by a learned scorer."""
+    parser.add_argument("--rerank-scorer", default=None, metavar="NPZ",
+                        help="a grasp scorer (evals/grasp_scorer.py --save-scorer): draw --rerank-k times the grasps "
+                             "asked for, refine them if asked, and keep each object's --per-object best by the "
+                             "scorer's predicted chance of passing the physics test (sdjax.synth.GraspScorer)")
+    parser.add_argument("--rerank-k", type=int, default=4,
+                        help="--rerank-scorer: candidates drawn per kept grasp")
+
+
 def add_sample_arguments(parser) -> None:
     parser.add_argument("--objects", nargs="*", default=None,
                         help="object names, or `seen` / `unseen` for the split's training / test objects (default: "
@@ -448,6 +458,7 @@ def add_sample_arguments(parser) -> None:
     parser.add_argument("--eta", type=float, default=0.0,
                         help="--sampler ddim: noise of each step, 0 (deterministic) to 1 (DDPM-like)")
     add_refine_arguments(parser)
+    add_rerank_arguments(parser)
     parser.add_argument("--euler-rotations", action="store_true",
                         help="draw test rotations as the original did (Euler U[0,2pi)^3) instead of uniform on SO(3)")
     parser.add_argument("--original-frame", action="store_true",
@@ -511,6 +522,50 @@ def refine_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
     return {**grasps, "qpos": np.asarray(out, np.float64), "qpos_sampled": grasps["qpos"]}
 
 
+def rerank_options(args):
+    """(scorer, k) the --rerank-* flags ask for, or (None, 1) when reranking is off."""
+    path = getattr(args, "rerank_scorer", None)
+    if not path:
+        return None, 1
+    from sdjax.synth import load_scorer
+
+    k = int(getattr(args, "rerank_k", 4))
+    if k < 1:
+        raise ValueError(f"--rerank-k: expected >= 1, got {k}")
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"--rerank-scorer {path}: no such file (write one with `python evals/grasp_scorer.py "
+                                f"--save-scorer {path}`)")
+    return load_scorer(path), k
+
+
+def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str], scorer, keep_per_object: int,
+                   timing: dict | None = None) -> dict:
+    """Each object's ``keep_per_object`` grasps of ``grasps`` with the highest ``scorer`` logit (rows kept in their
+    drawn order); the kept rows carry ``rerank_logit``. ``timing`` receives ``rerank_s`` (features and scores)."""
+    from sdjax.synth import batch_features, feature_names
+
+    t0 = time.perf_counter()
+    sh = _synth_hand(cfg.data.hand)
+    if scorer.feature_names and tuple(scorer.feature_names) != feature_names(sh):
+        raise ValueError("--rerank-scorer: the scorer was trained on other features than this hand's; retrain it with "
+                         "evals/grasp_scorer.py")
+    pos = {n: i for i, n in enumerate(object_names)}
+    idx = np.asarray([pos[n] for n in grasps["object_name"]], np.int32)
+    x = batch_features(sh, _synth_objects(tuple(object_names)), idx, grasps["qpos"])
+    logit = np.asarray(scorer.logit(x))
+    keep = []
+    for n in object_names:
+        rows = np.flatnonzero(grasps["object_name"] == n)
+        keep.append(np.sort(rows[np.argsort(-logit[rows], kind="stable")[:keep_per_object]]))
+    keep = np.concatenate(keep)
+    if timing is not None:
+        timing["rerank_s"] = time.perf_counter() - t0
+    n_rows = len(grasps["qpos"])
+    out = {k: (v[keep] if isinstance(v, np.ndarray) and v.ndim and len(v) == n_rows else v) for k, v in grasps.items()}
+    out["rerank_logit"] = logit[keep]
+    return out
+
+
 @functools.lru_cache(maxsize=4)
 def _synth_hand(hand_name: str):
     """The synthesizer's view of a hand (contact candidates, sphere proxies), built once per process."""
@@ -532,7 +587,8 @@ def _synth_objects(object_names: tuple[str, ...]):
 
 def sample(cfg: ExperimentConfig, loaded, args) -> Path:
     names = eval_objects(cfg, args.objects)
-    res = sample_grasps(cfg, loaded, names, args.per_object, guidance_scale=args.guidance_scale, seed=args.seed,
+    scorer, k = rerank_options(args)
+    res = sample_grasps(cfg, loaded, names, args.per_object * k, guidance_scale=args.guidance_scale, seed=args.seed,
                         euler_rotations=args.euler_rotations, clip=args.guidance_clip,
                         original_frame=args.original_frame, original_back_transform=args.original_back_transform,
                         return_trajectory=args.trajectory, clip_x0=None if args.no_clip_x0 else 1.0,
@@ -540,6 +596,8 @@ def sample(cfg: ExperimentConfig, loaded, args) -> Path:
     rcfg = refine_config(args)
     if rcfg is not None:
         res = refine_sampled(cfg, res, names, rcfg)
+    if scorer is not None:
+        res = rerank_sampled(cfg, res, names, scorer, args.per_object)
     out = Path(args.out or Path(args.ckpt) / "grasps.npz")
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez(out, kind="grasps", hand=cfg.data.hand, guidance_scale=args.guidance_scale, **res)
@@ -578,6 +636,30 @@ def add_eval_arguments(parser) -> None:
                         help="further guidance scales evaluated beside 0 and --guidance-scale, with the same rotations "
                              "and noise, for the success-against-penetration figure (appendix Table A3's grid with "
                              "the defaults); '' = none")
+    parser.add_argument("--save-grasps", default=None, metavar="NPZ",
+                        help="also write every evaluated grasp with its verdict to this .npz (qpos, qpos_sampled "
+                             "when refined, object_name, setting, lambda, success, penetration_mm): the labelled "
+                             "samples behind the record, for offline analysis (sdjax.tasks.grasp_quality)")
+
+
+def save_evaluated_grasps(path, samples, lambdas: dict, protocol: str) -> Path:
+    """Write the grasps of every setting (``samples``: (label, grasps dict, timing, pen) as :func:`evaluate` holds
+    them, each with ``success`` of ``protocol``; ``lambdas``: label -> guidance scale) to one .npz, rows in setting
+    order."""
+    rows = [g for _, g, _, _ in samples]
+    out = {"kind": "evaluated_grasps", "protocol": protocol,
+           "qpos": np.concatenate([g["qpos"] for g in rows]),
+           "object_name": np.concatenate([g["object_name"] for g in rows]),
+           "setting": np.concatenate([np.full(len(g["qpos"]), lab) for lab, g, _, _ in samples]),
+           "lambda": np.concatenate([np.full(len(g["qpos"]), lambdas[lab], np.float32) for lab, g, _, _ in samples]),
+           "success": np.concatenate([np.asarray(g["success"], bool) for g in rows]),
+           "penetration_mm": np.concatenate([g["penetration_mm"] for g in rows])}
+    if all("qpos_sampled" in g for g in rows):
+        out["qpos_sampled"] = np.concatenate([g["qpos_sampled"] for g in rows])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **out)
+    return path
 
 
 def _scales(text: str) -> tuple[float, ...]:
@@ -699,6 +781,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     mjx_impl = getattr(args, "mjx_impl", "jax")
     sim_of = {p: (getattr(args, "strict_sim", None) or args.sim) if p == "strict" else args.sim for p in args.protocol}
     rcfg = refine_config(args)
+    scorer, rerank_k = rerank_options(args)
+    draw = args.per_object * rerank_k  # candidates drawn per object (rerank: the best per_object are kept)
     on_partial = getattr(args, "on_partial", None)  # the CLI's writer of the record so far (a cut-off run keeps it)
     padded = not getattr(args, "unpadded", False)
     if not padded and "mjx" in sim_of.values():
@@ -715,6 +799,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                  "early_exit": not getattr(args, "full_rollouts", False), "padded_hulls": padded,
                  "sampler": sampler_kwargs(args),
                  "refine": None if rcfg is None else dataclasses.asdict(rcfg),
+                 "rerank": None if scorer is None else {"scorer": str(args.rerank_scorer), "k": rerank_k},
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
@@ -730,13 +815,13 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     drawn: dict = {}
     for label, lam in main:
         timing: dict = {}
-        drawn[label] = (sample_grasps(cfg, loaded, names, args.per_object, guidance_scale=lam, timing=timing, **kw),
+        drawn[label] = (sample_grasps(cfg, loaded, names, draw, guidance_scale=lam, timing=timing, **kw),
                         timing)
         log(f"sampled {len(drawn[label][0]['qpos'])} grasps, lambda {lam:g}: {timing['compile_and_sample_s']:.1f} s "
             f"with the compile, {timing['sample_s']:.2f} s without")
     if rest:
         timing = {}
-        many = sample_grasps_sweep(cfg, loaded, names, args.per_object, [lam for _, lam in rest], timing=timing, **kw)
+        many = sample_grasps_sweep(cfg, loaded, names, draw, [lam for _, lam in rest], timing=timing, **kw)
         for (label, _), g in zip(rest, many):
             drawn[label] = (g, {**timing, "scales_in_call": len(rest)})
         log(f"sampled {len(rest)} x {len(many[0]['qpos'])} grasps, lambdas {', '.join(f'{v:g}' for _, v in rest)} "
@@ -746,6 +831,10 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         if rcfg is not None:
             g = refine_sampled(cfg, g, names, rcfg, timing)
             log(f"refined {len(g['qpos'])} grasps, lambda {lam:g}: {timing['refine_s']:.2f} s")
+        if scorer is not None:
+            g = rerank_sampled(cfg, g, names, scorer, args.per_object, timing)
+            log(f"kept the best {len(g['qpos'])} of {draw * len(names)} by the scorer, lambda {lam:g}: "
+                f"{timing['rerank_s']:.2f} s")
         pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
         samples.append((label, g, timing, pen))
@@ -777,6 +866,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
             out["timing"][f"{label}_{proto}"] = {
                 "sample_s": timing["sample_s"], "grasps": int(k), "padded_hulls": padded,
                 **({"refine_s": timing["refine_s"]} if "refine_s" in timing else {}),
+                **({"rerank_s": timing["rerank_s"], "drawn": int(draw * len(names))} if "rerank_s" in timing
+                   else {}),
                 # > 1: sample_s is that of one call drawing the grasps of this many lambdas
                 **({"scales_in_call": timing["scales_in_call"]} if "scales_in_call" in timing else {}),
                 # the physics call holds every setting's grasps (grasps_in_batch); MJX: run time of the compiled
@@ -785,6 +876,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                 "backend": sim_of[proto], **({"compile_s": st["compile_s"]} if "compile_s" in st else {})}
         if on_partial is not None and proto != args.protocol[-1]:
             on_partial(out)
+    if getattr(args, "save_grasps", None):
+        log(f"wrote {save_evaluated_grasps(args.save_grasps, samples, dict(settings), args.protocol[0])}")
     for label, g, _, _ in samples:
         if label in ("without_guidance", "with_guidance"):  # the grasp-grid figures show these two
             out.setdefault("_grasps", {})[label] = g

@@ -82,7 +82,7 @@ def test_render_merges_only_runs_of_the_same_setting_with_equal_unguided_rows():
     assert main["scenediffuser"]["with_guidance"]["success_all"] == pytest.approx(0.2)  # main's own row kept
 
 
-def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monkeypatch, capsys):
+def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monkeypatch, capsys, tmp_path):
     """Every setting's grasps go into one physics call per protocol (so MJX compiles and fills each piece bucket
     once); each setting's metrics come from its own rows of that call's verdicts."""
     import experiments
@@ -169,8 +169,15 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
         assert t["grasps"] == 6 and t["grasps_in_batch"] == 18 and t["simulate_s"] == 2.0 and t["compile_s"] == 1.0
     exits.clear()
     args.full_rollouts = True
+    args.save_grasps = str(tmp_path / "evaluated.npz")
     assert gm.evaluate(cfg, loaded, args)["early_exit"] is False and exits == [False, False]
     assert set(rec["_grasps"]) == {"without_guidance", "with_guidance"}
+    # --save-grasps: every setting's rows with the verdicts of the first protocol (scenediffuser: lambda 1 fails)
+    z = np.load(args.save_grasps)
+    assert str(z["kind"]) == "evaluated_grasps" and str(z["protocol"]) == "scenediffuser"
+    assert list(z["setting"]) == ["without_guidance"] * 6 + ["with_guidance"] * 6 + ["lambda_1"] * 6
+    np.testing.assert_allclose(z["lambda"], z["qpos"][:, 0], atol=1e-6)  # the rows of their own setting
+    assert z["success"].tolist() == [True] * 12 + [False] * 6 and "qpos_sampled" not in z.files
 
 
 @pytest.mark.parametrize("mode", ["div_var", "normal"])

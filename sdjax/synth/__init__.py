@@ -31,11 +31,21 @@ from sdjax.synth._pipeline import (
     settings_hash,
     shard_path,
 )
+from sdjax.synth._quality import batch_features, feature_names, grasp_features
 from sdjax.synth._refine import RefineConfig, refine_energy, refine_grasp, refine_grasps
+from sdjax.synth._scorer import GraspScorer, init_scorer, load_scorer, roc_auc, train_scorer
 from sdjax.synth._rounds import candidate_keys, pipeline_synth_hand, shard_complete, synthesize_objects
 from sdjax.synth._stats import dataset_statistics, grasp_penetration
 
 __all__ = [
+    "GraspScorer",
+    "batch_features",
+    "feature_names",
+    "grasp_features",
+    "init_scorer",
+    "load_scorer",
+    "roc_auc",
+    "train_scorer",
     "RefineConfig",
     "refine_energy",
     "refine_grasp",

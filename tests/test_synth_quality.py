@@ -1,0 +1,133 @@
+"""Grasp quality features (``sdjax.synth._quality``), the learned scorer (``sdjax.synth._scorer``) and reranking
+(``experiments.grasp_multidex.rerank_sampled``): distances against a flat cube face, the net push of one-sided
+contacts, ROC AUC against the pairwise definition, a scorer that learns a separable rule and survives a save/load,
+and reranking that keeps each object's best rows."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from experiments import grasp_multidex as gm
+from sdjax.data.primitives import make_primitive
+from sdjax.data.sim_object import build_sim_object
+from sdjax.robots import load_hand, pose_to_qpos33
+from sdjax.synth import (
+    GraspScorer,
+    build_synth_hand,
+    feature_names,
+    grasp_features,
+    load_scorer,
+    roc_auc,
+    synth_object,
+    train_scorer,
+)
+from sdjax.synth._optimize import _rotation_between
+
+HALF = 0.03  # cube_medium: 6 cm
+
+
+@pytest.fixture(scope="module")
+def setup():
+    hand = load_hand("shadowhand", points_per_link=16)
+    obj = build_sim_object(make_primitive("cube_medium"), "cube_medium")
+    return hand, build_synth_hand(hand), synth_object(obj, n_points=128)
+
+
+def _palm_facing(sh, gap):
+    """The palm centre ``gap`` m off the cube's +x face, palm towards it, fingers open (joints clipped at 0)."""
+    R = _rotation_between(sh.palm_normal, jnp.array([-1.0, 0.0, 0.0]))
+    q = jnp.asarray(np.clip(0.0, np.asarray(sh.kin.lower), np.asarray(sh.kin.upper)))
+    return pose_to_qpos33(jnp.array([HALF + gap, 0.0, 0.0]) - R @ sh.palm_centre, R, q)
+
+
+def test_feature_vector_names_and_distances_against_the_flat_face(setup):
+    hand, sh, so = setup
+    names = feature_names(sh)
+    far = np.asarray(grasp_features(sh, so, _palm_facing(sh, 0.2)))
+    assert far.shape == (len(names),) and np.all(np.isfinite(far))
+    f = dict(zip(names, far))
+    # 20 cm away: every link clips at 30 mm, nothing is near, nothing is inside, no push
+    assert all(f[f"d_{n}"] == pytest.approx(3.0) for n in hand.link_names)
+    assert f["near_links"] == 0 and f["thumb_near"] == 0 and f["depth_max"] == 0 and f["fc_force"] < 1e-5
+    # the face is flat: moving the hand 7 mm along x moves the palm's distance 7 mm (0.7 in units of 10 mm)
+    d = [dict(zip(names, np.asarray(grasp_features(sh, so, _palm_facing(sh, g)))))["d_palm"] for g in (0.02, 0.027)]
+    assert d[1] - d[0] == pytest.approx(0.7, abs=0.01) and 0 < d[0] < 2.0
+
+
+def test_one_sided_contact_pushes_one_way_and_sinking_shows_depth(setup):
+    """A palm pressed 3 mm into one face: the near points push one way (no opposing contact), so the net push per
+    point is far from 0; the depth is the sink, up to the surface sampling."""
+    _, sh, so = setup
+    names = feature_names(sh)
+    f = dict(zip(names, np.asarray(grasp_features(sh, so, _palm_facing(sh, 0.0)))))
+    ref = f["d_palm"]
+    f = dict(zip(names, np.asarray(grasp_features(sh, so, _palm_facing(sh, -0.003 - 0.01 * ref)))))
+    assert f["near_links"] >= 0.1  # the palm (and perhaps finger bases) within 5 mm
+    # the palm is wider than the 6 cm face, so the near points past its edges push diagonally; the pushes still do
+    # not cancel (0 would be a balanced grip)
+    assert 0.5 < f["fc_force"] <= 1.0
+    assert f["depth_max"] == pytest.approx(0.3, abs=0.05) and f["inside_2mm"] > 0
+
+
+def test_features_are_differentiable(setup):
+    _, sh, so = setup
+    q = _palm_facing(sh, 0.004)
+    g = jax.grad(lambda x: grasp_features(sh, so, x)[feature_names(sh).index("d_palm")])(q)
+    assert np.all(np.isfinite(np.asarray(g)))
+    assert float(g[0]) == pytest.approx(100.0, rel=0.05)  # d_palm (per 10 mm) grows 1:1 with x off the +x face
+
+
+def test_roc_auc_matches_the_pairwise_definition():
+    rng = np.random.default_rng(0)
+    s = np.round(rng.normal(size=200), 1)  # ties
+    y = rng.random(200) < 1 / (1 + np.exp(-2 * s))
+    pos, neg = s[y], s[~y]
+    pairwise = np.mean((pos[:, None] > neg[None, :]) + 0.5 * (pos[:, None] == neg[None, :]))
+    assert roc_auc(s, y) == pytest.approx(pairwise, abs=1e-12)
+    assert roc_auc(np.arange(4), np.array([0, 0, 1, 1], bool)) == 1.0
+    assert roc_auc(-np.arange(4), np.array([0, 0, 1, 1], bool)) == 0.0
+    assert np.isnan(roc_auc(np.arange(3), np.ones(3, bool)))
+
+
+def test_scorer_learns_a_separable_rule_and_round_trips(tmp_path):
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(2000, 5)) * np.array([1, 1, 1, 10, 0.1])
+    y = x[:, 0] - x[:, 1] + 0.1 * x[:, 3] > 0.5  # unbalanced, scaled columns
+    sc = train_scorer(x[:1500], y[:1500], steps=800, feature_names=tuple("abcde"))
+    assert roc_auc(np.asarray(sc.logit(x[1500:])), y[1500:]) > 0.97
+    back = load_scorer(sc.save(tmp_path / "s.npz"))
+    np.testing.assert_allclose(np.asarray(back.logit(x)), np.asarray(sc.logit(x)), rtol=1e-6, atol=1e-6)
+    assert back.feature_names == tuple("abcde")
+    with pytest.raises(ValueError, match="not a grasp scorer"):
+        np.savez(tmp_path / "other.npz", a=1)
+        load_scorer(tmp_path / "other.npz")
+
+
+def test_rerank_keeps_each_objects_best_rows(monkeypatch):
+    """A linear scorer over a fake one-column feature (qpos[:, 0]) keeps, per object, the rows with the largest
+    value, in their drawn order, and every per-row array follows."""
+    import sdjax.synth as synth
+
+    monkeypatch.setattr(gm, "_synth_hand", lambda name: None)
+    monkeypatch.setattr(gm, "_synth_objects", lambda names: None)
+    monkeypatch.setattr(synth, "batch_features", lambda sh, objs, idx, q: jnp.asarray(q)[:, :1])
+    monkeypatch.setattr(synth, "feature_names", lambda sh: ("x",))
+    sc = GraspScorer(mean=jnp.zeros(1), std=jnp.ones(1), weights=(jnp.ones((1, 1)),), biases=(jnp.zeros(1),),
+                     feature_names=("x",))
+    q = np.zeros((8, 33))
+    q[:, 0] = [3, 1, 4, 1, 5, 9, 2, 6]
+    names = np.array(["a"] * 4 + ["b"] * 4)
+    g = {"qpos": q, "object_name": names, "object_rot_mat": np.arange(8)[:, None] * np.ones((8, 9))}
+    import experiments
+
+    cfg = experiments.load_config("grasp_multidex", "demo", {})
+    timing = {}
+    out = gm.rerank_sampled(cfg, g, ["a", "b"], sc, 2, timing)
+    assert out["qpos"][:, 0].tolist() == [3, 4, 9, 6]  # a: 3, 4 (rows 0, 2); b: 9, 6 (rows 5, 7)
+    assert out["object_rot_mat"][:, 0].tolist() == [0, 2, 5, 7] and out["object_name"].tolist() == list("aabb")
+    np.testing.assert_allclose(out["rerank_logit"], [3, 4, 9, 6])
+    assert timing["rerank_s"] >= 0
+    bad = sc.replace(feature_names=("y",))
+    with pytest.raises(ValueError, match="other features"):
+        gm.rerank_sampled(cfg, g, ["a", "b"], bad, 2)
