@@ -5,13 +5,14 @@ Labelled grasps come from the synthesizer's candidate shards (``--parts``: every
 ``sdjax-eval --exp grasp_multidex --save-grasps F.npz`` (``--evaluated``). Every grasp gets the features of
 ``sdjax.synth.grasp_features``; folds are by object, so each AUC is measured on objects the scorer never saw.
 
-Reported per source (``--parts`` candidates, ``--evaluated`` samples):
-  * the ROC AUC of each single feature (oriented so that 0.5 is chance and 1 is perfect);
-  * the held-out ROC AUC of the MLP scorer;
-  * best-of-K selection: per object, the pass rate of the top 1/K of grasps by held-out score against the base
-    rate, the gain reranking K candidates per grasp would bring.
+Reported:
+  * per source, the ROC AUC of each single feature (oriented so that 0.5 is chance and 1 is perfect);
+  * the by-object cross-validated ROC AUC of the scorer on the training data;
+  * with ``--test`` (samples of other objects): the AUC of scorers of several sizes fitted on all training data, and
+    best-of-K selection: per object, the pass rate of the top 1/K of its grasps by score against the base rate,
+    the gain that drawing K candidates per grasp and keeping the best (``sdjax-eval --rerank-scorer``) would bring.
 
-    python evals/grasp_scorer.py --evaluated runs/eval_samples.npz --save-scorer runs/grasp_scorer.npz
+    python evals/grasp_scorer.py --evaluated seen.npz --test unseen.npz --save-scorer assets/grasp_scorer.npz
 
 Writes docs/results/grasp_scorer.json (``--out``) and prints tables.
 """
@@ -20,7 +21,7 @@ from __future__ import annotations
 
 import argparse
 import glob
-import time
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -84,66 +85,110 @@ def top_fraction_pass_rate(score, success, names, k: int) -> float:
     return float(np.mean(rates))
 
 
-def analyse(src: str, qpos, names, success, folds: int, seed: int, steps: int, ks=(2, 4, 8)) -> dict:
-    from sdjax.synth import roc_auc, train_scorer
+SIZES = ((0, 0), (32, 1), (64, 2), (128, 2))  # (hidden, layers) compared on the test set; (0, 0): logistic
 
-    t0 = time.perf_counter()
+
+def labelled(label: str, qpos, names, success) -> dict:
+    """A labelled source: its grasps' features and verdicts."""
     x, fnames = features(qpos, names)
-    feat_s = time.perf_counter() - t0
-    single = {}
-    for j, f in enumerate(fnames):
-        a = roc_auc(x[:, j], success)
-        single[f] = {"auc": float(max(a, 1 - a)), "higher_passes": bool(a >= 0.5)}
-    held = np.zeros(len(success))
-    for test in folds_by_object(names, folds, seed):
-        sc = train_scorer(x[~test], success[~test], steps=steps, seed=seed, feature_names=fnames)
-        held[test] = np.asarray(sc.logit(x[test]))
-    base = float(np.mean([success[names == n].mean() for n in sorted(set(names.tolist()))]))
-    return {"source": src, "grasps": int(len(success)), "objects": len(set(names.tolist())),
-            "pass_rate": float(success.mean()), "pass_rate_object_mean": base, "feature_s": feat_s,
-            "scorer_auc_heldout": roc_auc(held, success), "folds": folds,
-            "best_of_k_heldout": {str(k): top_fraction_pass_rate(held, success, names, k) for k in ks},
-            "single_feature_auc": single}, x, fnames
+    return {"label": label, "x": x, "y": np.asarray(success, bool), "names": np.asarray(names), "fnames": fnames}
+
+
+def single_feature_auc(src: dict) -> dict:
+    from sdjax.synth import roc_auc
+
+    out = {}
+    for j, f in enumerate(src["fnames"]):
+        a = roc_auc(src["x"][:, j], src["y"])
+        out[f] = {"auc": float(max(a, 1 - a)), "higher_passes": bool(a >= 0.5)}
+    return out
+
+
+def object_mean_pass_rate(y, names) -> float:
+    return float(np.mean([y[names == n].mean() for n in sorted(set(names.tolist()))]))
+
+
+def selection_row(logit, src: dict, ks) -> dict:
+    from sdjax.synth import roc_auc
+
+    return {"auc": roc_auc(logit, src["y"]),
+            "best_of_k": {str(k): top_fraction_pass_rate(logit, src["y"], src["names"], k) for k in ks}}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--parts", default="assets/grasps_multidex_like/parts",
-                   help="folder of synthesis shards (every candidate with its verdict); '' = none")
-    p.add_argument("--evaluated", nargs="*", default=[], help="sdjax-eval --save-grasps files")
-    p.add_argument("--folds", type=int, default=5, help="cross-validation folds (by object)")
-    p.add_argument("--steps", type=int, default=3000, help="scorer training steps per fit")
+                   help="training: folder of synthesis shards (every candidate with its verdict); '' = none")
+    p.add_argument("--evaluated", nargs="*", default=[],
+                   help="training: sdjax-eval --save-grasps files (model samples with verdicts)")
+    p.add_argument("--test", nargs="*", default=[],
+                   help="held out: sdjax-eval --save-grasps files of other objects than the training ones; the "
+                        "scorer fitted on the training sources is scored on them")
+    p.add_argument("--folds", type=int, default=5, help="cross-validation folds (by object) within the training data")
+    p.add_argument("--steps", type=int, default=2000, help="scorer training steps per fit")
+    p.add_argument("--ks", default="2,4,8", help="best-of-K selections to report")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--save-scorer", default=None, metavar="NPZ",
-                   help="also fit a scorer on every labelled grasp given and write it here (sdjax-eval --rerank-scorer)")
+                   help="write the scorer fitted on every training source here (sdjax-eval --rerank-scorer)")
     p.add_argument("--out", default=str(RESULTS_DIR / "grasp_scorer.json"))
     args = p.parse_args(argv)
     from sdjax.synth import train_scorer
 
-    sources = []
+    ks = tuple(int(k) for k in args.ks.split(","))
+    train = []
     if args.parts:
-        sources.append(("synthesis candidates", *load_parts(args.parts)))
+        train.append(labelled("synthesis candidates", *load_parts(args.parts)))
     if args.evaluated:
-        sources.append(("model samples", *load_evaluated(args.evaluated)))
-    if not sources:
+        train.append(labelled("model samples", *load_evaluated(args.evaluated)))
+    if not train:
         raise SystemExit("grasp_scorer: give --parts and/or --evaluated")
-    rows, xs, ys = [], [], []
-    for src, q, n, s in sources:
-        r, x, fnames = analyse(src, q, n, s, args.folds, args.seed, args.steps)
-        rows.append(r), xs.append(x), ys.append(s)
-        top = sorted(r["single_feature_auc"].items(), key=lambda kv: -kv[1]["auc"])[:6]
-        print(f"{src}: {r['grasps']} grasps on {r['objects']} objects, pass rate {r['pass_rate']:.3f}; "
-              f"held-out scorer AUC {r['scorer_auc_heldout']:.3f}")
-        print("  best single features: " + ", ".join(f"{k} {v['auc']:.3f}" for k, v in top))
-        print("  pass rate of the top 1/K per object (held out): base {:.3f}; ".format(r["pass_rate_object_mean"])
-              + ", ".join(f"K={k}: {v:.3f}" for k, v in r["best_of_k_heldout"].items()))
-    rec = {"command": "python evals/grasp_scorer.py " + " ".join(argv or __import__("sys").argv[1:]),
-           "sources": rows}
+    test = labelled("held-out model samples", *load_evaluated(args.test)) if args.test else None
+    overlap = set() if test is None else set(test["names"].tolist()) & set(
+        np.concatenate([s["names"] for s in train]).tolist())
+    if overlap:
+        raise SystemExit(f"grasp_scorer: --test shares objects with the training data: {sorted(overlap)[:5]}")
+    fnames = train[0]["fnames"]
+    X = np.concatenate([s["x"] for s in train])
+    Y = np.concatenate([s["y"] for s in train])
+    N = np.concatenate([s["names"] for s in train])
+    rows = []
+    for s in train + ([test] if test else []):
+        rows.append({"source": s["label"], "grasps": int(len(s["y"])), "objects": len(set(s["names"].tolist())),
+                     "pass_rate": float(s["y"].mean()), "pass_rate_object_mean": object_mean_pass_rate(s["y"], s["names"]),
+                     "single_feature_auc": single_feature_auc(s)})
+    held = np.zeros(len(Y))
+    for m in folds_by_object(N, args.folds, args.seed):
+        held[m] = np.asarray(train_scorer(X[~m], Y[~m], steps=args.steps, seed=args.seed).logit(X[m]))
+    cv = {"folds": args.folds, **selection_row(held, {"y": Y, "names": N}, ks),
+          "pass_rate_object_mean": object_mean_pass_rate(Y, N)}
+    print(f"training data: {len(Y)} grasps on {len(set(N.tolist()))} objects; {args.folds}-fold by-object AUC "
+          f"{cv['auc']:.3f}")
+    rec = {"command": "python evals/grasp_scorer.py " + " ".join(sys.argv[1:] if argv is None else argv),
+           "sources": rows, "cross_validation": cv, "features": list(fnames)}
+    for r in rows:
+        top = sorted(r["single_feature_auc"].items(), key=lambda kv: -kv[1]["auc"])[:5]
+        print(f"  {r['source']}: {r['grasps']} grasps, pass rate {r['pass_rate']:.3f}; best single features: "
+              + ", ".join(f"{k} {v['auc']:.3f}" for k, v in top))
+    if test is not None:
+        base = object_mean_pass_rate(test["y"], test["names"])
+        rec["test"] = {"grasps": int(len(test["y"])), "objects": sorted(set(test["names"].tolist())),
+                       "pass_rate_object_mean": base, "sizes": []}
+        print(f"held out: {len(test['y'])} grasps on {len(rec['test']['objects'])} objects, base pass rate {base:.3f}")
+        for hidden, layers in SIZES:
+            for seed in (args.seed, args.seed + 1):
+                sc = train_scorer(X, Y, steps=args.steps, seed=seed, hidden=max(hidden, 1), layers=layers)
+                r = {"hidden": hidden, "layers": layers, "seed": seed,
+                     **selection_row(np.asarray(sc.logit(test["x"])), test, ks)}
+                rec["test"]["sizes"].append(r)
+                print(f"  hidden {hidden:3d} x {layers}, seed {seed}: AUC {r['auc']:.3f}; top 1/K pass rate "
+                      + ", ".join(f"K={k} {v:.3f}" for k, v in r["best_of_k"].items()))
     if args.save_scorer:
-        sc = train_scorer(np.concatenate(xs), np.concatenate(ys), steps=args.steps, seed=args.seed,
-                          feature_names=fnames)
-        rec["scorer"] = str(sc.save(args.save_scorer))
-        print(f"wrote {rec['scorer']}")
+        sc = train_scorer(X, Y, steps=args.steps, seed=args.seed, feature_names=fnames)
+        rec["scorer"] = {"path": str(sc.save(args.save_scorer)), "hidden": 32, "layers": 1, "steps": args.steps,
+                         "trained_on": [r["source"] for r in rows[:len(train)]], "grasps": int(len(Y))}
+        if test is not None:
+            rec["scorer"]["test"] = selection_row(np.asarray(sc.logit(test["x"])), test, ks)
+        print(f"wrote {args.save_scorer}")
     write_json(Path(args.out), stamp(rec))
     print(f"wrote {args.out}")
     return 0

@@ -84,6 +84,10 @@ def main() -> None:
               f"{tr['d_model']} x {tr['nblocks']} block(s), T = {tr['T']}; trained with batch {tr['batch_size']}, lr "
               f"{tr['lr']:g}" + (f", a {tr['time_limit_s']:g} s time limit" if tr.get("time_limit_s") else "")
               + f" on `{tr['dataset']}`" + (f" (`{tr['command']}`)." if tr.get("command") else "."), ""]
+    if rec.get("refine") or rec.get("rerank"):
+        L += [f"Sampling pipeline: refinement {_refine_label(rec.get('refine'))}; reranking "
+              f"{_rerank_label(rec.get('rerank'))}. The raw samples of the same checkpoint, and each step's gain, "
+              "are in 'What limits the success rate' below.", ""]
     for proto in ("scenediffuser", "strict"):
         if proto not in rec:
             continue
@@ -97,7 +101,7 @@ def main() -> None:
                      f"{m['penetration_mm']:.2f} | {m['grasps']} |")
         L.append("")
     L += goals_markdown(rec)
-    L += sweep_markdown(rec)
+    L += sweep_markdown(sweep_record(rec, ROOT / "docs/results"))
     con = ROOT / "docs/results/grasp_guidance_contacts.json"
     if con.exists():
         L += contacts_markdown(json.loads(con.read_text()), rec)
@@ -105,11 +109,17 @@ def main() -> None:
     shared = any("grasps_in_batch" in v for v in rec["timing"].values())
     L += ["## Timing", ""] + (["Simulate: the physics call, which holds the grasps of every setting of the run (its "
                                "size is the last column) in one batch per protocol.", ""] if shared else []) + [
-          "| run | sample (s) | simulate (s) | grasps |" + (" grasps in the physics call |" if shared else ""),
-          "|---|---|---|---|" + ("---|" if shared else "")]
+          "| run | sample (s) | refine (s) | rerank (s) | grasps drawn | simulate (s) | grasps |"
+          + (" grasps in the physics call |" if shared else ""),
+          "|---|---|---|---|---|---|---|" + ("---|" if shared else "")]
     for k, v in rec["timing"].items():
-        L.append(f"| {k} | {v['sample_s']:.3f} | {v['simulate_s']:.1f} | {v['grasps']} |"
+        L.append(f"| {k} | {v['sample_s']:.3f} | " + (f"{v['refine_s']:.3f}" if "refine_s" in v else "") + " | "
+                 + (f"{v['rerank_s']:.3f}" if "rerank_s" in v else "") + f" | {v.get('drawn', v['grasps'])} | "
+                 f"{v['simulate_s']:.1f} | {v['grasps']} |"
                  + (f" {v.get('grasps_in_batch', v['grasps'])} |" if shared else ""))
+    if any("refine_s" in v for v in rec["timing"].values()):
+        L += ["", "Sample, refine and rerank are steady-state GPU times (compilation excluded); with reranking, "
+              "sampling and refinement handle every drawn grasp and the physics test only the kept ones."]
     L += ["", "## For reference: SceneDiffuser (appendix Table A3, MultiDex, IsaacGym, 640 grasps)", "",
           "| configuration | 1 sigma % | 2 sigma % | 3 sigma % | all % | diversity (rad) | penetration (mm) |",
           "|---|---|---|---|---|---|---|"]
@@ -129,6 +139,55 @@ def main() -> None:
     L += [COMMANDS]
     (ROOT / "docs/results_grasp.md").write_text("\n".join(L))
     print(f"wrote {ROOT / 'docs/results_grasp.md'}")
+
+
+def sweep_record(rec: dict, results: Path) -> dict:
+    """The record whose guidance sweep the sweep section shows: the headline's when it has one (3 or more lambdas),
+    else the latest GPU device record (``grasp_multidex_h*_*.json``) that has one, marked with its file name."""
+    if len(rec.get("sweep", [])) >= 3:
+        return rec
+    recs = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_multidex_h*_*.json"))]
+    recs = [(n, r) for n, r in recs if len(r.get("sweep", [])) >= 3 and "scenediffuser" in r]
+    if not recs:
+        return rec
+    name, r = max(recs, key=lambda nr: nr[1].get("date", ""))
+    return {**r, "sweep_from": name}
+
+
+def _rerank_label(rr: dict | None) -> str:
+    """A rerank record (``{"scorer", "k"}``) in a few words; "none" when reranking was off."""
+    if not rr:
+        return "none"
+    return f"best 1 of {rr['k']} by `{rr['scorer']}`"
+
+
+def scorer_markdown(sc: dict) -> list[str]:
+    """The grasp scorer's record (evals/grasp_scorer.py): AUC on held-out objects and the best-of-K pass rates."""
+    L = ["### The grasp scorer behind the reranking", "",
+         "`sdjax.synth.GraspScorer`: an MLP over geometric features of a grasp (`sdjax.synth.grasp_features`: each "
+         "link's distance to the surface, depths, the links the squeeze would drive, the net push of the near "
+         "contacts), trained on grasps whose verdicts are known: " + ", ".join(
+             f"{r['source']} ({r['grasps']}, pass rate {100 * r['pass_rate']:.1f} %)" for r in sc["sources"][:-1]
+             if "test" in sc) + ". Every training grasp is on the 48 seen objects; the test grasps are model samples "
+         "on the 10 unseen ones.", "",
+         f"- by-object {sc['cross_validation']['folds']}-fold cross-validation on the training grasps: ROC AUC "
+         f"{sc['cross_validation']['auc']:.3f}"]
+    t = sc.get("test")
+    if t:
+        L += [f"- held out ({t['grasps']} refined samples on the unseen objects, pass rate "
+              f"{100 * t['pass_rate_object_mean']:.1f} % averaged over objects): pass rate of each object's top 1/K by "
+              "score, per scorer size (two seeds each):", "",
+              "| hidden x layers | seed | ROC AUC | " + " | ".join(f"top 1/{k} %" for k in t["sizes"][0]["best_of_k"])
+              + " |", "|---|---|---|" + "---|" * len(t["sizes"][0]["best_of_k"])]
+        for r in t["sizes"]:
+            size = "logistic" if r["layers"] == 0 else f"{r['hidden']} x {r['layers']}"
+            L.append(f"| {size} | {r['seed']} | {r['auc']:.3f} | "
+                     + " | ".join(f"{100 * v:.1f}" for v in r["best_of_k"].values()) + " |")
+    if sc.get("scorer"):
+        L += ["", f"Shipped scorer: `{sc['scorer']['path'].split('/work/main/')[-1]}` ({sc['scorer']['hidden']} x "
+              f"{sc['scorer']['layers']}, {sc['scorer']['grasps']} training grasps)"
+              + (f", held-out ROC AUC {sc['scorer']['test']['auc']:.3f}" if "test" in sc["scorer"] else "") + "."]
+    return L + ["", f"Command: `{sc['command']}` ({sc['machine']}, {sc['date']})", ""]
 
 
 def earlier_records_markdown(results: Path, extras: list[tuple[str, dict]]) -> list[str]:
@@ -352,6 +411,11 @@ def sweep_markdown(rec: dict) -> list[str]:
     guidance_sweep(rec, ROOT / SWEEP_FIG, reference=paper,
                    title=f"grasp_multidex ({rec['machine']}, {rec['backend']}): success against penetration")
     L = ["## Guidance scale sweep", ""]
+    if rec.get("sweep_from"):
+        L += [f"From `docs/results/{rec['sweep_from']}` (the latest GPU record with a sweep; checkpoint step "
+              f"{rec['step']}, refinement {_refine_label(rec.get('refine'))}, reranking "
+              f"{_rerank_label(rec.get('rerank'))}): the headline record above evaluated lambda 0 and "
+              f"{rec.get('guidance_scale', 0.1):g} only. Command: `{rec['command']}`.", ""]
     if rec.get("sweep_commands"):
         L += ["Rows merged from further runs of the same checkpoint (files `docs/results/grasp_multidex_sweep_*.json`, "
               "whose unguided rows equal the main run's; a protocol they did not run is left out): "
@@ -455,9 +519,9 @@ def limits_markdown(results: Path) -> list[str]:
               "MuJoCo. Failures by phase: `squeeze` = the object moved at least the 2 cm pass threshold while the "
               "fingers closed, before any load; `+x` ... `-z` = the first push that moved it that far "
               "(`sdjax.sim.failure_phases`).", "",
-              "| record | machine | step | weights | scene | sampler | refinement | sampling | success all % | "
-              "penetration (mm) | diversity (rad) | grasps | failures by phase |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| record | machine | step | weights | objects | scene | sampler | refinement | rerank | sampling | "
+              "success all % | penetration (mm) | diversity (rad) | grasps | failures by phase |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for name, r in variants:
             smp = r.get("sampler", {"method": "ddpm"})
             method = smp["method"] + (f" {smp.get('ddim_steps') or 'T'} steps, eta {smp.get('eta', 0):g}"
@@ -466,12 +530,16 @@ def limits_markdown(results: Path) -> list[str]:
                 m = r.get("scenediffuser", {}).get(label)
                 if m:
                     L.append(f"| `{name}` | {r['machine']} | {r['step']} | {r.get('weights', 'raw')} | "
+                             f"{len(r['objects'])} x {r['per_object']} | "
                              f"{'padded' if r.get('padded_hulls', True) else 'own'} | {method} | "
-                             f"{_refine_label(r.get('refine'))} | "
+                             f"{_refine_label(r.get('refine'))} | {_rerank_label(r.get('rerank'))} | "
                              f"{label.replace('_', ' ')} | {_pct_short(m['success_all'])} | "
                              f"{_num(m['penetration_mm'])} | {_num(m['diversity_rad'], digits=4)} | {m['grasps']} | "
                              f"{_phases(m.get('failure_phases'))} |")
         L += refine_pairs_markdown(variants)
+        sc = results / "grasp_scorer.json"
+        if sc.exists():
+            L += [""] + scorer_markdown(json.loads(sc.read_text()))
         L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` (training: `{r['training'].get('command', '')}`)"
                                       for name, r in variants] + [""]
     return L
@@ -482,7 +550,7 @@ def _setting_key(r: dict) -> tuple:
     objects and rotations (the eval's seed is the default in every record)."""
     return (r.get("machine"), r.get("step"), r.get("weights", "raw"), r.get("padded_hulls", True),
             json.dumps(r.get("sampler", {"method": "ddpm"}), sort_keys=True), tuple(r.get("objects", [])),
-            r.get("per_object"), r.get("guidance_scale"))
+            r.get("per_object"), r.get("guidance_scale"), json.dumps(r.get("rerank"), sort_keys=True))
 
 
 def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
@@ -506,6 +574,7 @@ def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
                      + (f"; refinement {t['refine_s']:.1f} s on {r['machine']}" if "refine_s" in t else ""))
     if L:
         L = ["", "Refinement on the same samples (`--refine-steps`; one record without it, one with):", ""] + L
+    L += rerank_gains_markdown(variants)
     squeeze = [(n, lab, m["failure_phases"]) for n, r in variants for lab, m in r.get("scenediffuser", {}).items()
                if m.get("failure_phases")]
     if squeeze:
@@ -515,6 +584,35 @@ def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
               f"({100 * sq / max(fails, 1):.1f} %) lost the object during the squeeze, before any load was applied "
               "(the object moved at least the 2 cm pass threshold while the fingers closed); the rest failed one "
               "of the six pushes. Grasps fail by falling apart as the fingers close, not by being too weak."]
+    return L
+
+
+def rerank_gains_markdown(variants: list[tuple[str, dict]]) -> list[str]:
+    """Reranked records (``--rerank-scorer``) against the record of the same checkpoint step, objects, rotations
+    per object and refinement without reranking (other samples: the reranked run draws K times as many, and may
+    run on another GPU)."""
+    def key(r):
+        return (r.get("step"), tuple(r.get("objects", [])), r.get("per_object"), json.dumps(r.get("refine"),
+                                                                                           sort_keys=True))
+    base = {key(r): (n, r) for n, r in variants if not r.get("rerank")}
+    rows = sorted(((r["rerank"]["k"], n, r) for n, r in variants if r.get("rerank") and key(r) in base),
+                  key=lambda t: t[0])
+    if not rows:
+        return []
+    L = ["", "Reranking (`--rerank-scorer assets/grasp_scorer.npz --rerank-k K`: draw K grasps per kept one, refine "
+         "them all, keep each object's best by the scorer below) against the same checkpoint without it:", "",
+         "| K | record | baseline | sampling | success all %, baseline -> reranked | penetration (mm) | "
+         "diversity (rad) |", "|---|---|---|---|---|---|---|"]
+    for k, name, r in rows:
+        bname, b = base[key(r)]
+        for label in ("without_guidance", "with_guidance"):
+            m0, m1 = b["scenediffuser"].get(label), r["scenediffuser"].get(label)
+            if m0 and m1:
+                L.append(f"| {k} | `{name}` ({r['machine']}) | `{bname}` ({b['machine']}) | "
+                         f"{label.replace('_', ' ')} | {_pct_short(m0['success_all'])} -> "
+                         f"{_pct_short(m1['success_all'])} | {_num(m0['penetration_mm'])} -> "
+                         f"{_num(m1['penetration_mm'])} | {_num(m0['diversity_rad'], digits=3)} -> "
+                         f"{_num(m1['diversity_rad'], digits=3)} |")
     return L
 
 

@@ -541,25 +541,26 @@ def rerank_options(args):
 def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str], scorer, keep_per_object: int,
                    timing: dict | None = None) -> dict:
     """Each object's ``keep_per_object`` grasps of ``grasps`` with the highest ``scorer`` logit (rows kept in their
-    drawn order); the kept rows carry ``rerank_logit``. ``timing`` receives ``rerank_s`` (features and scores)."""
+    drawn order); the kept rows carry ``rerank_logit``. With ``timing`` the scoring runs twice (``_run_timed``) and
+    ``timing`` receives ``rerank_s`` (features and scores, steady state) and ``compile_and_rerank_s``."""
     from sdjax.synth import batch_features, feature_names
 
-    t0 = time.perf_counter()
     sh = _synth_hand(cfg.data.hand)
     if scorer.feature_names and tuple(scorer.feature_names) != feature_names(sh):
         raise ValueError("--rerank-scorer: the scorer was trained on other features than this hand's; retrain it with "
                          "evals/grasp_scorer.py")
     pos = {n: i for i, n in enumerate(object_names)}
     idx = np.asarray([pos[n] for n in grasps["object_name"]], np.int32)
-    x = batch_features(sh, _synth_objects(tuple(object_names)), idx, grasps["qpos"])
-    logit = np.asarray(scorer.logit(x))
+    objs = _synth_objects(tuple(object_names))
+    t: dict | None = None if timing is None else {}
+    logit = np.asarray(_run_timed(lambda: scorer.logit(batch_features(sh, objs, idx, grasps["qpos"])), t))
     keep = []
     for n in object_names:
         rows = np.flatnonzero(grasps["object_name"] == n)
         keep.append(np.sort(rows[np.argsort(-logit[rows], kind="stable")[:keep_per_object]]))
     keep = np.concatenate(keep)
     if timing is not None:
-        timing["rerank_s"] = time.perf_counter() - t0
+        timing["rerank_s"], timing["compile_and_rerank_s"] = t["sample_s"], t["compile_and_sample_s"]
     n_rows = len(grasps["qpos"])
     out = {k: (v[keep] if isinstance(v, np.ndarray) and v.ndim and len(v) == n_rows else v) for k, v in grasps.items()}
     out["rerank_logit"] = logit[keep]

@@ -131,3 +131,20 @@ def test_rerank_keeps_each_objects_best_rows(monkeypatch):
     bad = sc.replace(feature_names=("y",))
     with pytest.raises(ValueError, match="other features"):
         gm.rerank_sampled(cfg, g, ["a", "b"], bad, 2)
+
+
+def test_scorer_eval_folds_hold_out_whole_objects_and_top_fraction_is_per_object():
+    import grasp_scorer as gs  # evals/ (on the path through tests/conftest.py)
+
+    names = np.repeat(np.array(list("abcdefg")), 5)
+    folds = gs.folds_by_object(names, 3, seed=0)
+    assert np.all(np.sum(folds, axis=0) == 1)  # every row tested exactly once
+    for m in folds:
+        assert not set(names[m]) & set(names[~m])  # an object is all in or all out
+    # top 1/2 = the best 3 of 5 rows per object: a: 5, 4, 3 -> 2 pass; b: 9, then ties kept in drawn order (rows 6,
+    # 7) -> 2 pass; so (2/3 + 2/3) / 2
+    score = np.array([5, 4, 3, 2, 1, 9, 1, 1, 1, 1], float)
+    ok = np.array([1, 1, 0, 0, 0, 0, 1, 1, 0, 0], bool)
+    nm = np.repeat(np.array(["a", "b"]), 5)
+    assert gs.top_fraction_pass_rate(score, ok, nm, 2) == pytest.approx(2 / 3)
+    assert gs.top_fraction_pass_rate(score, ok, nm, 5) == pytest.approx(0.5)  # a: 1 of 1, b: 0 of 1

@@ -1,6 +1,6 @@
 """A learned predictor of the physics verdict from :mod:`sdjax.synth._quality` features.
 
-``GraspScorer`` is a small MLP (F -> hidden -> hidden -> 1 logit) over standardised features, trained with binary
+``GraspScorer`` is a small MLP (F -> hidden -> ... -> 1 logit) over standardised features, trained with binary
 cross-entropy on grasps whose verdicts are known (the synthesizer's candidates, or a model's evaluated samples, both
 carry them). It is a pure pytree, so ``score`` jits, vmaps and differentiates; ``save`` / ``load_scorer`` write and
 read one ``.npz``.
@@ -22,7 +22,7 @@ from flax import struct
 
 @struct.dataclass
 class GraspScorer:
-    """Standardisation and MLP weights.
+    """Standardisation and MLP weights (``layers`` = 0 in :func:`train_scorer` is logistic regression).
 
     Attributes:
       mean, std: (F,) feature standardisation.
@@ -101,11 +101,12 @@ def init_scorer(key: jax.Array, features: np.ndarray, hidden: int = 64, layers: 
                        feature_names=tuple(feature_names))
 
 
-def train_scorer(features: np.ndarray, labels: np.ndarray, *, steps: int = 3000, lr: float = 3e-3,
-                 weight_decay: float = 1e-4, hidden: int = 64, layers: int = 2, batch: int = 512, seed: int = 0,
+def train_scorer(features: np.ndarray, labels: np.ndarray, *, steps: int = 2000, lr: float = 3e-3,
+                 weight_decay: float = 1e-4, hidden: int = 32, layers: int = 1, batch: int = 512, seed: int = 0,
                  feature_names: tuple[str, ...] = ()) -> GraspScorer:
     """Fit a scorer to ``features`` (N, F) and boolean ``labels`` (N,) with class-balanced binary cross-entropy
-    (AdamW, minibatches of ``batch``)."""
+    (AdamW, minibatches of ``batch``). The small default (one hidden layer of 32) generalised best to unseen objects
+    among the sizes tried (docs/results/grasp_scorer.json): two layers of 128 overfit the 48 training objects."""
     x = jnp.asarray(features, jnp.float32)
     y = jnp.asarray(labels, jnp.float32)
     if x.ndim != 2 or y.shape != (x.shape[0],):
