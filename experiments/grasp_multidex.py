@@ -436,9 +436,10 @@ def add_refine_arguments(parser) -> None:
 def add_rerank_arguments(parser) -> None:
     """The --rerank-* flags: draw several candidates per requested grasp and keep the best by a learned scorer."""
     parser.add_argument("--rerank-scorer", default=None, metavar="NPZ",
-                        help="a grasp scorer (evals/grasp_scorer.py --save-scorer): draw --rerank-k times the grasps "
-                             "asked for, refine them if asked, and keep each object's --per-object best by the "
-                             "scorer's predicted chance of passing the physics test (sdjax.synth.GraspScorer)")
+                        help="a grasp scorer, e.g. the shipped assets/grasp_scorer.npz (write one with "
+                             "evals/grasp_scorer.py --save-scorer): draw --rerank-k times the grasps asked for, "
+                             "refine them if asked, and keep each object's --per-object best by the scorer's "
+                             "predicted chance of passing the physics test (sdjax.synth.GraspScorer); off by default")
     parser.add_argument("--rerank-k", type=int, default=4,
                         help="--rerank-scorer: candidates drawn per kept grasp")
 
