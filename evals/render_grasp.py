@@ -632,7 +632,8 @@ def _refine_label(rc: dict | None) -> str:
         what = "joints" if not rc.get("refine_translation", True) else "translation + joints"
         parts.append(f"{rc['steps']} steps, {what}, band {rc['attract_mm']:g} mm, tolerance "
                      f"{rc.get('pen_tolerance_mm', 0):g} mm" + (f", force closure x {rc['w_fc']:g}"
-                                                                  if rc.get("w_fc", 0) > 0 else ""))
+                                                                  if rc.get("w_fc", 0) > 0 else "")
+                     + (f", scorer logit x {rc['w_score']:g}" if rc.get("w_score", 0) > 0 else ""))
     if rc.get("close_steps", 0) > 0:
         parts.append(f"closing {rc['close_steps']} x {rc['close_step']:g} rad")
     return "; ".join(parts) or "none"

@@ -428,6 +428,10 @@ def add_refine_arguments(parser) -> None:
     parser.add_argument("--refine-fc-weight", type=float, default=0.0,
                         help="--refine-steps: weight of a force-closure term over the contact links (the net wrench "
                              "their squeeze would put on the object); 0 = off")
+    parser.add_argument("--refine-score-weight", type=float, default=0.0,
+                        help="--refine-steps: weight of the --rerank-scorer's logit in the refinement energy (the "
+                             "descent raises the predicted chance of passing); needs --rerank-scorer (with "
+                             "--rerank-k 1 it only refines); 0 = off")
     parser.add_argument("--refine-close-steps", type=int, default=0,
                         help="after the refinement, curl the fingers onto the object for up to this many 0.02 rad "
                              "steps (the synthesizer's kinematic closing); 0 = off")
@@ -496,19 +500,25 @@ def refine_config(args):
     w_fc = float(getattr(args, "refine_fc_weight", 0.0))
     if w_fc < 0:
         raise ValueError(f"--refine-fc-weight: expected >= 0, got {w_fc}")
+    w_score = float(getattr(args, "refine_score_weight", 0.0))
+    if w_score < 0:
+        raise ValueError(f"--refine-score-weight: expected >= 0, got {w_score}")
+    if w_score > 0 and not getattr(args, "rerank_scorer", None):
+        raise ValueError("--refine-score-weight needs --rerank-scorer NPZ (the scorer whose logit it raises)")
     if attract <= 0 or tol < 0:
         raise ValueError(f"--refine-attract-mm > 0 and --refine-tolerance-mm >= 0 expected, got {attract} / {tol}")
     if steps == 0 and close == 0:
         return None
     return RefineConfig(steps=steps, attract_mm=attract, pen_tolerance_mm=tol, close_steps=close, w_fc=w_fc,
-                        refine_translation=not getattr(args, "refine_joints_only", False))
+                        w_score=w_score, refine_translation=not getattr(args, "refine_joints_only", False))
 
 
 def refine_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str], rcfg, timing: dict | None = None,
-                   ) -> dict:
+                   scorer=None) -> dict:
     """``grasps`` (a sampled grasps dict) with ``qpos`` refined by ``rcfg`` (``sdjax.synth.refine_grasps``, one
     jitted call for all objects); ``qpos_sampled`` keeps the samples as drawn. With ``timing`` the call runs twice
-    (``_run_timed``) and ``timing`` receives ``refine_s`` (steady state) and ``compile_and_refine_s``."""
+    (``_run_timed``) and ``timing`` receives ``refine_s`` (steady state) and ``compile_and_refine_s``; ``scorer``:
+    the ``GraspScorer`` of ``rcfg.w_score``."""
     from sdjax.synth import refine_grasps
 
     sh = _synth_hand(cfg.data.hand)
@@ -517,7 +527,7 @@ def refine_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
     idx = jnp.asarray([pos[n] for n in grasps["object_name"]], jnp.int32)
     q = jnp.asarray(grasps["qpos"], jnp.float32)
     t: dict | None = None if timing is None else {}
-    out = _run_timed(lambda: refine_grasps(sh, objs, idx, q, rcfg), t)
+    out = _run_timed(lambda: refine_grasps(sh, objs, idx, q, rcfg, scorer if rcfg.w_score > 0 else None), t)
     if timing is not None:
         timing["refine_s"], timing["compile_and_refine_s"] = t["sample_s"], t["compile_and_sample_s"]
     return {**grasps, "qpos": np.asarray(out, np.float64), "qpos_sampled": grasps["qpos"]}
@@ -597,7 +607,7 @@ def sample(cfg: ExperimentConfig, loaded, args) -> Path:
                         **sampler_kwargs(args))
     rcfg = refine_config(args)
     if rcfg is not None:
-        res = refine_sampled(cfg, res, names, rcfg)
+        res = refine_sampled(cfg, res, names, rcfg, scorer=scorer)
     if scorer is not None:
         res = rerank_sampled(cfg, res, names, scorer, args.per_object)
     out = Path(args.out or Path(args.ckpt) / "grasps.npz")
@@ -831,7 +841,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     for label, lam in settings:
         g, timing = drawn[label]
         if rcfg is not None:
-            g = refine_sampled(cfg, g, names, rcfg, timing)
+            g = refine_sampled(cfg, g, names, rcfg, timing, scorer=scorer)
             log(f"refined {len(g['qpos'])} grasps, lambda {lam:g}: {timing['refine_s']:.2f} s")
         if scorer is not None:
             g = rerank_sampled(cfg, g, names, scorer, args.per_object, timing)

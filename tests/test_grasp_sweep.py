@@ -320,6 +320,14 @@ def test_refine_flags_map_to_a_refine_config_and_default_to_off():
     assert (rc.steps, rc.attract_mm, rc.pen_tolerance_mm, rc.refine_translation, rc.close_steps) == (
         30, 6.0, 2.0, False, 5)
     assert gm.refine_config(p.parse_args(["--refine-close-steps", "4"])).steps == 0  # closing alone
+    # the scorer term reads the --rerank-scorer; reranking is off and rerank_options says so
+    assert gm.rerank_options(p.parse_args([])) == (None, 1)
+    with pytest.raises(ValueError, match="needs --rerank-scorer"):
+        gm.refine_config(p.parse_args(["--refine-steps", "5", "--refine-score-weight", "1"]))
+    rc = gm.refine_config(p.parse_args(["--refine-steps", "5", "--refine-score-weight", "2", "--rerank-scorer", "x"]))
+    assert rc.w_score == 2.0
+    with pytest.raises(FileNotFoundError, match="evals/grasp_scorer.py"):
+        gm.rerank_options(p.parse_args(["--rerank-scorer", "no_such_scorer.npz"]))
     with pytest.raises(ValueError, match="expected >= 0"):
         gm.refine_config(p.parse_args(["--refine-steps", "-1"]))
     with pytest.raises(ValueError, match="attract"):

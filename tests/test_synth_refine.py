@@ -154,3 +154,26 @@ def test_force_closure_term_is_the_per_contact_net_wrench(setup):
     want = 2.0 * float(force_closure_energy(cp, n, so.centre)) / int(sel.sum())
     np.testing.assert_allclose(float(on - off), want, rtol=1e-4)
     assert want > 1.0  # one face pressed: |sum n| is near n_c, so the term is near w_fc
+
+
+def test_scorer_term_moves_the_grasp_towards_a_higher_logit(setup):
+    """With a scorer whose logit falls with the palm's distance (-d_palm), the w_score term pulls the palm closer
+    to the face than the same refinement without it (which only pulls the links already within 10 mm)."""
+    from sdjax.synth import GraspScorer, feature_names
+
+    hand, sh, so = setup
+    names = feature_names(sh)
+    w = np.zeros((len(names), 1), np.float32)
+    w[names.index("d_palm"), 0] = -1.0
+    sc = GraspScorer(mean=jnp.zeros(len(names)), std=jnp.ones(len(names)), weights=(jnp.asarray(w),),
+                     biases=(jnp.zeros(1),), feature_names=names)
+    q0 = _palm_at(hand, sh, so, 0.02)
+    palm = _palm(hand)
+    plain = refine_grasp(sh, so, q0, CFG)
+    scored = refine_grasp(sh, so, q0, RefineConfig(steps=60, w_score=1.0), sc)
+    assert _link_dist(sh, so, scored)[palm] < _link_dist(sh, so, plain)[palm] - 0.002
+    objs = stack_objects([so])
+    with pytest.raises(ValueError, match="needs a scorer"):
+        refine_grasps(sh, objs, jnp.zeros(1, int), q0[None], RefineConfig(steps=5, w_score=1.0))
+    batch = refine_grasps(sh, objs, jnp.zeros(1, int), q0[None], RefineConfig(steps=60, w_score=1.0), sc)
+    np.testing.assert_allclose(np.asarray(batch[0]), np.asarray(scored), atol=1e-5)

@@ -15,6 +15,7 @@ each grasp a little, keeping what it intends:
            + w_spen E_spen + w_joint E_joint                                  (as ``sdjax.synth._energy``)
            + w_anchor (|t - t0|^2 / s_t^2 + |q - q0|^2 / s_q^2)                (stay near the grasp as given)
            + w_fc E_fc / n_c                                                  (optional, off by default)
+           - w_score logit(grasp_features(x))                                 (optional: a GraspScorer)
 
     with E_fc the relaxed force closure of ``sdjax.synth._energy.force_closure_energy`` over the n_c contact
     candidates of the contact links (unit normal forces along the SDF gradient): the net wrench a squeeze of those
@@ -43,6 +44,7 @@ from flax import struct
 from sdjax.data.sdf import sdf_value
 from sdjax.robots import fk, pose_to_qpos33, qpos33_to_pose
 from sdjax.synth._closing import close_fingers
+from sdjax.synth._quality import grasp_features
 from sdjax.synth._energy import (
     SynthHand,
     SynthObject,
@@ -70,6 +72,8 @@ class RefineConfig:
       w_anchor: weight of the distance to the given grasp, in units of ``anchor_mm`` / ``anchor_rad``.
       anchor_mm, anchor_rad: the translation / joint displacement that costs ``w_anchor``.
       w_fc: weight of the per-contact force-closure term (0: off).
+      w_score: weight of a learned scorer's logit (``sdjax.synth.GraspScorer``, passed to ``refine_grasps``);
+        the descent raises the predicted chance of passing (0: off).
       close_steps, close_step, close_margin: kinematic finger closing afterwards (``sdjax.synth._closing``).
     """
 
@@ -88,6 +92,7 @@ class RefineConfig:
     anchor_mm: float = struct.field(pytree_node=False, default=5.0)
     anchor_rad: float = struct.field(pytree_node=False, default=0.1)
     w_fc: float = struct.field(pytree_node=False, default=0.0)
+    w_score: float = struct.field(pytree_node=False, default=0.0)
     close_steps: int = struct.field(pytree_node=False, default=0)
     close_step: float = struct.field(pytree_node=False, default=0.02)
     close_margin: float = struct.field(pytree_node=False, default=0.002)
@@ -107,8 +112,9 @@ def _link_contact_distance(sh: SynthHand, obj: SynthObject, pos: jax.Array, rot:
 
 
 def refine_energy(sh: SynthHand, obj: SynthObject, t: jax.Array, q: jax.Array, R: jax.Array, contact: jax.Array,
-                  t0: jax.Array, q0: jax.Array, cfg: RefineConfig) -> jax.Array:
-    """E(t, q) of one grasp (module docstring); ``contact`` (L,) 1 for the links pulled onto the surface."""
+                  t0: jax.Array, q0: jax.Array, cfg: RefineConfig, scorer=None) -> jax.Array:
+    """E(t, q) of one grasp (module docstring); ``contact`` (L,) 1 for the links pulled onto the surface;
+    ``scorer``: the ``GraspScorer`` of the ``w_score`` term (needed when ``cfg.w_score`` > 0)."""
     pos, rot = fk(sh.kin, t, R, q)
     dl, cp = _link_contact_distance(sh, obj, pos, rot)
     dis = jnp.sum(contact * jax.nn.relu(jnp.where(contact > 0, dl, 0.0)))  # where: links without candidates: +inf
@@ -121,11 +127,17 @@ def refine_energy(sh: SynthHand, obj: SynthObject, t: jax.Array, q: jax.Array, R
         m = contact[sh.contact_link]
         fc = force_closure_energy(cp, g / _safe_norm(g)[:, None], obj.centre, forces=m)
         e = e + cfg.w_fc * fc / jnp.maximum(jnp.sum(m), 1.0)
+    if cfg.w_score > 0:
+        if scorer is None:
+            raise ValueError("RefineConfig.w_score > 0 needs a scorer (refine_grasps(..., scorer=...))")
+        e = e - cfg.w_score * scorer.logit(grasp_features(sh, obj, pose_to_qpos33(t, R, q)))
     return e
 
 
-def refine_grasp(sh: SynthHand, obj: SynthObject, qpos: jax.Array, cfg: RefineConfig = RefineConfig()) -> jax.Array:
-    """Refine one grasp (33,) in the object's frame; returns the refined (33,) (same rotation)."""
+def refine_grasp(sh: SynthHand, obj: SynthObject, qpos: jax.Array, cfg: RefineConfig = RefineConfig(),
+                 scorer=None) -> jax.Array:
+    """Refine one grasp (33,) in the object's frame; returns the refined (33,) (same rotation). ``scorer``: the
+    ``GraspScorer`` of ``cfg.w_score``."""
     if qpos.shape != (33,):
         raise ValueError(f"qpos: expected (33,), got {qpos.shape}")
     t0, R, q0 = qpos33_to_pose(qpos)
@@ -133,7 +145,7 @@ def refine_grasp(sh: SynthHand, obj: SynthObject, qpos: jax.Array, cfg: RefineCo
     if cfg.steps > 0:
         pos, rot = fk(sh.kin, t0, R, q0)
         contact = (_link_contact_distance(sh, obj, pos, rot)[0] < 1e-3 * cfg.attract_mm).astype(t0.dtype)
-        grad = jax.grad(lambda y: refine_energy(sh, obj, y[:3], y[3:], R, contact, t0, q0, cfg))
+        grad = jax.grad(lambda y: refine_energy(sh, obj, y[:3], y[3:], R, contact, t0, q0, cfg, scorer))
         base = jnp.concatenate([jnp.full(3, 1e-3 * cfg.step_trans_mm * float(cfg.refine_translation)),
                                 jnp.full(q0.shape, cfg.step_joint_rad)])
         decay = cfg.final_fraction ** (1.0 / max(cfg.steps - 1, 1))
@@ -157,15 +169,15 @@ def refine_grasp(sh: SynthHand, obj: SynthObject, qpos: jax.Array, cfg: RefineCo
 
 
 @jax.jit
-def _refine_jit(sh, objs, obj_index, qpos, cfg):
+def _refine_jit(sh, objs, obj_index, qpos, cfg, scorer):
     def one(i, x):
-        return refine_grasp(sh, jax.tree_util.tree_map(lambda a: a[i], objs), x, cfg)
+        return refine_grasp(sh, jax.tree_util.tree_map(lambda a: a[i], objs), x, cfg, scorer)
 
     return jax.vmap(one)(obj_index, qpos)
 
 
 def refine_grasps(sh: SynthHand, objs: SynthObject, obj_index: jax.Array, qpos: jax.Array,
-                  cfg: RefineConfig = RefineConfig()) -> jax.Array:
+                  cfg: RefineConfig = RefineConfig(), scorer=None) -> jax.Array:
     """Refine a batch of grasps under one jit.
 
     Args:
@@ -174,6 +186,7 @@ def refine_grasps(sh: SynthHand, objs: SynthObject, obj_index: jax.Array, qpos: 
       obj_index: (G,) int object of each grasp.
       qpos: (G, 33) grasps in their objects' frames.
       cfg: settings.
+      scorer: a ``GraspScorer`` whose logit the descent raises (``cfg.w_score`` > 0), else None.
     Returns:
       (G, 33) refined grasps (``qpos`` itself when ``cfg`` does nothing).
     """
@@ -182,4 +195,6 @@ def refine_grasps(sh: SynthHand, objs: SynthObject, obj_index: jax.Array, qpos: 
         raise ValueError(f"qpos: expected (G, 33), got {qpos.shape}")
     if not cfg.active:
         return qpos
-    return _refine_jit(sh, objs, jnp.asarray(obj_index, jnp.int32), qpos, cfg)
+    if cfg.w_score > 0 and scorer is None:
+        raise ValueError("RefineConfig.w_score > 0 needs a scorer: pass scorer=load_scorer(path)")
+    return _refine_jit(sh, objs, jnp.asarray(obj_index, jnp.int32), qpos, cfg, scorer)
