@@ -9,36 +9,16 @@ import numpy as np
 import pytest
 
 from experiments import grasp_multidex as gm
-from sdjax.data.primitives import make_primitive
-from sdjax.data.sim_object import build_sim_object
-from sdjax.robots import load_hand, pose_to_qpos33
 from sdjax.synth import (
     GraspScorer,
-    build_synth_hand,
     feature_names,
     grasp_features,
     load_scorer,
     roc_auc,
-    synth_object,
     train_scorer,
 )
-from sdjax.synth._optimize import _rotation_between
-
-HALF = 0.03  # cube_medium: 6 cm
-
-
-@pytest.fixture(scope="module")
-def setup():
-    hand = load_hand("shadowhand", points_per_link=16)
-    obj = build_sim_object(make_primitive("cube_medium"), "cube_medium")
-    return hand, build_synth_hand(hand), synth_object(obj, n_points=128)
-
-
-def _palm_facing(sh, gap):
-    """The palm centre ``gap`` m off the cube's +x face, palm towards it, fingers open (joints clipped at 0)."""
-    R = _rotation_between(sh.palm_normal, jnp.array([-1.0, 0.0, 0.0]))
-    q = jnp.asarray(np.clip(0.0, np.asarray(sh.kin.lower), np.asarray(sh.kin.upper)))
-    return pose_to_qpos33(jnp.array([HALF + gap, 0.0, 0.0]) - R @ sh.palm_centre, R, q)
+from test_synth_refine import _facing as _palm_facing  # the palm centre gap m off the cube's +x face, facing it
+from test_synth_refine import setup  # noqa: F401  (the module fixture: hand, synth hand, 6 cm cube)
 
 
 def test_feature_vector_names_and_distances_against_the_flat_face(setup):
