@@ -158,6 +158,8 @@ def _rerank_label(rr: dict | None) -> str:
     """A rerank record (``{"scorer", "k"}``) in a few words; "none" when reranking was off."""
     if not rr:
         return "none"
+    if rr["k"] == 1:
+        return f"none (`{rr['scorer']}` for the refinement's scorer term)"
     return f"best 1 of {rr['k']} by `{rr['scorer']}`"
 
 
@@ -550,7 +552,9 @@ def _setting_key(r: dict) -> tuple:
     objects and rotations (the eval's seed is the default in every record)."""
     return (r.get("machine"), r.get("step"), r.get("weights", "raw"), r.get("padded_hulls", True),
             json.dumps(r.get("sampler", {"method": "ddpm"}), sort_keys=True), tuple(r.get("objects", [])),
-            r.get("per_object"), r.get("guidance_scale"), json.dumps(r.get("rerank"), sort_keys=True))
+            r.get("per_object"), r.get("guidance_scale"),
+            # reranking with K = 1 keeps every sample in its order: the same samples as no reranking
+            json.dumps(r.get("rerank") if (r.get("rerank") or {}).get("k", 1) > 1 else None, sort_keys=True))
 
 
 def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
@@ -574,6 +578,24 @@ def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
                      + (f"; refinement {t['refine_s']:.1f} s on {r['machine']}" if "refine_s" in t else ""))
     if L:
         L = ["", "Refinement on the same samples (`--refine-steps`; one record without it, one with):", ""] + L
+    plain = {(_setting_key(r), json.dumps({**r["refine"], "w_score": 0.0}, sort_keys=True)): (n, r)
+             for n, r in variants if r.get("refine") and not r["refine"].get("w_score")}
+    scored = []
+    for name, r in variants:
+        rc = r.get("refine") or {}
+        k = (_setting_key(r), json.dumps({**rc, "w_score": 0.0}, sort_keys=True))
+        if rc.get("w_score") and k in plain:
+            bname, b = plain[k]
+            for label in ("without_guidance", "with_guidance"):
+                m0, m1 = b["scenediffuser"].get(label), r["scenediffuser"].get(label)
+                if m0 and m1:
+                    scored.append(f"- `{name}` against `{bname}` ({label.replace('_', ' ')}, the same "
+                                  f"{m1['grasps']} samples): success {_pct_short(m0['success_all'])} -> "
+                                  f"{_pct_short(m1['success_all'])} %, penetration {_num(m0['penetration_mm'])} -> "
+                                  f"{_num(m1['penetration_mm'])} mm")
+    if scored:
+        L += ["", "The scorer's logit inside the refinement (`--refine-score-weight`, the same refinement otherwise):",
+              ""] + scored
     L += rerank_gains_markdown(variants)
     squeeze = [(n, lab, m["failure_phases"]) for n, r in variants for lab, m in r.get("scenediffuser", {}).items()
                if m.get("failure_phases")]
