@@ -586,13 +586,11 @@ def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
         k = (_setting_key(r), json.dumps({**rc, "w_score": 0.0}, sort_keys=True))
         if rc.get("w_score") and k in plain:
             bname, b = plain[k]
-            for label in ("without_guidance", "with_guidance"):
-                m0, m1 = b["scenediffuser"].get(label), r["scenediffuser"].get(label)
-                if m0 and m1:
-                    scored.append(f"- `{name}` against `{bname}` ({label.replace('_', ' ')}, the same "
-                                  f"{m1['grasps']} samples): success {_pct_short(m0['success_all'])} -> "
-                                  f"{_pct_short(m1['success_all'])} %, penetration {_num(m0['penetration_mm'])} -> "
-                                  f"{_num(m1['penetration_mm'])} mm")
+            for label, m0, m1 in _label_pairs(b, r):
+                scored.append(f"- `{name}` against `{bname}` ({label.replace('_', ' ')}, the same "
+                              f"{m1['grasps']} samples): success {_pct_short(m0['success_all'])} -> "
+                              f"{_pct_short(m1['success_all'])} %, penetration {_num(m0['penetration_mm'])} -> "
+                              f"{_num(m1['penetration_mm'])} mm")
     if scored:
         L += ["", "The scorer's logit inside the refinement (`--refine-score-weight`, the same refinement otherwise):",
               ""] + scored
@@ -627,15 +625,22 @@ def rerank_gains_markdown(variants: list[tuple[str, dict]]) -> list[str]:
          "diversity (rad) |", "|---|---|---|---|---|---|---|"]
     for k, name, r in rows:
         bname, b = base[key(r)]
-        for label in ("without_guidance", "with_guidance"):
-            m0, m1 = b["scenediffuser"].get(label), r["scenediffuser"].get(label)
-            if m0 and m1:
-                L.append(f"| {k} | `{name}` ({r['machine']}) | `{bname}` ({b['machine']}) | "
-                         f"{label.replace('_', ' ')} | {_pct_short(m0['success_all'])} -> "
-                         f"{_pct_short(m1['success_all'])} | {_num(m0['penetration_mm'])} -> "
-                         f"{_num(m1['penetration_mm'])} | {_num(m0['diversity_rad'], digits=3)} -> "
-                         f"{_num(m1['diversity_rad'], digits=3)} |")
+        for label, m0, m1 in _label_pairs(b, r):
+            L.append(f"| {k} | `{name}` ({r['machine']}) | `{bname}` ({b['machine']}) | "
+                     f"{label.replace('_', ' ')} | {_pct_short(m0['success_all'])} -> "
+                     f"{_pct_short(m1['success_all'])} | {_num(m0['penetration_mm'])} -> "
+                     f"{_num(m1['penetration_mm'])} | {_num(m0['diversity_rad'], digits=3)} -> "
+                     f"{_num(m1['diversity_rad'], digits=3)} |")
     return L
+
+
+def _label_pairs(base: dict, rec: dict):
+    """(label, base metrics, rec metrics) of protocol ``scenediffuser`` for the two main settings both records
+    hold."""
+    for label in ("without_guidance", "with_guidance"):
+        m0, m1 = base.get("scenediffuser", {}).get(label), rec.get("scenediffuser", {}).get(label)
+        if m0 and m1:
+            yield label, m0, m1
 
 
 def _phases(fp: dict | None) -> str:
