@@ -54,15 +54,14 @@ def load_evaluated(paths) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def features(qpos, names) -> tuple[np.ndarray, tuple[str, ...]]:
-    """(N, F) ``grasp_features`` of every row, objects stacked once."""
-    from sdjax.data import objects
-    from sdjax.robots import load_hand
-    from sdjax.synth import batch_features, build_synth_hand, feature_names, stack_objects, synth_object
+    """(N, F) ``grasp_features`` of every row (the hand and stacked objects ``sdjax-eval --rerank-scorer`` uses)."""
+    from experiments import grasp_multidex as gm
+    from sdjax.synth import batch_features, feature_names
 
-    sh = build_synth_hand(load_hand("shadowhand"))
-    uniq = sorted(set(names.tolist()))
-    objs = stack_objects([synth_object(o) for o in objects.get_objects(uniq)])
-    idx = np.searchsorted(np.asarray(uniq), names)
+    sh = gm._synth_hand("shadowhand")
+    uniq = tuple(sorted(set(names.tolist())))
+    objs = gm._synth_objects(uniq)
+    idx = gm.object_index(uniq, names)
     out = [np.asarray(batch_features(sh, objs, idx[i:i + 2048], qpos[i:i + 2048])) for i in range(0, len(qpos), 2048)]
     return np.concatenate(out), feature_names(sh)
 
@@ -184,7 +183,8 @@ def main(argv=None) -> int:
                       + ", ".join(f"K={k} {v:.3f}" for k, v in r["best_of_k"].items()))
     if args.save_scorer:
         sc = train_scorer(X, Y, steps=args.steps, seed=args.seed, feature_names=fnames)
-        rec["scorer"] = {"path": str(sc.save(args.save_scorer)), "hidden": 32, "layers": 1, "steps": args.steps,
+        rec["scorer"] = {"path": str(sc.save(args.save_scorer)), "hidden": int(sc.weights[0].shape[1]),
+                         "layers": len(sc.weights) - 1, "steps": args.steps,
                          "trained_on": [r["source"] for r in rows[:len(train)]], "grasps": int(len(Y))}
         if test is not None:
             rec["scorer"]["test"] = selection_row(np.asarray(sc.logit(test["x"])), test, ks)

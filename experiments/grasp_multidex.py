@@ -523,8 +523,7 @@ def refine_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
 
     sh = _synth_hand(cfg.data.hand)
     objs = _synth_objects(tuple(object_names))
-    pos = {n: i for i, n in enumerate(object_names)}
-    idx = jnp.asarray([pos[n] for n in grasps["object_name"]], jnp.int32)
+    idx = jnp.asarray(object_index(object_names, grasps["object_name"]), jnp.int32)
     q = jnp.asarray(grasps["qpos"], jnp.float32)
     t: dict | None = None if timing is None else {}
     out = _run_timed(lambda: refine_grasps(sh, objs, idx, q, rcfg, scorer if rcfg.w_score > 0 else None), t)
@@ -560,8 +559,7 @@ def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
     if scorer.feature_names and tuple(scorer.feature_names) != feature_names(sh):
         raise ValueError("--rerank-scorer: the scorer was trained on other features than this hand's; retrain it with "
                          "evals/grasp_scorer.py")
-    pos = {n: i for i, n in enumerate(object_names)}
-    idx = np.asarray([pos[n] for n in grasps["object_name"]], np.int32)
+    idx = object_index(object_names, grasps["object_name"])
     objs = _synth_objects(tuple(object_names))
     t: dict | None = None if timing is None else {}
     logit = np.asarray(_run_timed(lambda: scorer.logit(batch_features(sh, objs, idx, grasps["qpos"])), t))
@@ -576,6 +574,12 @@ def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
     out = {k: (v[keep] if isinstance(v, np.ndarray) and v.ndim and len(v) == n_rows else v) for k, v in grasps.items()}
     out["rerank_logit"] = logit[keep]
     return out
+
+
+def object_index(object_names, row_names) -> np.ndarray:
+    """(G,) int32 position in ``object_names`` of each row's object ``row_names`` (G,)."""
+    pos = {n: i for i, n in enumerate(object_names)}
+    return np.asarray([pos[n] for n in row_names], np.int32)
 
 
 @functools.lru_cache(maxsize=4)
@@ -651,7 +655,7 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--save-grasps", default=None, metavar="NPZ",
                         help="also write every evaluated grasp with its verdict to this .npz (qpos, qpos_sampled "
                              "when refined, object_name, setting, lambda, success, penetration_mm): the labelled "
-                             "samples behind the record, for offline analysis (sdjax.tasks.grasp_quality)")
+                             "samples behind the record, e.g. the training data of evals/grasp_scorer.py")
 
 
 def save_evaluated_grasps(path, samples, lambdas: dict, protocol: str) -> Path:
@@ -710,8 +714,7 @@ def physics_test(hand, names, qpos, object_name, protocol, backend, workers=None
     from sdjax.sim import evaluate_grasps_multi
 
     names = list(names)
-    pos = {n: i for i, n in enumerate(names)}
-    idx = np.array([pos[n] for n in object_name])
+    idx = object_index(names, object_name)
     kw = {"timings": timings} if backend == "mjx" and timings is not None else {}
     t0 = time.perf_counter()
     v = evaluate_grasps_multi(hand, objects.get_objects(names), qpos, idx, protocol=protocol,

@@ -7,7 +7,7 @@ deep they sit and whether their pushes cancel. :func:`grasp_features` measures t
 and the object's SDF, with no simulation, so it can rank or filter grasps cheaply (``sdjax.synth.GraspScorer``)
 and be differentiated.
 
-Features of one grasp (:data:`FEATURE_NAMES`, in this order):
+Features of one grasp (named by :func:`feature_names`, in this order):
 
   * ``d_<link>``: signed distance of each link's nearest surface point to the object, clipped to [-30, 30] mm and
     divided by 10 mm (30 mm for a link without surface points);

@@ -129,7 +129,8 @@ def refine_energy(sh: SynthHand, obj: SynthObject, t: jax.Array, q: jax.Array, R
         e = e + cfg.w_fc * fc / jnp.maximum(jnp.sum(m), 1.0)
     if cfg.w_score > 0:
         if scorer is None:
-            raise ValueError("RefineConfig.w_score > 0 needs a scorer (refine_grasps(..., scorer=...))")
+            raise ValueError("RefineConfig.w_score > 0 needs a scorer: pass scorer=load_scorer(path) to refine_grasps "
+                             "or refine_grasp")
         e = e - cfg.w_score * scorer.logit(grasp_features(sh, obj, pose_to_qpos33(t, R, q)))
     return e
 
@@ -195,6 +196,4 @@ def refine_grasps(sh: SynthHand, objs: SynthObject, obj_index: jax.Array, qpos: 
         raise ValueError(f"qpos: expected (G, 33), got {qpos.shape}")
     if not cfg.active:
         return qpos
-    if cfg.w_score > 0 and scorer is None:
-        raise ValueError("RefineConfig.w_score > 0 needs a scorer: pass scorer=load_scorer(path)")
     return _refine_jit(sh, objs, jnp.asarray(obj_index, jnp.int32), qpos, cfg, scorer)

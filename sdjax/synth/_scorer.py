@@ -2,11 +2,11 @@
 
 ``GraspScorer`` is a small MLP (F -> hidden -> ... -> 1 logit) over standardised features, trained with binary
 cross-entropy on grasps whose verdicts are known (the synthesizer's candidates, or a model's evaluated samples, both
-carry them). It is a pure pytree, so ``score`` jits, vmaps and differentiates; ``save`` / ``load_scorer`` write and
-read one ``.npz``.
+carry them). It is a pure pytree, so ``logit`` jits, vmaps and differentiates; ``save`` / ``load_scorer`` write
+and read one ``.npz``.
 
 The features are geometric (distances, depths, net pushes of the near contacts), not object identities, so a scorer
-trained on some objects applies to others; :func:`train_scorer` reports its ROC AUC on held-out objects.
+trained on some objects applies to others; ``evals/grasp_scorer.py`` measures its ROC AUC on held-out objects.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import struct
+from scipy.stats import rankdata
 
 
 @struct.dataclass
@@ -75,20 +76,11 @@ def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
     pos, neg = int(label.sum()), int((~label).sum())
     if pos == 0 or neg == 0:
         return float("nan")
-    order = np.argsort(score, kind="mergesort")
-    ranks = np.empty(len(score))
-    s = score[order]
-    i = 0
-    while i < len(s):  # average ranks over ties
-        j = i
-        while j + 1 < len(s) and s[j + 1] == s[i]:
-            j += 1
-        ranks[order[i:j + 1]] = 0.5 * (i + j) + 1.0
-        i = j + 1
+    ranks = rankdata(score)  # ties share their average rank
     return float((ranks[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
 
 
-def init_scorer(key: jax.Array, features: np.ndarray, hidden: int = 64, layers: int = 2,
+def init_scorer(key: jax.Array, features: np.ndarray, hidden: int = 32, layers: int = 1,
                 feature_names: tuple[str, ...] = ()) -> GraspScorer:
     """An untrained scorer standardised to ``features`` (N, F)."""
     x = np.asarray(features, np.float32)
