@@ -287,6 +287,26 @@ def _penetration_guide(cfg: ExperimentConfig, objs, norm, *, scale, clip: float,
                            dim_mask=task.GUIDED_DIMS[None, :])
 
 
+@dataclasses.dataclass(frozen=True)
+class ScoreGuidance:
+    """Success guidance (``sdjax.synth.ScoreObjective``) beside the penetration guide: the scorer's logit, scale
+    ``weight``, the scaled gradient clipped to ``clip`` per normalised dim, acting at timesteps t <= ``t_max``."""
+
+    scorer: object  # sdjax.synth.GraspScorer
+    weight: float
+    t_max: int
+    clip: float
+
+
+def _score_guide(cfg: ExperimentConfig, object_names: list[str], norm, sg: ScoreGuidance):
+    """The success guide of ``sg`` for these objects (every dim guided: the translation decides the contacts)."""
+    from sdjax import diffusion
+    from sdjax.synth import ScoreObjective
+
+    objective = ScoreObjective(_synth_hand(cfg.data.hand), _synth_objects(tuple(object_names)), sg.scorer, norm)
+    return diffusion.Guide(objective, scale=sg.weight, clip=sg.clip, clip_order="after_scale", t_max=sg.t_max)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class _PerSampleLambda:
     """``phi`` times the sample's lambda, ``cond["guide_lambda"]`` (); hashed by identity like the objective."""
@@ -321,12 +341,14 @@ def _run_timed(call, timing: dict | None):
 def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_object: int, *, guidance_scale: float,
                   seed: int = 0, euler_rotations: bool = False, clip: float = 0.1, original_frame: bool = False,
                   original_back_transform: bool = False, return_trajectory: bool = False, timing: dict | None = None,
-                  clip_x0: float | None = 1.0, method: str = "ddpm", ddim_steps: int | None = None, eta: float = 0.0):
+                  clip_x0: float | None = 1.0, method: str = "ddpm", ddim_steps: int | None = None, eta: float = 0.0,
+                  score_guidance: ScoreGuidance | None = None):
     """Sample ``per_object`` grasps for each object in one jitted call.
 
     ``clip_x0`` clips the predicted x0 to the normalised box at every step (default 1.0; None = the original, which
     never clips). ``method``: "ddpm" (all T steps, the original) or "ddim" (``ddim_steps`` steps, default T, noise
-    ``eta``: 0 = deterministic). Returns a dict with ``qpos`` (G, 33) object-frame grasps, ``object_name`` (G,), ``object_rot_mat`` (G, 3, 3)
+    ``eta``: 0 = deterministic). ``score_guidance``: success guidance beside the penetration guide, whenever that
+    guide acts (``guidance_scale`` > 0). Returns a dict with ``qpos`` (G, 33) object-frame grasps, ``object_name`` (G,), ``object_rot_mat`` (G, 3, 3)
     and, with ``return_trajectory``, ``trajectory`` (G, T+1, 27) de-normalised UR-frame states.
     """
     from sdjax.sampling import make_sampler
@@ -336,6 +358,8 @@ def sample_grasps(cfg: ExperimentConfig, loaded, object_names: list[str], per_ob
     guides = ()
     if callable(guidance_scale) or guidance_scale > 0:  # a callable = a lambda(t) schedule (appendix F)
         guides = (_penetration_guide(cfg, objs, norm, scale=guidance_scale, clip=clip, original_frame=original_frame),)
+        if score_guidance is not None:
+            guides += (_score_guide(cfg, object_names, norm, score_guidance),)
     sampler = make_sampler(loaded.module(), loaded.schedule, guides=guides, return_trajectory=return_trajectory,
                            clip_x0=clip_x0, **_method_kwargs(loaded, method, ddim_steps, eta))
     extra = {"obj_index": obj_index, "obj_rot": R}
@@ -372,7 +396,7 @@ def sample_grasps_sweep(cfg: ExperimentConfig, loaded, object_names: list[str], 
                         seed: int = 0, euler_rotations: bool = False, clip: float = 0.1, original_frame: bool = False,
                         original_back_transform: bool = False, timing: dict | None = None,
                         clip_x0: float | None = 1.0, method: str = "ddpm", ddim_steps: int | None = None,
-                        eta: float = 0.0) -> list[dict]:
+                        eta: float = 0.0, score_guidance: ScoreGuidance | None = None) -> list[dict]:
     """:func:`sample_grasps` for several guidance scales (floats > 0) in one compiled program: the guided sampler
     vmapped over lambda, every scale with the same rotations and noise as ``sample_grasps`` of that ``seed``.
 
@@ -386,8 +410,11 @@ def sample_grasps_sweep(cfg: ExperimentConfig, loaded, object_names: list[str], 
         raise ValueError(f"sample_grasps_sweep: expected guidance scales > 0, got {scales}")
     norm, objs, R, obj_index, points, k_sample = _sampling_inputs(cfg, loaded, object_names, per_object, seed,
                                                                   euler_rotations)
-    guide = _penetration_guide(cfg, objs, norm, scale=1.0, clip=clip, original_frame=original_frame, per_sample=True)
-    sampler = make_sampler(loaded.module(), loaded.schedule, guides=(guide,), clip_x0=clip_x0,
+    guides = (_penetration_guide(cfg, objs, norm, scale=1.0, clip=clip, original_frame=original_frame,
+                                 per_sample=True),)
+    if score_guidance is not None:  # the same weight at every lambda
+        guides += (_score_guide(cfg, object_names, norm, score_guidance),)
+    sampler = make_sampler(loaded.module(), loaded.schedule, guides=guides, clip_x0=clip_x0,
                            **_method_kwargs(loaded, method, ddim_steps, eta))
     G = len(obj_index)
     extra = {"obj_index": obj_index, "obj_rot": R}
@@ -446,6 +473,16 @@ def add_rerank_arguments(parser) -> None:
                              "predicted chance of passing the physics test (sdjax.synth.GraspScorer); off by default")
     parser.add_argument("--rerank-k", type=int, default=4,
                         help="--rerank-scorer: candidates drawn per kept grasp")
+    parser.add_argument("--score-guidance", type=float, default=0.0, metavar="W",
+                        help="success guidance: beside the penetration guide (wherever lambda > 0), raise the "
+                             "--rerank-scorer's logit by guidance of scale W on the last --score-guidance-t-max "
+                             "denoising steps (sdjax.synth.ScoreObjective); needs --rerank-scorer (with --rerank-k 1 "
+                             "it only guides); 0 = off")
+    parser.add_argument("--score-guidance-t-max", type=int, default=20, metavar="T",
+                        help="--score-guidance: act at timesteps t <= T only (the low-noise end)")
+    parser.add_argument("--score-guidance-clip", type=float, default=0.01,
+                        help="--score-guidance: clip of W * grad per normalised dim and step (0.01 of the half-range: "
+                             "about 1-2 mm of translation, 0.01-0.02 rad of a joint)")
 
 
 def add_sample_arguments(parser) -> None:
@@ -548,6 +585,22 @@ def rerank_options(args):
     return load_scorer(path), k
 
 
+def score_guidance_options(args, scorer) -> ScoreGuidance | None:
+    """The success guidance the --score-guidance flags ask for (with the --rerank-scorer ``scorer``), or None."""
+    w = float(getattr(args, "score_guidance", 0.0))
+    if w < 0:
+        raise ValueError(f"--score-guidance: expected >= 0, got {w}")
+    if w == 0:
+        return None
+    if scorer is None:
+        raise ValueError("--score-guidance needs --rerank-scorer NPZ (the scorer whose logit it raises; --rerank-k 1 "
+                         "guides without reranking)")
+    t_max, clip = int(getattr(args, "score_guidance_t_max", 20)), float(getattr(args, "score_guidance_clip", 0.01))
+    if t_max < 0 or clip <= 0:
+        raise ValueError(f"--score-guidance-t-max >= 0 and --score-guidance-clip > 0 expected, got {t_max} / {clip}")
+    return ScoreGuidance(scorer=scorer, weight=w, t_max=t_max, clip=clip)
+
+
 def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str], scorer, keep_per_object: int,
                    timing: dict | None = None) -> dict:
     """Each object's ``keep_per_object`` grasps of ``grasps`` with the highest ``scorer`` logit (rows kept in their
@@ -608,7 +661,7 @@ def sample(cfg: ExperimentConfig, loaded, args) -> Path:
                         euler_rotations=args.euler_rotations, clip=args.guidance_clip,
                         original_frame=args.original_frame, original_back_transform=args.original_back_transform,
                         return_trajectory=args.trajectory, clip_x0=None if args.no_clip_x0 else 1.0,
-                        **sampler_kwargs(args))
+                        score_guidance=score_guidance_options(args, scorer), **sampler_kwargs(args))
     rcfg = refine_config(args)
     if rcfg is not None:
         res = refine_sampled(cfg, res, names, rcfg, scorer=scorer)
@@ -797,6 +850,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     sim_of = {p: (getattr(args, "strict_sim", None) or args.sim) if p == "strict" else args.sim for p in args.protocol}
     rcfg = refine_config(args)
     scorer, rerank_k = rerank_options(args)
+    sg = score_guidance_options(args, scorer)
     draw = args.per_object * rerank_k  # candidates drawn per object (rerank: the best per_object are kept)
     on_partial = getattr(args, "on_partial", None)  # the CLI's writer of the record so far (a cut-off run keeps it)
     padded = not getattr(args, "unpadded", False)
@@ -815,6 +869,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                  "sampler": sampler_kwargs(args),
                  "refine": None if rcfg is None else dataclasses.asdict(rcfg),
                  "rerank": None if scorer is None else {"scorer": str(args.rerank_scorer), "k": rerank_k},
+                 "score_guidance": None if sg is None else {"scorer": str(args.rerank_scorer), "weight": sg.weight,
+                                                            "t_max": sg.t_max, "clip": sg.clip},
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
                  "timing": {}}
     settings = sweep_labels(args.guidance_scale, getattr(args, "guidance_sweep", ()))
@@ -822,7 +878,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     samples = []
     kw = dict(seed=args.seed, euler_rotations=args.euler_rotations, clip=args.guidance_clip,
               original_frame=args.original_frame, original_back_transform=args.original_back_transform,
-              clip_x0=None if args.no_clip_x0 else 1.0, **sampler_kwargs(args))
+              clip_x0=None if args.no_clip_x0 else 1.0, score_guidance=sg, **sampler_kwargs(args))
     # the two main rows each in a call of their own (their timings are the 640-grasp figures); the further lambdas
     # of the sweep together in one vmapped program (one compile for all of them)
     main = [(lab, lam) for lab, lam in settings if lab in ("without_guidance", "with_guidance") or lam <= 0]

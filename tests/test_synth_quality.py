@@ -128,3 +128,39 @@ def test_scorer_eval_folds_hold_out_whole_objects_and_top_fraction_is_per_object
     nm = np.repeat(np.array(["a", "b"]), 5)
     assert gs.top_fraction_pass_rate(score, ok, nm, 2) == pytest.approx(2 / 3)
     assert gs.top_fraction_pass_rate(score, ok, nm, 5) == pytest.approx(0.5)  # a: 1 of 1, b: 0 of 1
+
+
+def test_score_objective_is_the_rerank_logit_in_the_training_frame(setup):
+    """Success guidance (``ScoreObjective``) scores a normalised training-frame sample (object rotated by R, hand
+    rotation identity) exactly as reranking scores its back-transformed object-frame grasp, and its gradient
+    matches finite differences."""
+    from sdjax.geometry.rotations import rot6d_to_matrix
+    from sdjax.synth import ScoreObjective, stack_objects
+    from sdjax.tasks import grasp as task
+
+    _, sh, so = setup
+    names = feature_names(sh)
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=(len(names), 8)).astype(np.float32) * 0.3
+    sc = GraspScorer(mean=jnp.zeros(len(names)), std=jnp.ones(len(names)),
+                     weights=(jnp.asarray(w), jnp.asarray(rng.normal(size=(8, 1)).astype(np.float32))),
+                     biases=(jnp.zeros(8), jnp.zeros(1)), feature_names=names)
+    norm = task.multidex_normalizer()
+    q0 = _palm_facing(sh, 0.003)  # object frame: hand rotation R_h, translation t_h
+    R_h = rot6d_to_matrix(q0[3:9])
+    R = R_h.T  # the object rotation of the training frame, where the hand rotation is identity
+    x27 = jnp.concatenate([R @ q0[:3], q0[9:]])
+    x = norm.normalize(x27)[None]
+    obj = ScoreObjective(sh, stack_objects([so]), sc, norm)
+    cond = {"obj_index": jnp.asarray(0), "obj_rot": R}
+    np.testing.assert_allclose(np.asarray(obj.qpos(x, cond)), np.asarray(q0), atol=1e-5)
+    want = float(sc.logit(grasp_features(sh, so, q0)))
+    assert float(obj(x, cond)) == pytest.approx(want, abs=1e-4)
+    g = np.asarray(jax.grad(obj)(x, cond))
+    assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
+    h = 1e-3
+    for j in (0, 1, 2, 10):  # the translation (continuous in the distances) and one joint
+        e = np.zeros((1, 27), np.float32)
+        e[0, j] = h
+        fd = (float(obj(x + e, cond)) - float(obj(x - e, cond))) / (2 * h)
+        assert fd == pytest.approx(float(g[0, j]), rel=0.1, abs=0.05)

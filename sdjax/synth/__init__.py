@@ -31,6 +31,7 @@ from sdjax.synth._pipeline import (
     settings_hash,
     shard_path,
 )
+from sdjax.synth._guide import ScoreObjective
 from sdjax.synth._quality import batch_features, feature_names, grasp_features
 from sdjax.synth._refine import RefineConfig, refine_energy, refine_grasp, refine_grasps
 from sdjax.synth._scorer import GraspScorer, init_scorer, load_scorer, roc_auc, train_scorer
@@ -39,6 +40,7 @@ from sdjax.synth._stats import dataset_statistics, grasp_penetration
 
 __all__ = [
     "GraspScorer",
+    "ScoreObjective",
     "batch_features",
     "feature_names",
     "grasp_features",
