@@ -332,3 +332,19 @@ def test_refine_flags_map_to_a_refine_config_and_default_to_off():
         gm.refine_config(p.parse_args(["--refine-steps", "-1"]))
     with pytest.raises(ValueError, match="attract"):
         gm.refine_config(p.parse_args(["--refine-steps", "5", "--refine-attract-mm", "0"]))
+
+
+def test_score_guidance_flags_need_a_scorer_and_map_to_the_guide_settings():
+    p = argparse.ArgumentParser()
+    gm.add_eval_arguments(p)
+    assert gm.score_guidance_options(p.parse_args([]), None) is None  # off by default
+    with pytest.raises(ValueError, match="needs --rerank-scorer"):
+        gm.score_guidance_options(p.parse_args(["--score-guidance", "1"]), None)
+    sc = object()
+    sg = gm.score_guidance_options(p.parse_args(["--score-guidance", "0.5", "--score-guidance-t-max", "7",
+                                                 "--score-guidance-clip", "0.02"]), sc)
+    assert (sg.scorer, sg.weight, sg.t_max, sg.clip) == (sc, 0.5, 7, 0.02)
+    with pytest.raises(ValueError, match="expected >= 0"):
+        gm.score_guidance_options(p.parse_args(["--score-guidance", "-1"]), sc)
+    with pytest.raises(ValueError, match="clip > 0"):
+        gm.score_guidance_options(p.parse_args(["--score-guidance", "1", "--score-guidance-clip", "0"]), sc)
