@@ -535,7 +535,8 @@ def limits_markdown(results: Path) -> list[str]:
                              f"{len(r['objects'])} x {r['per_object']} | "
                              f"{'padded' if r.get('padded_hulls', True) else 'own'} | {method} | "
                              f"{_refine_label(r.get('refine'))} | {_rerank_label(r.get('rerank'))} | "
-                             f"{label.replace('_', ' ')} | {_pct_short(m['success_all'])} | "
+                             f"{label.replace('_', ' ')}{_score_guide_label(r, label)} | "
+                             f"{_pct_short(m['success_all'])} | "
                              f"{_num(m['penetration_mm'])} | {_num(m['diversity_rad'], digits=4)} | {m['grasps']} | "
                              f"{_phases(m.get('failure_phases'))} |")
         L += refine_pairs_markdown(variants)
@@ -554,7 +555,39 @@ def _setting_key(r: dict) -> tuple:
             json.dumps(r.get("sampler", {"method": "ddpm"}), sort_keys=True), tuple(r.get("objects", [])),
             r.get("per_object"), r.get("guidance_scale"),
             # reranking with K = 1 keeps every sample in its order: the same samples as no reranking
-            json.dumps(r.get("rerank") if (r.get("rerank") or {}).get("k", 1) > 1 else None, sort_keys=True))
+            json.dumps(r.get("rerank") if (r.get("rerank") or {}).get("k", 1) > 1 else None, sort_keys=True),
+            json.dumps(r.get("score_guidance"), sort_keys=True))
+
+
+def _score_guide_label(r: dict, label: str) -> str:
+    """" + success guidance (...)" for a guided row of a record with ``--score-guidance``; "" otherwise."""
+    sg = r.get("score_guidance")
+    if not sg or label == "without_guidance":
+        return ""
+    return f" + success guidance (W {sg['weight']:g}, clip {sg['clip']:g}, t <= {sg['t_max']})"
+
+
+def score_guidance_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
+    """Guided rows with success guidance (``--score-guidance``) against the record of the same setting without it
+    (the same rotations and noise; the unguided rows of both records are the same samples)."""
+    def key(r):
+        return _setting_key({**r, "score_guidance": None})
+    base = {key(r): (n, r) for n, r in variants if not r.get("score_guidance")}
+    L = []
+    for name, r in variants:
+        if not r.get("score_guidance") or key(r) not in base:
+            continue
+        bname, b = base[key(r)]
+        m0, m1 = b["scenediffuser"].get("with_guidance"), r["scenediffuser"].get("with_guidance")
+        if m0 and m1:
+            L.append(f"- `{name}` against `{bname}` (with guidance, lambda {r['guidance_scale']:g}, "
+                     f"{m1['grasps']} grasps{_score_guide_label(r, 'with_guidance')}): success "
+                     f"{_pct_short(m0['success_all'])} -> {_pct_short(m1['success_all'])} %, penetration "
+                     f"{_num(m0['penetration_mm'])} -> {_num(m1['penetration_mm'])} mm")
+    if L:
+        L = ["", "Success guidance (`--score-guidance W`: the scorer's logit as a second guidance objective beside "
+             "the penetration guide, `sdjax.synth.ScoreObjective`) against the same setting without it:", ""] + L
+    return L
 
 
 def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
@@ -595,6 +628,7 @@ def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
         L += ["", "The scorer's logit inside the refinement (`--refine-score-weight`, the same refinement otherwise):",
               ""] + scored
     L += rerank_gains_markdown(variants)
+    L += score_guidance_pairs_markdown(variants)
     squeeze = [(n, lab, m["failure_phases"]) for n, r in variants for lab, m in r.get("scenediffuser", {}).items()
                if m.get("failure_phases")]
     if squeeze:
@@ -612,8 +646,8 @@ def rerank_gains_markdown(variants: list[tuple[str, dict]]) -> list[str]:
     per object and refinement without reranking (other samples: the reranked run draws K times as many, and may
     run on another GPU)."""
     def key(r):
-        return (r.get("step"), tuple(r.get("objects", [])), r.get("per_object"), json.dumps(r.get("refine"),
-                                                                                           sort_keys=True))
+        return (r.get("step"), tuple(r.get("objects", [])), r.get("per_object"),
+                json.dumps(r.get("refine"), sort_keys=True), json.dumps(r.get("score_guidance"), sort_keys=True))
     base = {key(r): (n, r) for n, r in variants if not r.get("rerank")}
     rows = sorted(((r["rerank"]["k"], n, r) for n, r in variants if r.get("rerank") and key(r) in base),
                   key=lambda t: t[0])
