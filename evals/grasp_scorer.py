@@ -53,8 +53,9 @@ def load_evaluated(paths) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.concatenate(q), np.concatenate(n), np.concatenate(s).astype(bool)
 
 
-def features(qpos, names) -> tuple[np.ndarray, tuple[str, ...]]:
-    """(N, F) ``grasp_features`` of every row (the hand and stacked objects ``sdjax-eval --rerank-scorer`` uses)."""
+def features(qpos, names, squeeze: bool = False) -> tuple[np.ndarray, tuple[str, ...]]:
+    """(N, F) ``grasp_features`` of every row (the hand and stacked objects ``sdjax-eval --rerank-scorer`` uses);
+    ``squeeze``: with the squeeze-target features."""
     from experiments import grasp_multidex as gm
     from sdjax.synth import batch_features, feature_names
 
@@ -62,8 +63,9 @@ def features(qpos, names) -> tuple[np.ndarray, tuple[str, ...]]:
     uniq = tuple(sorted(set(names.tolist())))
     objs = gm._synth_objects(uniq)
     idx = gm.object_index(uniq, names)
-    out = [np.asarray(batch_features(sh, objs, idx[i:i + 2048], qpos[i:i + 2048])) for i in range(0, len(qpos), 2048)]
-    return np.concatenate(out), feature_names(sh)
+    out = [np.asarray(batch_features(sh, objs, idx[i:i + 2048], qpos[i:i + 2048], squeeze))
+           for i in range(0, len(qpos), 2048)]
+    return np.concatenate(out), feature_names(sh, squeeze)
 
 
 def folds_by_object(names: np.ndarray, k: int, seed: int) -> list[np.ndarray]:
@@ -87,9 +89,9 @@ def top_fraction_pass_rate(score, success, names, k: int) -> float:
 SIZES = ((0, 0), (32, 1), (64, 2), (128, 2))  # (hidden, layers) compared on the test set; (0, 0): logistic
 
 
-def labelled(label: str, qpos, names, success) -> dict:
+def labelled(label: str, qpos, names, success, squeeze: bool = False) -> dict:
     """A labelled source: its grasps' features and verdicts."""
-    x, fnames = features(qpos, names)
+    x, fnames = features(qpos, names, squeeze)
     return {"label": label, "x": x, "y": np.asarray(success, bool), "names": np.asarray(names), "fnames": fnames}
 
 
@@ -127,6 +129,9 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=2000, help="scorer training steps per fit")
     p.add_argument("--ks", default="2,4,8", help="best-of-K selections to report")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--squeeze-features", action="store_true",
+                   help="add the squeeze-target features (where the test's squeeze drives the fingers, how deep they "
+                        "press there and whether those pushes cancel; sdjax.synth.grasp_features(squeeze=True))")
     p.add_argument("--save-scorer", default=None, metavar="NPZ",
                    help="write the scorer fitted on every training source here (sdjax-eval --rerank-scorer)")
     p.add_argument("--out", default=str(RESULTS_DIR / "grasp_scorer.json"))
@@ -136,12 +141,13 @@ def main(argv=None) -> int:
     ks = tuple(int(k) for k in args.ks.split(","))
     train = []
     if args.parts:
-        train.append(labelled("synthesis candidates", *load_parts(args.parts)))
+        train.append(labelled("synthesis candidates", *load_parts(args.parts), squeeze=args.squeeze_features))
     if args.evaluated:
-        train.append(labelled("model samples", *load_evaluated(args.evaluated)))
+        train.append(labelled("model samples", *load_evaluated(args.evaluated), squeeze=args.squeeze_features))
     if not train:
         raise SystemExit("grasp_scorer: give --parts and/or --evaluated")
-    test = labelled("held-out model samples", *load_evaluated(args.test)) if args.test else None
+    test = (labelled("held-out model samples", *load_evaluated(args.test), squeeze=args.squeeze_features)
+            if args.test else None)
     overlap = set() if test is None else set(test["names"].tolist()) & set(
         np.concatenate([s["names"] for s in train]).tolist())
     if overlap:

@@ -157,7 +157,7 @@ class GraspTrainData:
         n_all = self.clouds.shape[1]
         sel = np.argsort(rng.random((batch_size, n_all)), axis=1)[:, : self.num_points]
         pts = np.take_along_axis(self.clouds[self.obj_index[i]], sel[..., None], axis=1)
-        pts = np.einsum("bij,bnj->bni", self.rot[i], pts)
+        pts = pts @ np.swapaxes(self.rot[i], 1, 2)  # R p per point (a batched matmul: einsum here is ~10x slower)
         return {"x": self.x[i][:, None, :].astype(np.float32), "points": pts.astype(np.float32)}
 
 
@@ -609,13 +609,13 @@ def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
     from sdjax.synth import batch_features, feature_names
 
     sh = _synth_hand(cfg.data.hand)
-    if scorer.feature_names and tuple(scorer.feature_names) != feature_names(sh):
+    if scorer.feature_names and tuple(scorer.feature_names) != feature_names(sh, scorer.squeeze):
         raise ValueError("--rerank-scorer: the scorer was trained on other features than this hand's; retrain it with "
                          "evals/grasp_scorer.py")
     idx = object_index(object_names, grasps["object_name"])
     objs = _synth_objects(tuple(object_names))
     t: dict | None = None if timing is None else {}
-    logit = np.asarray(_run_timed(lambda: scorer.logit(batch_features(sh, objs, idx, grasps["qpos"])), t))
+    logit = np.asarray(_run_timed(lambda: scorer.logit(batch_features(sh, objs, idx, grasps["qpos"], scorer.squeeze)), t))
     keep = []
     for n in object_names:
         rows = np.flatnonzero(grasps["object_name"] == n)

@@ -60,6 +60,10 @@ class TrainConfig:
     out_dir: str = ""  # default runs/<experiment name>
     grad_clip: float = 0.0  # 0 = off (the original has none)
     time_limit_s: float = 0.0  # stop (and checkpoint) after this much wall time; 0 = off
+    # host threads that build the next batches while the device trains (batch i depends only on (seed, i), so the
+    # result is the same for any count); 0 = build each batch in the loop. A GPU step is a few ms, a grasp batch
+    # (2,048 of 4,096 points per cloud, rotated) tens of ms of NumPy, so one thread would leave the GPU waiting.
+    data_workers: int = 4
     # exponential moving average of the weights, sampled from instead of the raw weights; 0 = off (the original has
     # none). Per step the decay is min(ema_decay, (1 + step) / (10 + step)), so early averages forget the init.
     ema_decay: float = 0.0

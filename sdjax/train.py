@@ -232,6 +232,32 @@ def numpy_batch(data: TrainData, cfg: config_lib.ExperimentConfig, step: int) ->
             if isinstance(v, np.ndarray) or np.isscalar(v)}
 
 
+def prefetched_batches(data: TrainData, cfg: config_lib.ExperimentConfig, start: int, stop: int):
+    """Yield ``numpy_batch(data, cfg, i)`` for i in [start, stop) in order, built ahead by ``cfg.train.data_workers``
+    host threads (NumPy releases the GIL in its array loops, so they run side by side). Each batch depends only on
+    (seed, i), so the batches are those of the plain loop. At most 2 x workers batches wait in memory."""
+    workers = int(cfg.train.data_workers)
+    if workers <= 0:
+        for i in range(start, stop):
+            yield numpy_batch(data, cfg, i)
+        return
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="sdjax-batch") as pool:
+        pending: deque = deque()
+        nxt = start
+        try:
+            while nxt < stop or pending:
+                while nxt < stop and len(pending) < 2 * workers:
+                    pending.append(pool.submit(numpy_batch, data, cfg, nxt))
+                    nxt += 1
+                yield pending.popleft().result()
+        finally:  # the consumer stopped early (time limit, error): drop the batches not yet started
+            for f in pending:
+                f.cancel()
+
+
 @dataclasses.dataclass
 class TrainResult:
     model: Model
@@ -283,8 +309,9 @@ def train(
     t_last, n_last = time.perf_counter(), start
     t_start = t_last
     with open(log_path, "a") as log:
+        batches = prefetched_batches(data, cfg, start, cfg.train.steps)
         for i in range(start, cfg.train.steps):
-            batch = shard_batch(numpy_batch(data, cfg, i), mesh)
+            batch = shard_batch(next(batches), mesh)
             state, metrics = step_fn(state, batch)
             done = i + 1
             if done % cfg.train.log_every == 0 or done == cfg.train.steps:
@@ -310,6 +337,7 @@ def train(
                     bar.write(f"time limit of {cfg.train.time_limit_s:.0f} s reached at step {done}; "
                               "checkpointed (continue with --resume)")
                 break
+        batches.close()
     if bar is not None:
         bar.close()
     return TrainResult(model=model, state=state, out_dir=out, history=history)

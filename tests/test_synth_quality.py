@@ -91,8 +91,8 @@ def test_rerank_keeps_each_objects_best_rows(monkeypatch):
 
     monkeypatch.setattr(gm, "_synth_hand", lambda name: None)
     monkeypatch.setattr(gm, "_synth_objects", lambda names: None)
-    monkeypatch.setattr(synth, "batch_features", lambda sh, objs, idx, q: jnp.asarray(q)[:, :1])
-    monkeypatch.setattr(synth, "feature_names", lambda sh: ("x",))
+    monkeypatch.setattr(synth, "batch_features", lambda sh, objs, idx, q, squeeze=False: jnp.asarray(q)[:, :1])
+    monkeypatch.setattr(synth, "feature_names", lambda sh, squeeze=False: ("x",))
     sc = GraspScorer(mean=jnp.zeros(1), std=jnp.ones(1), weights=(jnp.ones((1, 1)),), biases=(jnp.zeros(1),),
                      feature_names=("x",))
     q = np.zeros((8, 33))
@@ -164,3 +164,26 @@ def test_score_objective_is_the_rerank_logit_in_the_training_frame(setup):
         e[0, j] = h
         fd = (float(obj(x + e, cond)) - float(obj(x - e, cond))) / (2 * h)
         assert fd == pytest.approx(float(g[0, j]), rel=0.1, abs=0.05)
+
+
+def test_squeeze_target_features_on_a_far_and_a_one_sided_hand(setup):
+    """The squeeze-target features: a hand 20 cm away touches nothing, so the squeeze moves nothing and nothing
+    presses; a palm hovering 3 mm off one face gets its touching fingers driven into that face, so the hand presses
+    at the target; the pushes' balance lies in (0, 1]."""
+    from sdjax.synth import SQUEEZE_FEATURES, uses_squeeze
+
+    _, sh, so = setup
+    names = feature_names(sh, squeeze=True)
+    assert names[-len(SQUEEZE_FEATURES):] == SQUEEZE_FEATURES and uses_squeeze(names)
+    assert not uses_squeeze(feature_names(sh))
+    far = dict(zip(names, np.asarray(grasp_features(sh, so, _palm_facing(sh, 0.2), squeeze=True))))
+    assert far["sq_press"] == 0 and far["sq_links"] == 0 and far["sq_balance"] == 0 and far["sq_depth"] == 0
+    base = np.asarray(grasp_features(sh, so, _palm_facing(sh, 0.003)))
+    near = np.asarray(grasp_features(sh, so, _palm_facing(sh, 0.003), squeeze=True))
+    np.testing.assert_allclose(near[:len(base)], base, atol=1e-6)  # the other features are unchanged
+    f = dict(zip(names, near))
+    assert f["sq_press"] > 0 and f["sq_links"] >= 0.1 and f["sq_depth"] > 0.1  # sinks more than 1 mm somewhere
+    # the palm is wider than the 6 cm face, so the driven fingers also wrap its edges: the pushes partly cancel
+    assert 0.2 < f["sq_balance"] <= 1.0 + 1e-6 and np.isfinite(f["sq_torque"])
+    g = jax.grad(lambda x: grasp_features(sh, so, x, squeeze=True)[-6])(_palm_facing(sh, 0.003))
+    assert np.all(np.isfinite(np.asarray(g)))

@@ -153,3 +153,25 @@ def test_sharded_step_equals_single_device():
     r = subprocess.run([sys.executable, "-c", SHARDED], env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "GRADERR" in r.stdout
+
+
+def test_prefetched_batches_are_the_plain_loops_batches_in_order(tmp_path):
+    """Batches built ahead by host threads are exactly ``numpy_batch(data, cfg, i)`` in step order, for any number
+    of threads; a consumer that stops early ends the generator cleanly; training gives the same weights."""
+    cfg = tiny_cfg(tmp_path, **{"train.data_workers": 3})
+    data = experiments.get("toy2d").train_data(cfg)
+    want = [train_lib.numpy_batch(data, cfg, i) for i in range(2, 9)]
+    for workers in (0, 1, 3):
+        c = config_lib.replace(cfg, {"train.data_workers": workers})
+        got = list(train_lib.prefetched_batches(data, c, 2, 9))
+        assert len(got) == len(want)
+        for g, w in zip(got, want):
+            assert g.keys() == w.keys() and all(np.array_equal(g[k], w[k]) for k in w)
+    gen = train_lib.prefetched_batches(data, cfg, 0, 1000)
+    first = next(gen)
+    gen.close()  # the 2 x workers batches queued ahead are dropped; nothing hangs
+    assert np.array_equal(first["x"], train_lib.numpy_batch(data, cfg, 0)["x"])
+    a = train_lib.train(cfg, data, out_dir=tmp_path / "threads", progress=False)
+    b = train_lib.train(config_lib.replace(cfg, {"train.data_workers": 0}), data, out_dir=tmp_path / "plain",
+                        progress=False)
+    assert _leaves_equal(a.state.params, b.state.params)

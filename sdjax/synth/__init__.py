@@ -32,7 +32,7 @@ from sdjax.synth._pipeline import (
     shard_path,
 )
 from sdjax.synth._guide import ScoreObjective
-from sdjax.synth._quality import batch_features, feature_names, grasp_features
+from sdjax.synth._quality import SQUEEZE_FEATURES, batch_features, feature_names, grasp_features, uses_squeeze
 from sdjax.synth._refine import RefineConfig, refine_energy, refine_grasp, refine_grasps
 from sdjax.synth._scorer import GraspScorer, init_scorer, load_scorer, roc_auc, train_scorer
 from sdjax.synth._rounds import candidate_keys, pipeline_synth_hand, shard_complete, synthesize_objects
@@ -40,7 +40,9 @@ from sdjax.synth._stats import dataset_statistics, grasp_penetration
 
 __all__ = [
     "GraspScorer",
+    "SQUEEZE_FEATURES",
     "ScoreObjective",
+    "uses_squeeze",
     "batch_features",
     "feature_names",
     "grasp_features",

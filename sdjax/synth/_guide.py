@@ -41,4 +41,4 @@ class ScoreObjective:
 
     def __call__(self, x: jax.Array, cond: dict) -> jax.Array:
         obj = jax.tree_util.tree_map(lambda a: a[cond["obj_index"]], self.objs)
-        return jnp.asarray(self.scorer.logit(grasp_features(self.sh, obj, self.qpos(x, cond))))
+        return jnp.asarray(self.scorer.logit(grasp_features(self.sh, obj, self.qpos(x, cond), self.scorer.squeeze)))

@@ -21,9 +21,25 @@ Features of one grasp (named by :func:`feature_names`, in this order):
     contacts that cancel, 1 for contacts that all push one way;
   * ``pen_obj``: object points inside the hand's sphere proxies, summed depth in cm;
   * ``spen``: self-penetration of the sphere proxies, cm.
+
+With ``squeeze=True`` six more (``SQUEEZE_FEATURES``) look at the pose the test's squeeze drives the fingers to: the
+sign step of 0.5 rad on every finger joint (not the two wrist joints, the first two of the 24) that moves a hand
+point within 5 mm of the object along its hand-surface normal (``s_j = sum_i n_i . dp_i/dq_j``, the rule of
+``sdjax.sim``), clipped to the joint limits. At that target the hand points sink into the object; with PD position
+control their depth stands for the force they press with, so:
+
+  * ``sq_press``: summed depth of the hand points inside the object at the target, m (a pressing force scale);
+  * ``sq_balance``: |sum of depth x inward normal| / summed depth (0: the squeeze's pushes cancel and the object
+    stays; 1: they all push one way and squeeze it out);
+  * ``sq_torque``: the same for the torque about the centre of mass, / 0.1 m;
+  * ``sq_links``: contact links pressing more than 1 mm deep at the target, / 10;
+  * ``sq_thumb``: 1 when a thumb link presses more than 1 mm deep;
+  * ``sq_depth``: the deepest point at the target, mm / 10.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -33,22 +49,60 @@ from sdjax.robots import fk, link_points, qpos33_to_pose
 from sdjax.synth._energy import SynthHand, SynthObject, _safe_norm, collision_terms
 
 SQUEEZE_RADIUS_M = 0.005  # the test squeezes the links within this distance of the object
+SQUEEZE_DELTA_RAD = 0.5  # and drives each of their finger joints this far
+PRESS_MIN_M = 0.001  # a link presses at the squeeze target when it sinks deeper than this
+SQUEEZE_FEATURES = ("sq_press", "sq_balance", "sq_torque", "sq_links", "sq_thumb", "sq_depth")
 
 
-def feature_names(sh: SynthHand) -> tuple[str, ...]:
-    """Names of the :func:`grasp_features` entries for this hand."""
+def feature_names(sh: SynthHand, squeeze: bool = False) -> tuple[str, ...]:
+    """Names of the :func:`grasp_features` entries for this hand (``squeeze``: with ``SQUEEZE_FEATURES``)."""
     return (tuple(f"d_{n}" for n in sh.kin.link_names)
             + ("depth_max", "inside_2mm", "inside_5mm", "inside_10mm", "near_links", "thumb_near", "fc_force",
-               "fc_torque", "pen_obj", "spen"))
+               "fc_torque", "pen_obj", "spen") + (SQUEEZE_FEATURES if squeeze else ()))
 
 
-def grasp_features(sh: SynthHand, obj: SynthObject, qpos: jax.Array) -> jax.Array:
-    """(F,) features (module docstring) of one grasp ``qpos`` (33,) in the object's frame; differentiable."""
+def uses_squeeze(names) -> bool:
+    """Whether a scorer's ``feature_names`` include the squeeze-target features."""
+    return any(str(n) in SQUEEZE_FEATURES for n in names)
+
+
+def _squeeze_features(sh: SynthHand, obj: SynthObject, t, R, q, hn, near_pt, thumb_links, is_contact_link):
+    """(6,) ``SQUEEZE_FEATURES`` of one grasp (module docstring); ``hn`` (P, 3) hand-surface normals at q,
+    ``near_pt`` (P,) 1 for the points the squeeze rule counts (within its radius of the surface)."""
+    def along_normals(qq):
+        pos, rot = fk(sh.kin, t, R, qq)
+        p, _ = link_points(sh.kin, pos, rot)
+        return jnp.sum(near_pt[:, None] * jax.lax.stop_gradient(hn) * p)
+
+    s = jax.grad(along_normals)(q)
+    finger = jnp.ones_like(q).at[:2].set(0.0)  # the 24 MultiDex joints start with the wrist's WRJ2, WRJ1
+    target = jnp.clip(q + SQUEEZE_DELTA_RAD * s / (jnp.abs(s) + 1e-8) * finger, sh.kin.lower, sh.kin.upper)
+    pos, rot = fk(sh.kin, t, R, target)
+    p, _ = link_points(sh.kin, pos, rot)
+    d, g = jax.vmap(jax.value_and_grad(lambda x: sdf_value(obj.sdf, x)))(p)
+    press = jnp.maximum(-d, 0.0)
+    n_in = -g / _safe_norm(g)[:, None]
+    total = jnp.sum(press)
+    pressed = total > 1e-7  # nothing presses: no push to balance (0, not the norm of a zero vector over a floor)
+    denom = jnp.where(pressed, total, 1.0)
+    balance = jnp.where(pressed, _safe_norm(jnp.sum(press[:, None] * n_in, axis=0)) / denom, 0.0)
+    torque = jnp.where(pressed, _safe_norm(jnp.sum(jnp.cross(p - obj.centre, press[:, None] * n_in), axis=0))
+                       / denom / 0.1, 0.0)
+    L = pos.shape[0]
+    link_press = jnp.maximum(jax.ops.segment_max(press, sh.kin.point_link, num_segments=L), 0.0)
+    pressing = (link_press > PRESS_MIN_M).astype(press.dtype) * is_contact_link
+    return jnp.stack([total, balance, torque, jnp.sum(pressing) / 10.0, jnp.max(pressing * thumb_links),
+                      jnp.max(press) / 0.01])
+
+
+def grasp_features(sh: SynthHand, obj: SynthObject, qpos: jax.Array, squeeze: bool = False) -> jax.Array:
+    """(F,) features (module docstring) of one grasp ``qpos`` (33,) in the object's frame; differentiable.
+    ``squeeze`` (static): append the squeeze-target features."""
     if qpos.shape != (33,):
         raise ValueError(f"qpos: expected (33,), got {qpos.shape}")
     t, R, q = qpos33_to_pose(qpos)
     pos, rot = fk(sh.kin, t, R, q)
-    hp, _ = link_points(sh.kin, pos, rot)
+    hp, hn = link_points(sh.kin, pos, rot)
     d, g = jax.vmap(jax.value_and_grad(lambda p: sdf_value(obj.sdf, p)))(hp)  # (P,), (P, 3): outward gradient
     L = pos.shape[0]
     d_link = jax.ops.segment_min(d, sh.kin.point_link, num_segments=L)  # links without points: +inf
@@ -66,22 +120,27 @@ def grasp_features(sh: SynthHand, obj: SynthObject, qpos: jax.Array) -> jax.Arra
     f = _safe_norm(jnp.sum(n_in, axis=0)) / count
     tau = _safe_norm(jnp.sum(jnp.cross(hp - obj.centre, n_in), axis=0)) / count / 0.1
     c = collision_terms(sh, obj, pos, rot, q)
-    return jnp.concatenate([d_link, jnp.stack([depth, *inside, jnp.sum(link_near) / 10.0, thumb_near, f, tau,
-                                               c["pen_obj"] * 100.0, c["spen"] * 100.0])])
+    out = [d_link, jnp.stack([depth, *inside, jnp.sum(link_near) / 10.0, thumb_near, f, tau,
+                              c["pen_obj"] * 100.0, c["spen"] * 100.0])]
+    if squeeze:
+        # the test's contact set: hand points within the radius of the surface on either side (sdjax.sim)
+        touching = (jnp.abs(d) < SQUEEZE_RADIUS_M).astype(d.dtype)
+        out.append(_squeeze_features(sh, obj, t, R, q, hn, touching, thumb_links, is_contact_link))
+    return jnp.concatenate(out)
 
 
-@jax.jit
-def _features_jit(sh, objs, obj_index, qpos):
+@functools.partial(jax.jit, static_argnames=("squeeze",))
+def _features_jit(sh, objs, obj_index, qpos, squeeze):
     def one(i, x):
-        return grasp_features(sh, jax.tree_util.tree_map(lambda a: a[i], objs), x)
+        return grasp_features(sh, jax.tree_util.tree_map(lambda a: a[i], objs), x, squeeze)
 
     return jax.vmap(one)(obj_index, qpos)
 
 
-def batch_features(sh: SynthHand, objs: SynthObject, obj_index, qpos) -> jax.Array:
+def batch_features(sh: SynthHand, objs: SynthObject, obj_index, qpos, squeeze: bool = False) -> jax.Array:
     """(G, F) features of grasps ``qpos`` (G, 33) on stacked objects ``objs`` (``stack_objects``), object
-    ``obj_index`` (G,) each; one jitted call."""
+    ``obj_index`` (G,) each; one jitted call. ``squeeze``: with the squeeze-target features."""
     qpos = jnp.asarray(qpos, jnp.float32)
     if qpos.ndim != 2 or qpos.shape[1] != 33:
         raise ValueError(f"qpos: expected (G, 33), got {qpos.shape}")
-    return _features_jit(sh, objs, jnp.asarray(obj_index, jnp.int32), qpos)
+    return _features_jit(sh, objs, jnp.asarray(obj_index, jnp.int32), qpos, squeeze=bool(squeeze))

@@ -131,7 +131,7 @@ def refine_energy(sh: SynthHand, obj: SynthObject, t: jax.Array, q: jax.Array, R
         if scorer is None:
             raise ValueError("RefineConfig.w_score > 0 needs a scorer: pass scorer=load_scorer(path) to refine_grasps "
                              "or refine_grasp")
-        e = e - cfg.w_score * scorer.logit(grasp_features(sh, obj, pose_to_qpos33(t, R, q)))
+        e = e - cfg.w_score * scorer.logit(grasp_features(sh, obj, pose_to_qpos33(t, R, q), scorer.squeeze))
     return e
 
 

@@ -37,6 +37,13 @@ class GraspScorer:
     biases: tuple
     feature_names: tuple[str, ...] = struct.field(pytree_node=False, default=())
 
+    @property
+    def squeeze(self) -> bool:
+        """Whether the scorer reads the squeeze-target features (``grasp_features(..., squeeze=True)``)."""
+        from sdjax.synth._quality import uses_squeeze
+
+        return uses_squeeze(self.feature_names)
+
     def logit(self, features: jax.Array) -> jax.Array:
         """(..., F) features -> (...) logit of passing the test."""
         h = (features - self.mean) / self.std
