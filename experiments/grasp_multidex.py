@@ -178,7 +178,7 @@ def training_cloud(d: GraspData, name: str) -> np.ndarray:
         pcds = _read_pcds(str(f))
         if name in pcds:
             return np.asarray(pcds[name][:4096, :3])
-    return objects.get_object(name).points
+    return objects.get_surface(name)[0]
 
 
 @functools.lru_cache(maxsize=4)
@@ -802,8 +802,8 @@ def grasp_penetration(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> 
     for n in names:
         sel = np.nonzero(object_name == n)[0]
         if len(sel):
-            o = objects.get_object(n)
-            pen[sel] = penetration_depth(hp[sel], o.points[:4096], o.normals[:4096])
+            pts, nrm = objects.get_surface(n)  # no SDF grid needed (a cold host need not rebuild it)
+            pen[sel] = penetration_depth(hp[sel], pts[:4096], nrm[:4096])
     return pen
 
 

@@ -169,6 +169,29 @@ def test_compact_object_bundle_rebuilds_sdf(tmp_path, monkeypatch):
     assert np.array_equal(again.points, got.points) and again.mass == got.mass
 
 
+def test_get_surface_reads_a_compact_bundle_without_building_the_sdf(tmp_path, monkeypatch):
+    """get_surface gives get_object's points and normals; from a compact bundle entry it reads them without
+    rebuilding the SDF grid (what a cold GPU host's training start-up used to spend minutes on)."""
+    from sdjax.data import objects
+    import sdjax.data.sim_object as so
+
+    name = "contactdb+cube_small"
+    ref = objects.get_object(name)
+    pts, nrm = objects.get_surface(name)  # no bundle: the object itself
+    assert np.array_equal(pts, ref.points) and np.array_equal(nrm, ref.normals)
+    objects.export_bundle([name], tmp_path, compact=True)
+    monkeypatch.setenv(objects.BUNDLE_ENV, str(tmp_path))
+    objects._get_object_cached.cache_clear()
+    monkeypatch.setattr(so, "build_sdf_grid", lambda *a, **k: (_ for _ in ()).throw(AssertionError("rebuilt")))
+    pts, nrm = objects.get_surface(name)
+    objects._get_object_cached.cache_clear()
+    assert pts.dtype == np.float64 and pts.shape == ref.points.shape
+    np.testing.assert_allclose(pts, ref.points, atol=1e-7)  # the entry's float32 copy
+    np.testing.assert_allclose(nrm, ref.normals, atol=1e-7)
+    with pytest.raises(ValueError, match="unknown object"):
+        objects.get_surface("no+such_object")
+
+
 def test_get_objects_loads_in_threads_in_order(tmp_path, monkeypatch):
     """get_objects returns get_object's objects in the caller's order (duplicates included), loading each name once
     even when several threads load at the same time."""

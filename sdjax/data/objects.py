@@ -246,6 +246,23 @@ def get_object(name: str, *, cache_dir: str | os.PathLike | None = None) -> SimO
     return _get_object_cached(name, str(cache_dir if cache_dir is not None else default_cache_dir()))
 
 
+def get_surface(name: str, *, cache_dir: str | os.PathLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(4096, 3) surface points and (4096, 3) outward normals of a library object, metres, float64: the same arrays
+    as ``get_object(name).points`` / ``.normals``.
+
+    From an object bundle (``$SDJAX_OBJECT_BUNDLE``) they are read straight from the entry, without rebuilding the
+    SDF grid a compact entry lacks (1-3 s an object, the bulk of a cold GPU host's training start-up: training needs
+    the clouds, not the grids). Otherwise this is ``get_object``.
+    """
+    object_spec(name)
+    bundle = os.environ.get(BUNDLE_ENV)
+    if bundle and bundle_path(name, bundle).exists():
+        with np.load(bundle_path(name, bundle)) as z:
+            return np.asarray(z["points"], np.float64), np.asarray(z["normals"], np.float64)
+    o = get_object(name, cache_dir=cache_dir)
+    return o.points, o.normals
+
+
 def get_objects(names, *, cache_dir: str | os.PathLike | None = None, workers: int | None = None) -> list[SimObject]:
     """``[get_object(n) for n in names]``, the objects not yet in memory loaded side by side in ``workers`` threads
     (default: one per CPU core, at most one per object).
