@@ -304,6 +304,28 @@ def _arm_loop_section(a) -> str:
                           "compile (s)", "avg steps", "success"]) + "\n"
 
 
+def _train_input_section(t) -> str:
+    """The host side of grasp training (``evals/bench_train_input.py``)."""
+    if not t or not t.get("runs"):
+        return ""
+    rows = []
+    for r in t["runs"]:
+        pf = {p["data_workers"]: p["batches_per_s"] for p in r.get("prefetch", [])}
+        rows.append({**r, "prefetch": ", ".join(f"{w}: {v:.0f}" for w, v in sorted(pf.items()))})
+    head = ("## Training input (`evals/bench_train_input.py`)\n\n"
+            "The host side of `grasp_multidex` training, which a GPU step of a few ms can wait on. Start-up: "
+            "`train_data` on a machine holding only the compact object bundle (a cold GPU host), which reads the "
+            "object clouds straight from the bundle (`objects.get_surface`), against loading the same objects in "
+            "full, which rebuilds every SDF grid (what training did before 2026-12-23). Batches: one batch of "
+            "the preset (2,048 of 4,096 points per cloud, rotated), and batches/s through "
+            "`sdjax.train.prefetched_batches` by host threads (`train.data_workers`; 0 = in the loop).\n\n")
+    return head + _table(rows, ["machine", "cpu_count", "grasps", "objects", "train_data_cold_s",
+                                "full_object_load_cold_s", "batch_ms", "batch_einsum_ms", "prefetch"],
+                         ["machine", "cores", "grasps", "objects", "train_data, cold (s)",
+                          "full object load, cold (s)", "batch (ms)", "batch with einsum (ms)",
+                          "batches/s by threads"]) + "\n\nCommands:\n" + _commands(t["runs"]) + "\n"
+
+
 def _table(rows, cols, headers):
     out = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for r in rows:
@@ -513,6 +535,7 @@ def main() -> None:
         parts.append("## Grasp synthesis (`evals/bench_synth.py`)\n")
         parts.append(_table(rows, ["machine", "validated_per_s", "kind"],
                             ["machine", "physics-validated grasps/s", "rate over"]) + "\n")
+    parts.append(_train_input_section(_load("bench_train_input.json")))
     parts.append(_arm_loop_section(_load("arm_franka.json")))
     parts.append(_multi_gpu_section(_load("bench_multi_gpu.json")))
     parts.append(DEVICE_HOWTO)

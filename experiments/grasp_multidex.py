@@ -157,7 +157,7 @@ class GraspTrainData:
         n_all = self.clouds.shape[1]
         sel = np.argsort(rng.random((batch_size, n_all)), axis=1)[:, : self.num_points]
         pts = np.take_along_axis(self.clouds[self.obj_index[i]], sel[..., None], axis=1)
-        pts = pts @ np.swapaxes(self.rot[i], 1, 2)  # R p per point (a batched matmul: einsum here is ~10x slower)
+        pts = pts @ np.swapaxes(self.rot[i], 1, 2)  # R p per point (a batched matmul: np.einsum took 1.6x as long, evals/bench_train_input.py)
         return {"x": self.x[i][:, None, :].astype(np.float32), "points": pts.astype(np.float32)}
 
 
