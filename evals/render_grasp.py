@@ -192,6 +192,28 @@ def scorer_markdown(sc: dict) -> list[str]:
     return L + ["", f"Command: `{sc['command']}` ({sc['machine']}, {sc['date']})", ""]
 
 
+def scorer_versions_markdown(results: Path) -> list[str]:
+    """Every scorer record (``grasp_scorer*.json``) side by side: its features, training data and the shipped
+    size's held-out scores."""
+    recs = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_scorer*.json"))]
+    recs = [(n, r) for n, r in recs if r.get("scorer")]
+    if len(recs) < 2:
+        return []
+    ks = list(recs[0][1]["scorer"].get("test", {}).get("best_of_k", {}))
+    L = ["", "Scorer versions (`evals/grasp_scorer.py`; the shipped file of each, held out on the same unseen "
+         "samples):", "",
+         "| record | scorer file | features | training grasps | by-object CV AUC | held-out AUC | "
+         + " | ".join(f"top 1/{k} %" for k in ks) + " |", "|---|---|---|---|---|---|" + "---|" * len(ks)]
+    for name, r in recs:
+        sc, t = r["scorer"], r["scorer"].get("test", {})
+        sq = any(f.startswith("sq_") for f in r.get("features", []))
+        L.append(f"| `{name}` | `{sc['path'].split('/work/main/')[-1]}` | {len(r.get('features', []))}"
+                 f"{' (with squeeze-target)' if sq else ''} | {sc['grasps']} | {r['cross_validation']['auc']:.3f} | "
+                 + (f"{t['auc']:.3f}" if t else "") + " | "
+                 + " | ".join(f"{100 * t['best_of_k'][k]:.1f}" if t else "" for k in ks) + " |")
+    return L + [""] + [f"- `{n}`: `{r['command']}` ({r['machine']}, {r['date']})" for n, r in recs] + [""]
+
+
 def earlier_records_markdown(results: Path, extras: list[tuple[str, dict]]) -> list[str]:
     """Earlier headline records kept beside the current one (``grasp_multidex_cpu_*.json``): each one's lambda rows
     (its own and those of the sweep files run on the same checkpoint) with its command."""
@@ -543,6 +565,7 @@ def limits_markdown(results: Path) -> list[str]:
         sc = results / "grasp_scorer.json"
         if sc.exists():
             L += [""] + scorer_markdown(json.loads(sc.read_text()))
+        L += scorer_versions_markdown(results)
         L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` (training: `{r['training'].get('command', '')}`)"
                                       for name, r in variants] + [""]
     return L
