@@ -590,17 +590,24 @@ def _score_guide_label(r: dict, label: str) -> str:
     return f" + success guidance (W {sg['weight']:g}, clip {sg['clip']:g}, t <= {sg['t_max']})"
 
 
+def _with_baseline(variants: list[tuple[str, dict]], flag: str, key):
+    """(name, record, baseline name, baseline) for every record with ``flag`` set whose ``key`` matches a record
+    without it (the first such record of that key is the baseline)."""
+    base: dict = {}
+    for n, r in variants:
+        if not r.get(flag):
+            base.setdefault(key(r), (n, r))
+    for name, r in variants:
+        if r.get(flag) and key(r) in base:
+            yield (name, r, *base[key(r)])
+
+
 def score_guidance_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
     """Guided rows with success guidance (``--score-guidance``) against the record of the same setting without it
     (the same rotations and noise; the unguided rows of both records are the same samples)."""
-    def key(r):
-        return _setting_key({**r, "score_guidance": None})
-    base = {key(r): (n, r) for n, r in variants if not r.get("score_guidance")}
     L = []
-    for name, r in variants:
-        if not r.get("score_guidance") or key(r) not in base:
-            continue
-        bname, b = base[key(r)]
+    for name, r, bname, b in _with_baseline(variants, "score_guidance",
+                                            lambda r: _setting_key({**r, "score_guidance": None})):
         m0, m1 = b["scenediffuser"].get("with_guidance"), r["scenediffuser"].get("with_guidance")
         if m0 and m1:
             L.append(f"- `{name}` against `{bname}` (with guidance, lambda {r['guidance_scale']:g}, "
@@ -616,12 +623,8 @@ def score_guidance_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]
 def refine_pairs_markdown(variants: list[tuple[str, dict]]) -> list[str]:
     """Refined records against the unrefined record of the same samples: success and penetration before -> after,
     and the share of failures lost in the squeeze (``sdjax.sim.failure_phases``)."""
-    base = {_setting_key(r): (n, r) for n, r in variants if not r.get("refine")}
     L = []
-    for name, r in variants:
-        if not r.get("refine") or _setting_key(r) not in base:
-            continue
-        bname, b = base[_setting_key(r)]
+    for name, r, bname, b in _with_baseline(variants, "refine", _setting_key):
         for label in ("without_guidance", "with_guidance"):
             m0, m1 = b.get("scenediffuser", {}).get(label), r.get("scenediffuser", {}).get(label)
             if not (m0 and m1):
