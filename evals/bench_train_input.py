@@ -6,8 +6,9 @@ A GPU train step of the `cpu` preset takes a few milliseconds, so the host can b
   an empty ``$SDJAX_CACHE``): ``train_data`` (load the grasps, filter them by depth, gather the object clouds),
   reading the clouds straight from the bundle (``objects.get_surface``, the current path) against loading every
   object in full, which rebuilds each SDF grid (``objects.get_objects``, what training did before);
-* **batches**: milliseconds to build one batch (B = 128: 2,048 of 4,096 points per cloud, rotated by a batched
-  matmul; also timed with the ``np.einsum`` rotation it replaced), and batches/s through ``sdjax.train.prefetched_batches`` with 0 (in the loop) or more host threads.
+* **batches**: milliseconds to build one batch of the preset (the ``cpu`` preset: 64 grasps, 1,024 of each
+  cloud's 4,096 points, rotated by a batched matmul; also timed with the ``np.einsum`` rotation it replaced), and
+  batches/s through ``sdjax.train.prefetched_batches`` with 0 (in the loop) or more host threads.
 
 Writes ``runs`` (one record per machine) into ``--out`` (default ``docs/results/bench_train_input.json``).
 

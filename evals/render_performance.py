@@ -317,11 +317,13 @@ def _train_input_section(t) -> str:
             "`train_data` on a machine holding only the compact object bundle (a cold GPU host), which reads the "
             "object clouds straight from the bundle (`objects.get_surface`), against loading the same objects in "
             "full, which rebuilds every SDF grid (what training did before 2026-12-23). Batches: one batch of "
-            "the preset (2,048 of 4,096 points per cloud, rotated), and batches/s through "
+            "the preset (batch size x points per cloud in the table; each cloud subsampled from 4,096 points and "
+            "rotated), and batches/s through "
             "`sdjax.train.prefetched_batches` by host threads (`train.data_workers`; 0 = in the loop).\n\n")
-    return head + _table(rows, ["machine", "cpu_count", "grasps", "objects", "train_data_cold_s",
+    rows = [{**r, "batch": f"{r.get('batch_size')} x {r.get('num_points')}"} for r in rows]
+    return head + _table(rows, ["machine", "cpu_count", "grasps", "objects", "batch", "train_data_cold_s",
                                 "full_object_load_cold_s", "batch_ms", "batch_einsum_ms", "prefetch"],
-                         ["machine", "cores", "grasps", "objects", "train_data, cold (s)",
+                         ["machine", "cores", "grasps", "objects", "batch", "train_data, cold (s)",
                           "full object load, cold (s)", "batch (ms)", "batch with einsum (ms)",
                           "batches/s by threads"]) + "\n\nCommands:\n" + _commands(t["runs"]) + "\n"
 
