@@ -214,6 +214,29 @@ def scorer_versions_markdown(results: Path) -> list[str]:
     return L + [""] + [f"- `{n}`: `{r['command']}` ({r['machine']}, {r['date']})" for n, r in recs] + [""]
 
 
+def rerank_ab_markdown(results: Path) -> list[str]:
+    """Scorers compared on the same candidates (``evals/grasp_rerank_ab.py``)."""
+    L = []
+    for f in sorted(results.glob("grasp_rerank_ab*.json")):
+        r = json.loads(f.read_text())
+        L += ["", f"`{f.name}` ({r['machine']}, {r['date']}; checkpoint step {r['step']}, {len(r['objects'])} "
+              f"objects x {r['per_object']} kept of {r['rerank_k']} drawn per kept grasp, lambda "
+              f"{r['guidance_scale']:g}, refinement {r['refine_steps']} steps; the union of the selections, "
+              f"{r['tested']} grasps, tested once in C MuJoCo, protocol {r['protocol']}):", "",
+              "| scorer | success all % | grasps |", "|---|---|---|"]
+        L += [f"| `{x['scorer']}` | {100 * x['success_all']:.2f} | {x['grasps']} |" for x in r["scorers"]]
+        for pr in r["pairs"]:
+            L.append(f"\n`{pr['b']}` against `{pr['a']}`: {pr['both']} grasps chosen by both; of the "
+                     f"{pr['only_b']} only the second chose, {pr['only_b_passed']} passed, of the {pr['only_a']} "
+                     f"only the first chose, {pr['only_a_passed']}: {100 * pr['success_diff']:+.2f} points, sign "
+                     f"test p = {pr['sign_test_p']:.3f}.")
+        L += ["", f"Command: `{r['command']}`"]
+    if L:
+        L = ["", "Scorers as rerankers on the same candidates (`evals/grasp_rerank_ab.py`: drawn and refined once, "
+             "each scorer keeps each object's best):"] + L + [""]
+    return L
+
+
 def earlier_records_markdown(results: Path, extras: list[tuple[str, dict]]) -> list[str]:
     """Earlier headline records kept beside the current one (``grasp_multidex_cpu_*.json``): each one's lambda rows
     (its own and those of the sweep files run on the same checkpoint) with its command."""
@@ -566,6 +589,7 @@ def limits_markdown(results: Path) -> list[str]:
         if sc.exists():
             L += [""] + scorer_markdown(json.loads(sc.read_text()))
         L += scorer_versions_markdown(results)
+        L += rerank_ab_markdown(results)
         L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` (training: `{r['training'].get('command', '')}`)"
                                       for name, r in variants] + [""]
     return L
