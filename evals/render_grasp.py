@@ -217,8 +217,17 @@ def scorer_versions_markdown(results: Path) -> list[str]:
 def rerank_ab_markdown(results: Path) -> list[str]:
     """Scorers compared on the same candidates (``evals/grasp_rerank_ab.py``)."""
     L = []
+    pooled: dict = {}
     for f in sorted(results.glob("grasp_rerank_ab*.json")):
         r = json.loads(f.read_text())
+        for pr in r["pairs"]:  # records of the same setting but other seeds (other candidates) pool
+            k = (pr["a"], pr["b"], r["step"], r["per_object"], r["rerank_k"], r["guidance_scale"], r["refine_steps"])
+            acc = pooled.setdefault(k, {"runs": 0, "kept": 0, "a": 0, "b": 0, "swapped": 0})
+            acc["runs"] += 1
+            acc["kept"] += next(x["grasps"] for x in r["scorers"] if x["scorer"] == pr["a"])
+            acc["a"] += pr["only_a_passed"]
+            acc["b"] += pr["only_b_passed"]
+            acc["swapped"] += pr["only_a"]
         L += ["", f"`{f.name}` ({r['machine']}, {r['date']}; checkpoint step {r['step']}, {len(r['objects'])} "
               f"objects x {r['per_object']} kept of {r['rerank_k']} drawn per kept grasp, lambda "
               f"{r['guidance_scale']:g}, refinement {r['refine_steps']} steps; the union of the selections, "
@@ -231,6 +240,14 @@ def rerank_ab_markdown(results: Path) -> list[str]:
                      f"only the first chose, {pr['only_a_passed']}: {100 * pr['success_diff']:+.2f} points, sign "
                      f"test p = {pr['sign_test_p']:.3f}.")
         L += ["", f"Command: `{r['command']}`"]
+    from grasp_rerank_ab import sign_test_p  # evals/, beside this script
+
+    for (a, b, *_), acc in pooled.items():
+        if acc["runs"] > 1:
+            L += ["", f"Pooled over the {acc['runs']} runs of `{b}` against `{a}` ({acc['kept']} kept grasps each, "
+                  f"{acc['swapped']} swapped each way): {acc['b']} against {acc['a']} of the swapped grasps passed, "
+                  f"{100 * (acc['b'] - acc['a']) / acc['kept']:+.2f} points, sign test p = "
+                  f"{sign_test_p(acc['b'], acc['a']):.3f}."]
     if L:
         L = ["", "Scorers as rerankers on the same candidates (`evals/grasp_rerank_ab.py`: drawn and refined once, "
              "each scorer keeps each object's best):"] + L + [""]
