@@ -1,6 +1,6 @@
 """Benchmark: the host side of ``grasp_multidex`` training (data start-up and batch building).
 
-A GPU train step of the `cpu` preset takes a few milliseconds, so the host can be what bounds training:
+The device waits on the host for each batch unless the host keeps up, so the host can bound training:
 
 * **start-up** on a machine that has only the compact object bundle (a cold GPU host: ``$SDJAX_OBJECT_BUNDLE``,
   an empty ``$SDJAX_CACHE``): ``train_data`` (load the grasps, filter them by depth, gather the object clouds),

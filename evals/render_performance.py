@@ -313,7 +313,7 @@ def _train_input_section(t) -> str:
         pf = {p["data_workers"]: p["batches_per_s"] for p in r.get("prefetch", [])}
         rows.append({**r, "prefetch": ", ".join(f"{w}: {v:.0f}" for w, v in sorted(pf.items()))})
     head = ("## Training input (`evals/bench_train_input.py`)\n\n"
-            "The host side of `grasp_multidex` training, which a GPU step of a few ms can wait on. Start-up: "
+            "The host side of `grasp_multidex` training, which the device waits on unless it keeps up. Start-up: "
             "`train_data` on a machine holding only the compact object bundle (a cold GPU host), which reads the "
             "object clouds straight from the bundle (`objects.get_surface`), against loading the same objects in "
             "full, which rebuilds every SDF grid (what training did before 2026-12-23). Batches: one batch of "

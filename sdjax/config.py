@@ -61,8 +61,8 @@ class TrainConfig:
     grad_clip: float = 0.0  # 0 = off (the original has none)
     time_limit_s: float = 0.0  # stop (and checkpoint) after this much wall time; 0 = off
     # host threads that build the next batches while the device trains (batch i depends only on (seed, i), so the
-    # result is the same for any count); 0 = build each batch in the loop. A GPU step is a few ms, a grasp batch
-    # (each object cloud subsampled and rotated) about 9 ms of NumPy on one core (evals/bench_train_input.py).
+    # result is the same for any count); 0 = build each batch in the loop, where the device waits for it. A grasp
+    # batch (each object cloud subsampled and rotated) is about 9 ms of NumPy on one core (evals/bench_train_input.py).
     data_workers: int = 4
     # exponential moving average of the weights, sampled from instead of the raw weights; 0 = off (the original has
     # none). Per step the decay is min(ema_decay, (1 + step) / (10 + step)), so early averages forget the init.

@@ -257,10 +257,16 @@ def get_surface(name: str, *, cache_dir: str | os.PathLike | None = None) -> tup
     object_spec(name)
     bundle = os.environ.get(BUNDLE_ENV)
     if bundle and bundle_path(name, bundle).exists():
-        with np.load(bundle_path(name, bundle)) as z:
-            return np.asarray(z["points"], np.float64), np.asarray(z["normals"], np.float64)
+        return _bundle_surface(str(bundle_path(name, bundle)))
     o = get_object(name, cache_dir=cache_dir)
     return o.points, o.normals
+
+
+@functools.lru_cache(maxsize=None)
+def _bundle_surface(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """A bundle entry's points and normals, read once per process (like ``get_object``'s objects)."""
+    with np.load(path) as z:
+        return np.asarray(z["points"], np.float64), np.asarray(z["normals"], np.float64)
 
 
 def get_objects(names, *, cache_dir: str | os.PathLike | None = None, workers: int | None = None) -> list[SimObject]:

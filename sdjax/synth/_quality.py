@@ -66,6 +66,23 @@ def uses_squeeze(names) -> bool:
     return any(str(n) in SQUEEZE_FEATURES for n in names)
 
 
+def _sdf_and_gradient(obj: SynthObject, pts: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(P,) signed distance and (P, 3) outward SDF gradient at hand points ``pts`` (P, 3)."""
+    return jax.vmap(jax.value_and_grad(lambda p: sdf_value(obj.sdf, p)))(pts)
+
+
+def _link_max(sh: SynthHand, v: jax.Array, num_links: int) -> jax.Array:
+    """(L,) max of the per-point values ``v`` (P,) >= 0 over each link's points (0 for links without points, where
+    segment_max gives -inf)."""
+    return jnp.maximum(jax.ops.segment_max(v, sh.kin.point_link, num_segments=num_links), 0.0)
+
+
+def _net_push(pts: jax.Array, push: jax.Array, centre: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """|sum of the pushes ``push`` (P, 3) at ``pts`` (P, 3)| and |sum of their torques about ``centre``|."""
+    return (_safe_norm(jnp.sum(push, axis=0)),
+            _safe_norm(jnp.sum(jnp.cross(pts - centre, push), axis=0)))
+
+
 def _squeeze_features(sh: SynthHand, obj: SynthObject, t, R, q, hn, near_pt, thumb_links, is_contact_link):
     """(6,) ``SQUEEZE_FEATURES`` of one grasp (module docstring); ``hn`` (P, 3) hand-surface normals at q,
     ``near_pt`` (P,) 1 for the points the squeeze rule counts (within its radius of the surface)."""
@@ -79,17 +96,16 @@ def _squeeze_features(sh: SynthHand, obj: SynthObject, t, R, q, hn, near_pt, thu
     target = jnp.clip(q + SQUEEZE_DELTA_RAD * s / (jnp.abs(s) + 1e-8) * finger, sh.kin.lower, sh.kin.upper)
     pos, rot = fk(sh.kin, t, R, target)
     p, _ = link_points(sh.kin, pos, rot)
-    d, g = jax.vmap(jax.value_and_grad(lambda x: sdf_value(obj.sdf, x)))(p)
+    d, g = _sdf_and_gradient(obj, p)
     press = jnp.maximum(-d, 0.0)
     n_in = -g / _safe_norm(g)[:, None]
     total = jnp.sum(press)
     pressed = total > 1e-7  # nothing presses: no push to balance (0, not the norm of a zero vector over a floor)
     denom = jnp.where(pressed, total, 1.0)
-    balance = jnp.where(pressed, _safe_norm(jnp.sum(press[:, None] * n_in, axis=0)) / denom, 0.0)
-    torque = jnp.where(pressed, _safe_norm(jnp.sum(jnp.cross(p - obj.centre, press[:, None] * n_in), axis=0))
-                       / denom / 0.1, 0.0)
-    L = pos.shape[0]
-    link_press = jnp.maximum(jax.ops.segment_max(press, sh.kin.point_link, num_segments=L), 0.0)
+    force, torque = _net_push(p, press[:, None] * n_in, obj.centre)
+    balance = jnp.where(pressed, force / denom, 0.0)
+    torque = jnp.where(pressed, torque / denom / 0.1, 0.0)
+    link_press = _link_max(sh, press, pos.shape[0])
     pressing = (link_press > PRESS_MIN_M).astype(press.dtype) * is_contact_link
     return jnp.stack([total, balance, torque, jnp.sum(pressing) / 10.0, jnp.max(pressing * thumb_links),
                       jnp.max(press) / 0.01])
@@ -103,7 +119,7 @@ def grasp_features(sh: SynthHand, obj: SynthObject, qpos: jax.Array, squeeze: bo
     t, R, q = qpos33_to_pose(qpos)
     pos, rot = fk(sh.kin, t, R, q)
     hp, hn = link_points(sh.kin, pos, rot)
-    d, g = jax.vmap(jax.value_and_grad(lambda p: sdf_value(obj.sdf, p)))(hp)  # (P,), (P, 3): outward gradient
+    d, g = _sdf_and_gradient(obj, hp)
     L = pos.shape[0]
     d_link = jax.ops.segment_min(d, sh.kin.point_link, num_segments=L)  # links without points: +inf
     d_link = jnp.clip(jnp.where(jnp.isfinite(d_link), d_link, 0.03), -0.03, 0.03) / 0.01
@@ -111,14 +127,13 @@ def grasp_features(sh: SynthHand, obj: SynthObject, qpos: jax.Array, squeeze: bo
     inside = [jnp.mean((d < -m).astype(d.dtype)) for m in (0.002, 0.005, 0.01)]
     near_pt = (d < SQUEEZE_RADIUS_M).astype(d.dtype)
     is_contact_link = jnp.zeros(L, d.dtype).at[sh.contact_link].set(1.0)
-    # links without points: segment_max gives -inf, so clamp to 0 before masking
-    link_near = jnp.maximum(jax.ops.segment_max(near_pt, sh.kin.point_link, num_segments=L), 0.0) * is_contact_link
+    link_near = _link_max(sh, near_pt, L) * is_contact_link
     thumb_links = jnp.zeros(L, d.dtype).at[sh.contact_link].max(sh.contact_thumb)
     thumb_near = jnp.max(link_near * thumb_links)
     n_in = -g / _safe_norm(g)[:, None] * near_pt[:, None]  # unit pushes into the object at the near points
     count = jnp.maximum(jnp.sum(near_pt), 1.0)
-    f = _safe_norm(jnp.sum(n_in, axis=0)) / count
-    tau = _safe_norm(jnp.sum(jnp.cross(hp - obj.centre, n_in), axis=0)) / count / 0.1
+    f, tau = _net_push(hp, n_in, obj.centre)
+    f, tau = f / count, tau / count / 0.1
     c = collision_terms(sh, obj, pos, rot, q)
     out = [d_link, jnp.stack([depth, *inside, jnp.sum(link_near) / 10.0, thumb_near, f, tau,
                               c["pen_obj"] * 100.0, c["spen"] * 100.0])]
