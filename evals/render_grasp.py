@@ -332,7 +332,7 @@ def device_records_markdown(results: Path) -> list[str]:
     L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` (training: `{r['training'].get('command', '')}`)"
                                   for name, r in recs] + [""]
     best = max(recs, key=lambda nr: (nr[1]["step"], nr[1]["backend_by_protocol"].get("scenediffuser") == "mujoco"))
-    goals = goals_markdown(best[1])
+    goals = goals_markdown(best[1], results)
     if goals:
         L += [goals[0] + f", `{best[0]}`"] + goals[1:]
     return L
@@ -426,7 +426,7 @@ def ablation_markdown(rec: dict) -> list[str]:
     return L + [""]
 
 
-def goals_markdown(rec: dict) -> list[str]:
+def goals_markdown(rec: dict, results: Path | None = None) -> list[str]:
     """Issue 4's goals (unseen objects, protocol scenediffuser, with guidance: success >= 75 %, penetration < 10 mm,
     diversity >= 0.15 rad; guidance lowers penetration at success within 3 points of lambda = 0), checked on
     this record. The goals are for the H100 run; a CPU record is checked all the same."""
@@ -455,9 +455,33 @@ def goals_markdown(rec: dict) -> list[str]:
             f"{m['mean_penetration_all_mm']:.2f} mm)" for lam, m in ok))
     elif len(rec.get("sweep", [])) > 2:
         L.append("- in the sweep, no lambda lowers penetration at success within 3 points")
+    for name, raw in _raw_pipeline_records(rec, results or ROOT / "docs" / "results"):
+        rw, rwo = raw["scenediffuser"]["with_guidance"], raw["scenediffuser"]["without_guidance"]
+        d = 100 * (rw["success_all"] - rwo["success_all"])
+        L.append(f"- guidance against lambda = 0 on the raw samples of the same checkpoint (no refinement, no "
+                 f"reranking; `{name}`): success {100 * rwo['success_all']:.2f} -> {100 * rw['success_all']:.2f} % "
+                 f"({d:+.2f} points), penetration {rwo['penetration_mm']:.2f} -> {rw['penetration_mm']:.2f} mm: "
+                 f"{mark(rw['penetration_mm'] < rwo['penetration_mm'] and d >= -3)} lower penetration at success "
+                 "within 3 points")
     if rec["machine"] != "h100":
         L.append(f"- measured on {rec['machine']}, not the H100 the goals are set for")
     return L + [""]
+
+
+def _raw_pipeline_records(rec: dict, results: Path) -> list[tuple[str, dict]]:
+    """Records (``docs/results/grasp_variants_*.json``, ``grasp_multidex_h*_*.json``) of ``rec``'s checkpoint step,
+    machine, weights and objects x rotations that sampled without refinement, reranking or success guidance: the
+    headline's model in the original's pipeline (sample with or without guidance, test)."""
+    if rec.get("refine") is None and rec.get("rerank") is None:
+        return []
+    out = []
+    for f in sorted([*results.glob("grasp_variants_*.json"), *results.glob("grasp_multidex_h*_*.json")]):
+        r = json.loads(f.read_text())
+        same = all(r.get(k) == rec.get(k) for k in ("step", "machine", "weights", "per_object", "objects"))
+        if (same and r.get("refine") is None and r.get("rerank") is None and r.get("score_guidance") is None
+                and {"with_guidance", "without_guidance"} <= set(r.get("scenediffuser", {}))):
+            out.append((f.name, r))
+    return out
 
 
 def sweep_markdown(rec: dict) -> list[str]:
@@ -607,8 +631,45 @@ def limits_markdown(results: Path) -> list[str]:
             L += [""] + scorer_markdown(json.loads(sc.read_text()))
         L += scorer_versions_markdown(results)
         L += rerank_ab_markdown(results)
+        L += scorer_pairs_markdown(results)
         L += ["", "Commands:", ""] + [f"- `{name}`: `{r['command']}` (training: `{r['training'].get('command', '')}`)"
                                       for name, r in variants] + [""]
+    return L
+
+
+def scorer_pairs_markdown(results: Path) -> list[str]:
+    """Evaluation records that reranked the same candidates with different scorers: the same samples
+    (``_setting_key`` without the scorer), the same K and the same refinement, so only the choice of the kept
+    grasps differs. The records hold no per-grasp verdicts, so unlike ``evals/grasp_rerank_ab.py`` this cannot
+    count the swapped grasps."""
+    recs = [(f.name, json.loads(f.read_text())) for f in sorted([*results.glob("grasp_variants_*.json"),
+                                                                 *results.glob("grasp_multidex_h*_*.json")])]
+
+    def key(r):
+        rr = r.get("rerank") or {}
+        return (_setting_key({**r, "rerank": {"k": rr.get("k")}}), json.dumps(r.get("refine"), sort_keys=True))
+
+    groups: dict = {}
+    for name, r in recs:
+        if (r.get("rerank") or {}).get("k", 1) > 1:
+            groups.setdefault(key(r), []).append((name, r))
+    L = []
+    for rows in groups.values():
+        by_scorer = {r["rerank"]["scorer"]: (n, r) for n, r in rows}
+        if len(by_scorer) < 2:
+            continue
+        (n0, r0), *others = sorted(by_scorer.values(), key=lambda t: t[1]["rerank"]["scorer"])
+        for n1, r1 in others:
+            parts = [f"{label.replace('_', ' ')} {_pct_short(m0['success_all'])} -> {_pct_short(m1['success_all'])} "
+                     f"% ({_num(m0['penetration_mm'])} -> {_num(m1['penetration_mm'])} mm)"
+                     for label, m0, m1 in _label_pairs(r0, r1)]
+            L.append(f"- {r0['machine']}, step {r0['step']}, best {r0['per_object']} of {r0['per_object'] * r0['rerank']['k']} "
+                     f"per object: `{r0['rerank']['scorer']}` (`{n0}`) -> `{r1['rerank']['scorer']}` (`{n1}`): "
+                     + "; ".join(parts))
+    if L:
+        L = ["", "The same candidates reranked by two scorers (one checkpoint, seed, K and refinement, so the same "
+             "draws up to the GPU's floating-point nondeterminism; records of `sdjax-eval`, protocol "
+             "`scenediffuser`):", ""] + L
     return L
 
 

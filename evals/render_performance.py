@@ -328,6 +328,36 @@ def _train_input_section(t) -> str:
                           "batches/s by threads"]) + "\n\nCommands:\n" + _commands(t["runs"]) + "\n"
 
 
+def _train_throughput_section(results: Path) -> str:
+    """Samples/s of the GPU device calls' grasp training logs (``docs/results/grasp_train_h*_metrics.jsonl``, the
+    ``metrics.jsonl`` each ``sdjax-train`` writes): the median over the logged intervals after the first five
+    (compile and warm-up)."""
+    import statistics
+
+    rows = []
+    for f in sorted(results.glob("grasp_train_h*_metrics.jsonl")):
+        recs = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+        sps = [r["samples_per_s"] for r in recs[5:] if "samples_per_s" in r]
+        if not sps:
+            continue
+        rows.append({"log": f"`{f.name}`", "machine": f.name.split("_")[2], "last_step": recs[-1]["step"],
+                     "intervals": len(sps), "median_sps": statistics.median(sps), "max_sps": max(sps),
+                     "loss": f"{recs[-1]['loss']:.3f}"})
+    if not rows:
+        return ""
+    head = ("Training throughput of the GPU device calls (`sdjax-train --exp grasp_multidex`; every log line is one "
+            "interval of `train.log_every` steps, and the first five, compile and warm-up, are left out). The logs "
+            "name neither preset nor batch: those of the `grasp_multidex_h*` records' training commands are in "
+            "`docs/results_grasp.md` (GPU device records). `grasp_train_h100_step99210_metrics.jsonl` is the first "
+            "call after the host-side changes above (batches built ahead by threads, clouds read from the bundle), "
+            "with the preset (`cpu`, batch 64) and data of the `step7980`, `step13392` and `*cpupreset` calls "
+            "before it; each call ran on whichever H100 host the device tool lent, so this compares calls, not a "
+            "controlled A/B.\n\n")
+    return head + _table(rows, ["log", "machine", "last_step", "intervals", "median_sps", "max_sps", "loss"],
+                         ["log", "machine", "last step", "intervals", "median samples/s", "max samples/s",
+                          "final loss"]) + "\n"
+
+
 def _table(rows, cols, headers):
     out = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for r in rows:
@@ -538,6 +568,7 @@ def main() -> None:
         parts.append(_table(rows, ["machine", "validated_per_s", "kind"],
                             ["machine", "physics-validated grasps/s", "rate over"]) + "\n")
     parts.append(_train_input_section(_load("bench_train_input.json")))
+    parts.append(_train_throughput_section(RES))
     parts.append(_arm_loop_section(_load("arm_franka.json")))
     parts.append(_multi_gpu_section(_load("bench_multi_gpu.json")))
     parts.append(DEVICE_HOWTO)

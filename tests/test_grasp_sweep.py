@@ -348,3 +348,44 @@ def test_score_guidance_flags_need_a_scorer_and_map_to_the_guide_settings():
         gm.score_guidance_options(p.parse_args(["--score-guidance", "-1"]), sc)
     with pytest.raises(ValueError, match="clip > 0"):
         gm.score_guidance_options(p.parse_args(["--score-guidance", "1", "--score-guidance-clip", "0"]), sc)
+
+
+def test_render_grasp_pairs_scorers_on_the_same_candidates_and_checks_guidance_on_the_raw_samples(tmp_path):
+    import json
+
+    import render_grasp as rg
+
+    def metrics(succ, pen):
+        return {"success_1sigma": succ, "success_2sigma": succ, "success_3sigma": succ, "success_all": succ,
+                "diversity_rad": 0.2, "penetration_mm": pen, "mean_penetration_all_mm": pen, "grasps": 640}
+
+    def record(succ_wo, succ_w, pen_wo, pen_w, rerank=None, refine=None, step=7):
+        return {"machine": "h100", "step": step, "weights": "ema", "objects": ["a", "b"], "per_object": 64,
+                "guidance_scale": 0.1, "rerank": rerank, "refine": refine, "score_guidance": None,
+                "scenediffuser": {"without_guidance": metrics(succ_wo, pen_wo),
+                                  "with_guidance": metrics(succ_w, pen_w)}}
+
+    ref = {"steps": 60}
+    sq = record(0.62, 0.58, 12.0, 12.5, {"scorer": "sq.npz", "k": 32}, ref)
+    recs = {"grasp_multidex_h100_s7_plain.json": record(0.55, 0.50, 12.5, 11.8, {"scorer": "plain.npz", "k": 32}, ref),
+            "grasp_multidex_h100_s7_sq.json": sq,
+            # another K: other candidates, never paired
+            "grasp_variants_h100_s7_k16.json": record(0.40, 0.30, 9.0, 9.0, {"scorer": "x.npz", "k": 16}, ref),
+            # the raw samples of the same checkpoint: guidance lowers the depth at equal success
+            "grasp_variants_h100_s7_raw.json": record(0.30, 0.31, 18.4, 12.7),
+            # the raw samples of another checkpoint step: not this model's
+            "grasp_variants_h100_s8_raw.json": record(0.30, 0.10, 18.4, 30.0, step=8)}
+    for name, r in recs.items():
+        (tmp_path / name).write_text(json.dumps(r))
+    md = "\n".join(rg.scorer_pairs_markdown(tmp_path))
+    assert md.count("\n- ") == 1 and "x.npz" not in md
+    assert ("best 64 of 2048 per object: `plain.npz` (`grasp_multidex_h100_s7_plain.json`) -> `sq.npz` "
+            "(`grasp_multidex_h100_s7_sq.json`): without guidance 55.00 -> 62.00 % (12.50 -> 12.00 mm); "
+            "with guidance 50.00 -> 58.00 % (11.80 -> 12.50 mm)") in md
+    goals = "\n".join(rg.goals_markdown(sq, tmp_path))
+    assert "guidance against lambda = 0: penetration 12.00 -> 12.50 mm, success -4.00 points: misses" in goals
+    assert goals.count("raw samples of the same checkpoint") == 1
+    assert ("(no refinement, no reranking; `grasp_variants_h100_s7_raw.json`): success 30.00 -> 31.00 % "
+            "(+1.00 points), penetration 18.40 -> 12.70 mm: meets") in goals
+    # a record that is itself the raw pipeline gets no such line
+    assert "raw samples" not in "\n".join(rg.goals_markdown(recs["grasp_variants_h100_s7_raw.json"], tmp_path))
