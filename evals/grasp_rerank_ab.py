@@ -39,7 +39,10 @@ def sign_test_p(b: int, c: int) -> float:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--ckpt", required=True, help="a grasp_multidex training directory (sdjax-train output)")
-    p.add_argument("--scorers", nargs="+", required=True, help="scorer files (evals/grasp_scorer.py --save-scorer)")
+    p.add_argument("--scorers", nargs="+", required=True,
+                   help="scorer files (evals/grasp_scorer.py --save-scorer); PATH@D ranks the candidates deeper "
+                        "than D mm after the rest (sdjax-eval --rerank-max-depth-mm D), so one scorer can be "
+                        "compared with and without a depth cap")
     p.add_argument("--objects", nargs="*", default=None, help="object names, or seen / unseen (default: unseen)")
     p.add_argument("--per-object", type=int, default=32, help="grasps kept per object by each scorer")
     p.add_argument("--rerank-k", type=int, default=4, help="candidates drawn per kept grasp")
@@ -51,9 +54,15 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if len(args.scorers) < 2:
         p.error("--scorers: give at least two scorer files to compare")
+    specs = {}
     for s in args.scorers:
-        if not Path(s).is_file():
-            p.error(f"--scorers: no such file {s}")
+        path, _, cap = s.partition("@")
+        if not Path(path).is_file():
+            p.error(f"--scorers: no such file {path}")
+        try:
+            specs[s] = (path, float(cap) if cap else None)
+        except ValueError:
+            p.error(f"--scorers: {s}: expected PATH or PATH@D with D a depth in mm")
     if args.per_object < 1 or args.rerank_k < 2:
         p.error("--per-object >= 1 and --rerank-k >= 2 expected (with K = 1 every scorer keeps every candidate)")
 
@@ -76,8 +85,8 @@ def main(argv=None) -> int:
     # each scorer's selection, as candidate row indices (rerank_sampled keeps rows in drawn order)
     g["row"] = np.arange(len(g["qpos"]))
     chosen = {}
-    for s in args.scorers:
-        kept = gm.rerank_sampled(cfg, g, names, load_scorer(s), args.per_object)
+    for s, (path, cap) in specs.items():
+        kept = gm.rerank_sampled(cfg, g, names, load_scorer(path), args.per_object, max_depth_mm=cap)
         chosen[s] = np.sort(kept["row"])
     union = np.unique(np.concatenate(list(chosen.values())))
     print(f"physics test of {len(union)} distinct grasps (the union of {len(args.scorers)} selections of "
@@ -85,11 +94,21 @@ def main(argv=None) -> int:
     ok, sim_s = gm.physics_test(load_hand(cfg.data.hand), names, g["qpos"][union], g["object_name"][union],
                                 get_protocol("scenediffuser"), "mujoco", args.workers, early_exit=True)
     passed = dict(zip(union.tolist(), np.asarray(ok, bool).tolist()))
+    from sdjax.robots import build_kinematics
+
+    # the results file's penetration (nearest-point rule): mean max depth over the passing grasps, mm
+    pen = dict(zip(union.tolist(), (1000.0 * gm.grasp_penetration(build_kinematics(load_hand(cfg.data.hand)),
+                                                                  g["qpos"][union], g["object_name"][union],
+                                                                  names)).tolist()))
     rows = []
     for s, idx in chosen.items():
         succ = np.array([passed[i] for i in idx])
-        rows.append({"scorer": s, "grasps": int(len(idx)), "success_all": float(succ.mean())})
-        print(f"{s}: {100 * succ.mean():.2f} % of {len(idx)}")
+        depth = np.array([pen[i] for i in idx])
+        pen_ok = float(np.maximum(depth[succ], 0.0).mean()) if succ.any() else float("nan")
+        rows.append({"scorer": s, "max_depth_mm": specs[s][1], "grasps": int(len(idx)),
+                     "success_all": float(succ.mean()), "penetration_mm": pen_ok,
+                     "mean_depth_all_mm": float(depth.mean())})
+        print(f"{s}: {100 * succ.mean():.2f} % of {len(idx)}, penetration {pen_ok:.2f} mm")
     pairs = []
     for a, b in itertools.combinations(args.scorers, 2):
         sa, sb = set(chosen[a].tolist()), set(chosen[b].tolist())

@@ -160,7 +160,8 @@ def _rerank_label(rr: dict | None) -> str:
         return "none"
     if rr["k"] == 1:
         return f"none (`{rr['scorer']}` for the refinement's scorer term)"
-    return f"best 1 of {rr['k']} by `{rr['scorer']}`"
+    cap = f", deeper than {rr['max_depth_mm']:g} mm last" if rr.get("max_depth_mm") is not None else ""
+    return f"best 1 of {rr['k']} by `{rr['scorer']}`{cap}"
 
 
 def scorer_markdown(sc: dict) -> list[str]:
@@ -232,8 +233,10 @@ def rerank_ab_markdown(results: Path) -> list[str]:
               f"objects x {r['per_object']} kept of {r['rerank_k']} drawn per kept grasp, lambda "
               f"{r['guidance_scale']:g}, refinement {r['refine_steps']} steps; the union of the selections, "
               f"{r['tested']} grasps, tested once in C MuJoCo, protocol {r['protocol']}):", "",
-              "| scorer | success all % | grasps |", "|---|---|---|"]
-        L += [f"| `{x['scorer']}` | {100 * x['success_all']:.2f} | {x['grasps']} |" for x in r["scorers"]]
+              "| scorer | success all % | penetration (mm) | mean depth, all kept (mm) | grasps |",
+              "|---|---|---|---|---|"]
+        L += [f"| `{x['scorer']}` | {100 * x['success_all']:.2f} | {_num(x.get('penetration_mm'))} | "
+              f"{_num(x.get('mean_depth_all_mm'))} | {x['grasps']} |" for x in r["scorers"]]
         for pr in r["pairs"]:
             L.append(f"\n`{pr['b']}` against `{pr['a']}`: {pr['both']} grasps chosen by both; of the "
                      f"{pr['only_b']} only the second chose, {pr['only_b_passed']} passed, of the {pr['only_a']} "
@@ -250,7 +253,9 @@ def rerank_ab_markdown(results: Path) -> list[str]:
                   f"{sign_test_p(acc['b'], acc['a']):.3f}."]
     if L:
         L = ["", "Scorers as rerankers on the same candidates (`evals/grasp_rerank_ab.py`: drawn and refined once, "
-             "each scorer keeps each object's best):"] + L + [""]
+             "each scorer keeps each object's best; `PATH@D`: the same scorer with the candidates deeper than D mm "
+             "ranked last, `--rerank-max-depth-mm D`; penetration: mean max depth of the passing grasps, blank in "
+             "records written before the script measured it):"] + L + [""]
     return L
 
 
@@ -637,6 +642,12 @@ def limits_markdown(results: Path) -> list[str]:
     return L
 
 
+def _scorer_spec(rr: dict) -> str:
+    """A rerank record's scorer as ``evals/grasp_rerank_ab.py`` names it: PATH, or PATH@D with a depth cap."""
+    cap = rr.get("max_depth_mm")
+    return rr["scorer"] + ("" if cap is None else f"@{cap:g}")
+
+
 def scorer_pairs_markdown(results: Path) -> list[str]:
     """Evaluation records that reranked the same candidates with different scorers: the same samples
     (``_setting_key`` without the scorer), the same K and the same refinement, so only the choice of the kept
@@ -655,17 +666,17 @@ def scorer_pairs_markdown(results: Path) -> list[str]:
             groups.setdefault(key(r), []).append((name, r))
     L = []
     for rows in groups.values():
-        by_scorer = {r["rerank"]["scorer"]: (n, r) for n, r in rows}
+        by_scorer = {_scorer_spec(r["rerank"]): (n, r) for n, r in rows}
         if len(by_scorer) < 2:
             continue
-        (n0, r0), *others = sorted(by_scorer.values(), key=lambda t: t[1]["rerank"]["scorer"])
+        (n0, r0), *others = sorted(by_scorer.values(), key=lambda t: _scorer_spec(t[1]["rerank"]))
         for n1, r1 in others:
             parts = [f"{label.replace('_', ' ')} {_pct_short(m0['success_all'])} -> {_pct_short(m1['success_all'])} "
                      f"% ({_num(m0['penetration_mm'])} -> {_num(m1['penetration_mm'])} mm)"
                      for label, m0, m1 in _label_pairs(r0, r1)]
-            L.append(f"- {r0['machine']}, step {r0['step']}, best {r0['per_object']} of {r0['per_object'] * r0['rerank']['k']} "
-                     f"per object: `{r0['rerank']['scorer']}` (`{n0}`) -> `{r1['rerank']['scorer']}` (`{n1}`): "
-                     + "; ".join(parts))
+            L.append(f"- {r0['machine']}, step {r0['step']}, best {r0['per_object']} of "
+                     f"{r0['per_object'] * r0['rerank']['k']} per object: `{_scorer_spec(r0['rerank'])}` (`{n0}`) -> "
+                     f"`{_scorer_spec(r1['rerank'])}` (`{n1}`): " + "; ".join(parts))
     if L:
         L = ["", "The same candidates reranked by two scorers (one checkpoint, seed, K and refinement, so the same "
              "draws up to the GPU's floating-point nondeterminism; records of `sdjax-eval`, protocol "

@@ -467,12 +467,19 @@ def add_refine_arguments(parser) -> None:
 def add_rerank_arguments(parser) -> None:
     """The --rerank-* flags: draw several candidates per requested grasp and keep the best by a learned scorer."""
     parser.add_argument("--rerank-scorer", default=None, metavar="NPZ",
-                        help="a grasp scorer, e.g. the shipped assets/grasp_scorer.npz (write one with "
+                        help="a grasp scorer, e.g. the shipped assets/grasp_scorer_squeeze.npz (the better "
+                             "reranker on the H100, docs/results_grasp.md) or assets/grasp_scorer.npz (write one with "
                              "evals/grasp_scorer.py --save-scorer): draw --rerank-k times the grasps asked for, "
                              "refine them if asked, and keep each object's --per-object best by the scorer's "
                              "predicted chance of passing the physics test (sdjax.synth.GraspScorer); off by default")
     parser.add_argument("--rerank-k", type=int, default=4,
                         help="--rerank-scorer: candidates drawn per kept grasp")
+    parser.add_argument("--rerank-max-depth-mm", type=float, default=None, metavar="D",
+                        help="--rerank-scorer: keep candidates whose deepest hand point lies at most D mm inside the "
+                             "object (the results' penetration: hand surface points against the object's first "
+                             "4,096 points, nearest-point rule) ahead of every deeper one, each group in the "
+                             "scorer's order; an object with too few such candidates is filled with its least deep "
+                             "others. Default: no cap")
     parser.add_argument("--score-guidance", type=float, default=0.0, metavar="W",
                         help="success guidance: beside the penetration guide (wherever lambda > 0), raise the "
                              "--rerank-scorer's logit by guidance of scale W on the last --score-guidance-t-max "
@@ -601,10 +608,22 @@ def score_guidance_options(args, scorer) -> ScoreGuidance | None:
     return ScoreGuidance(scorer=scorer, weight=w, t_max=t_max, clip=clip)
 
 
+def rerank_max_depth(args) -> float | None:
+    """The --rerank-max-depth-mm cap (mm), or None."""
+    d = getattr(args, "rerank_max_depth_mm", None)
+    if d is not None and not d >= 0:
+        raise ValueError(f"--rerank-max-depth-mm: expected >= 0 mm, got {d}")
+    if d is not None and not getattr(args, "rerank_scorer", None):
+        raise ValueError("--rerank-max-depth-mm needs --rerank-scorer NPZ (it orders the scorer's candidates)")
+    return None if d is None else float(d)
+
+
 def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str], scorer, keep_per_object: int,
-                   timing: dict | None = None) -> dict:
+                   timing: dict | None = None, max_depth_mm: float | None = None) -> dict:
     """Each object's ``keep_per_object`` grasps of ``grasps`` with the highest ``scorer`` logit (rows kept in their
-    drawn order); the kept rows carry ``rerank_logit``. With ``timing`` the scoring runs twice (``_run_timed``) and
+    drawn order); the kept rows carry ``rerank_logit``. ``max_depth_mm``: candidates deeper than this
+    (``grasp_penetration``, the results' nearest-point rule, mm; kept rows carry it as ``rerank_depth_mm``) rank
+    after every candidate within it, by ascending depth. With ``timing`` the scoring runs twice (``_run_timed``) and
     ``timing`` receives ``rerank_s`` (features and scores, steady state) and ``compile_and_rerank_s``."""
     from sdjax.synth import batch_features, feature_names
 
@@ -615,17 +634,32 @@ def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
     idx = object_index(object_names, grasps["object_name"])
     objs = _synth_objects(tuple(object_names))
     t: dict | None = None if timing is None else {}
-    logit = np.asarray(_run_timed(lambda: scorer.logit(batch_features(sh, objs, idx, grasps["qpos"], scorer.squeeze)), t))
+    def score():
+        f = batch_features(sh, objs, idx, grasps["qpos"], scorer.squeeze)
+        return f, scorer.logit(f)
+
+    logit = np.asarray(_run_timed(score, t)[1])
+    depth_mm = np.zeros(len(logit))
+    if max_depth_mm is not None:
+        from sdjax.robots import build_kinematics, load_hand
+
+        depth_mm = 1000.0 * grasp_penetration(build_kinematics(load_hand(cfg.data.hand)), grasps["qpos"],
+                                              grasps["object_name"], object_names)
+    too_deep = depth_mm > (np.inf if max_depth_mm is None else max_depth_mm)
     keep = []
     for n in object_names:
         rows = np.flatnonzero(grasps["object_name"] == n)
-        keep.append(np.sort(rows[np.argsort(-logit[rows], kind="stable")[:keep_per_object]]))
+        # within the cap first, each group by descending logit (deeper ones by ascending depth beyond it)
+        order = np.lexsort((np.where(too_deep[rows], depth_mm[rows], -logit[rows]), too_deep[rows]))
+        keep.append(np.sort(rows[order[:keep_per_object]]))
     keep = np.concatenate(keep)
     if timing is not None:
         timing["rerank_s"], timing["compile_and_rerank_s"] = t["sample_s"], t["compile_and_sample_s"]
     n_rows = len(grasps["qpos"])
     out = {k: (v[keep] if isinstance(v, np.ndarray) and v.ndim and len(v) == n_rows else v) for k, v in grasps.items()}
     out["rerank_logit"] = logit[keep]
+    if max_depth_mm is not None:
+        out["rerank_depth_mm"] = depth_mm[keep]
     return out
 
 
@@ -666,7 +700,7 @@ def sample(cfg: ExperimentConfig, loaded, args) -> Path:
     if rcfg is not None:
         res = refine_sampled(cfg, res, names, rcfg, scorer=scorer)
     if scorer is not None:
-        res = rerank_sampled(cfg, res, names, scorer, args.per_object)
+        res = rerank_sampled(cfg, res, names, scorer, args.per_object, max_depth_mm=rerank_max_depth(args))
     out = Path(args.out or Path(args.ckpt) / "grasps.npz")
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez(out, kind="grasps", hand=cfg.data.hand, guidance_scale=args.guidance_scale, **res)
@@ -850,6 +884,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     sim_of = {p: (getattr(args, "strict_sim", None) or args.sim) if p == "strict" else args.sim for p in args.protocol}
     rcfg = refine_config(args)
     scorer, rerank_k = rerank_options(args)
+    max_depth = rerank_max_depth(args)
     sg = score_guidance_options(args, scorer)
     draw = args.per_object * rerank_k  # candidates drawn per object (rerank: the best per_object are kept)
     on_partial = getattr(args, "on_partial", None)  # the CLI's writer of the record so far (a cut-off run keeps it)
@@ -868,7 +903,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                  "early_exit": not getattr(args, "full_rollouts", False), "padded_hulls": padded,
                  "sampler": sampler_kwargs(args),
                  "refine": None if rcfg is None else dataclasses.asdict(rcfg),
-                 "rerank": None if scorer is None else {"scorer": str(args.rerank_scorer), "k": rerank_k},
+                 "rerank": None if scorer is None else {"scorer": str(args.rerank_scorer), "k": rerank_k,
+                                                        **({} if max_depth is None else {"max_depth_mm": max_depth})},
                  "score_guidance": None if sg is None else {"scorer": str(args.rerank_scorer), "weight": sg.weight,
                                                             "t_max": sg.t_max, "clip": sg.clip},
                  "training": {**training_summary(cfg), "command": getattr(loaded, "command", "")},
@@ -903,7 +939,7 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
             g = refine_sampled(cfg, g, names, rcfg, timing, scorer=scorer)
             log(f"refined {len(g['qpos'])} grasps, lambda {lam:g}: {timing['refine_s']:.2f} s")
         if scorer is not None:
-            g = rerank_sampled(cfg, g, names, scorer, args.per_object, timing)
+            g = rerank_sampled(cfg, g, names, scorer, args.per_object, timing, max_depth_mm=max_depth)
             log(f"kept the best {len(g['qpos'])} of {draw * len(names)} by the scorer, lambda {lam:g}: "
                 f"{timing['rerank_s']:.2f} s")
         pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)

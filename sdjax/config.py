@@ -63,6 +63,8 @@ class TrainConfig:
     # host threads that build the next batches while the device trains (batch i depends only on (seed, i), so the
     # result is the same for any count); 0 = build each batch in the loop, where the device waits for it. A grasp
     # batch (each object cloud subsampled and rotated) is about 9 ms of NumPy on one core (evals/bench_train_input.py).
+    # The first H100 call with 4 threads trained the grasp `cpu` preset at 16,746 samples/s (median; 99,210 steps in
+    # 450 s) against 2,113-3,671 in the calls before (docs/performance.md, "Training input").
     data_workers: int = 4
     # exponential moving average of the weights, sampled from instead of the raw weights; 0 = off (the original has
     # none). Per step the decay is min(ema_decay, (1 + step) / (10 + step)), so early averages forget the init.

@@ -350,6 +350,17 @@ def test_score_guidance_flags_need_a_scorer_and_map_to_the_guide_settings():
         gm.score_guidance_options(p.parse_args(["--score-guidance", "1", "--score-guidance-clip", "0"]), sc)
 
 
+def test_rerank_depth_cap_flag_needs_a_scorer_and_a_depth():
+    p = argparse.ArgumentParser()
+    gm.add_eval_arguments(p)
+    assert gm.rerank_max_depth(p.parse_args([])) is None  # no cap by default
+    assert gm.rerank_max_depth(p.parse_args(["--rerank-scorer", "s.npz", "--rerank-max-depth-mm", "8"])) == 8.0
+    with pytest.raises(ValueError, match="needs --rerank-scorer"):
+        gm.rerank_max_depth(p.parse_args(["--rerank-max-depth-mm", "8"]))
+    with pytest.raises(ValueError, match="expected >= 0 mm"):
+        gm.rerank_max_depth(p.parse_args(["--rerank-scorer", "s.npz", "--rerank-max-depth-mm", "-1"]))
+
+
 def test_render_grasp_pairs_scorers_on_the_same_candidates_and_checks_guidance_on_the_raw_samples(tmp_path):
     import json
 

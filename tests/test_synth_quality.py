@@ -111,6 +111,13 @@ def test_rerank_keeps_each_objects_best_rows(monkeypatch):
     bad = sc.replace(feature_names=("y",))
     with pytest.raises(ValueError, match="other features"):
         gm.rerank_sampled(cfg, g, ["a", "b"], bad, 2)
+    # a depth cap of 10 mm (the results' nearest-point depth): a's 4 (25 mm) goes behind its shallow rows; of b only
+    # the 5 is within the cap, so b is filled with its least deep other row (the 2 at 12 mm, not the 9 or the 6)
+    depth_m = np.array([0.0, 0.0, 25.0, 3.0, 8.0, 40.0, 12.0, 30.0]) / 1000.0
+    monkeypatch.setattr(gm, "grasp_penetration", lambda kin, qpos, object_name, names: depth_m)
+    out = gm.rerank_sampled(cfg, g, ["a", "b"], sc, 2, max_depth_mm=10.0)
+    assert out["qpos"][:, 0].tolist() == [3, 1, 5, 2]  # a: rows 0, 1 (the tied 1s keep their drawn order); b: 4, 6
+    np.testing.assert_allclose(out["rerank_depth_mm"], [0.0, 0.0, 8.0, 12.0])
 
 
 def test_scorer_eval_folds_hold_out_whole_objects_and_top_fraction_is_per_object():

@@ -24,8 +24,9 @@
 # sdjax-eval flags, e.g. "--mjx-impl warp" (MuJoCo Warp; stage warp-lang first, evals/device/warp_stage.sh), or
 # "--refine-steps 60" (test-time refinement: on the CPU, 2026-12-22, it raised the same 320 samples of a CPU model
 # from 24.4 % to 33.8 % success, docs/results_grasp.md; on the H100, 2026-12-23, 23.3 -> 29.4 % in 0.08 s for 640),
-# or "--refine-steps 60 --rerank-scorer assets/grasp_scorer.npz --rerank-k 16" (draw 16 per kept grasp, keep the
-# scorer's best: 59.2 % unguided / 49.2 % guided on the H100, 2026-12-23; docs/results_grasp.md).
+# or "--refine-steps 60 --rerank-scorer assets/grasp_scorer_squeeze.npz --rerank-k 32" (draw 32 per kept grasp, keep
+# the scorer's best: 61.6 % unguided / 58.0 % guided on the H100 after TRAIN_S=450, 2026-12-23, against 55.6 / 50.3 %
+# with assets/grasp_scorer.npz on the same candidates; docs/results_grasp.md).
 # BOTH_SIMS=1: a second eval process alongside the MJX one tests the same grasps (same seed) under both protocols in
 # C MuJoCo, a pool of MUJOCO_WORKERS processes on the host's cores (docs/results/grasp_multidex_mujoco.json); the
 # MJX process then runs scenediffuser alone, and starts once the C MuJoCo process has sampled (so the two never
