@@ -634,6 +634,7 @@ def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
     idx = object_index(object_names, grasps["object_name"])
     objs = _synth_objects(tuple(object_names))
     t: dict | None = None if timing is None else {}
+
     def score():
         f = batch_features(sh, objs, idx, grasps["qpos"], scorer.squeeze)
         return f, scorer.logit(f)
