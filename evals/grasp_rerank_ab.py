@@ -69,7 +69,7 @@ def main(argv=None) -> int:
     from experiments import grasp_multidex as gm
     from sdjax import train
     from sdjax.results import command_line, machine_name, today, write_json
-    from sdjax.robots import load_hand
+    from sdjax.robots import build_kinematics, load_hand
     from sdjax.sim import get_protocol
     from sdjax.synth import RefineConfig, load_scorer
 
@@ -94,8 +94,6 @@ def main(argv=None) -> int:
     ok, sim_s = gm.physics_test(load_hand(cfg.data.hand), names, g["qpos"][union], g["object_name"][union],
                                 get_protocol("scenediffuser"), "mujoco", args.workers, early_exit=True)
     passed = dict(zip(union.tolist(), np.asarray(ok, bool).tolist()))
-    from sdjax.robots import build_kinematics
-
     # the results file's penetration (nearest-point rule): mean max depth over the passing grasps, mm
     pen = dict(zip(union.tolist(), (1000.0 * gm.grasp_penetration(build_kinematics(load_hand(cfg.data.hand)),
                                                                   g["qpos"][union], g["object_name"][union],

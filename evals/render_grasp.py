@@ -480,13 +480,19 @@ def _raw_pipeline_records(rec: dict, results: Path) -> list[tuple[str, dict]]:
     if rec.get("refine") is None and rec.get("rerank") is None:
         return []
     out = []
-    for f in sorted([*results.glob("grasp_variants_*.json"), *results.glob("grasp_multidex_h*_*.json")]):
-        r = json.loads(f.read_text())
+    for name, r in _eval_records(results):
         same = all(r.get(k) == rec.get(k) for k in ("step", "machine", "weights", "per_object", "objects"))
         if (same and r.get("refine") is None and r.get("rerank") is None and r.get("score_guidance") is None
                 and {"with_guidance", "without_guidance"} <= set(r.get("scenediffuser", {}))):
-            out.append((f.name, r))
+            out.append((name, r))
     return out
+
+
+def _eval_records(results: Path) -> list[tuple[str, dict]]:
+    """(file name, record) of every ``sdjax-eval --exp grasp_multidex`` record kept beside the headline: the
+    variants (``grasp_variants_*.json``) and the GPU device records (``grasp_multidex_h*_*.json``)."""
+    return [(f.name, json.loads(f.read_text())) for f in sorted([*results.glob("grasp_variants_*.json"),
+                                                                 *results.glob("grasp_multidex_h*_*.json")])]
 
 
 def sweep_markdown(rec: dict) -> list[str]:
@@ -653,8 +659,7 @@ def scorer_pairs_markdown(results: Path) -> list[str]:
     (``_setting_key`` without the scorer), the same K and the same refinement, so only the choice of the kept
     grasps differs. The records hold no per-grasp verdicts, so unlike ``evals/grasp_rerank_ab.py`` this cannot
     count the swapped grasps."""
-    recs = [(f.name, json.loads(f.read_text())) for f in sorted([*results.glob("grasp_variants_*.json"),
-                                                                 *results.glob("grasp_multidex_h*_*.json")])]
+    recs = _eval_records(results)
 
     def key(r):
         rr = r.get("rerank") or {}

@@ -634,19 +634,15 @@ def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
     idx = object_index(object_names, grasps["object_name"])
     objs = _synth_objects(tuple(object_names))
     t: dict | None = None if timing is None else {}
-
-    def score():
-        f = batch_features(sh, objs, idx, grasps["qpos"], scorer.squeeze)
-        return f, scorer.logit(f)
-
-    logit = np.asarray(_run_timed(score, t)[1])
+    logit = np.asarray(_run_timed(lambda: scorer.logit(batch_features(sh, objs, idx, grasps["qpos"], scorer.squeeze)), t))
     depth_mm = np.zeros(len(logit))
+    too_deep = np.zeros(len(logit), bool)
     if max_depth_mm is not None:
         from sdjax.robots import build_kinematics, load_hand
 
         depth_mm = 1000.0 * grasp_penetration(build_kinematics(load_hand(cfg.data.hand)), grasps["qpos"],
                                               grasps["object_name"], object_names)
-    too_deep = depth_mm > (np.inf if max_depth_mm is None else max_depth_mm)
+        too_deep = depth_mm > max_depth_mm
     keep = []
     for n in object_names:
         rows = np.flatnonzero(grasps["object_name"] == n)
