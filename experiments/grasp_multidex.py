@@ -738,14 +738,15 @@ def add_eval_arguments(parser) -> None:
                              "the defaults); '' = none")
     parser.add_argument("--save-grasps", default=None, metavar="NPZ",
                         help="also write every evaluated grasp with its verdict to this .npz (qpos, qpos_sampled "
-                             "when refined, object_name, setting, lambda, success, penetration_mm): the labelled "
+                             "when refined, object_name, setting, lambda, success, penetration_mm, "
+                             "penetration_sdf_mm): the labelled "
                              "samples behind the record, e.g. the training data of evals/grasp_scorer.py")
 
 
 def save_evaluated_grasps(path, samples, lambdas: dict, protocol: str) -> Path:
-    """Write the grasps of every setting (``samples``: (label, grasps dict, timing, pen) as :func:`evaluate` holds
-    them, each with ``success`` of ``protocol``; ``lambdas``: label -> guidance scale) to one .npz, rows in setting
-    order."""
+    """Write the grasps of every setting (``samples``: (label, grasps dict, timing, (pen, pen_sdf)) as
+    :func:`evaluate` holds them, each with ``success`` of ``protocol``; ``lambdas``: label -> guidance scale) to one
+    .npz, rows in setting order."""
     rows = [g for _, g, _, _ in samples]
     out = {"kind": "evaluated_grasps", "protocol": protocol,
            "qpos": np.concatenate([g["qpos"] for g in rows]),
@@ -754,6 +755,8 @@ def save_evaluated_grasps(path, samples, lambdas: dict, protocol: str) -> Path:
            "lambda": np.concatenate([np.full(len(g["qpos"]), lambdas[lab], np.float32) for lab, g, _, _ in samples]),
            "success": np.concatenate([np.asarray(g["success"], bool) for g in rows]),
            "penetration_mm": np.concatenate([g["penetration_mm"] for g in rows])}
+    if all("penetration_sdf_mm" in g for g in rows):
+        out["penetration_sdf_mm"] = np.concatenate([g["penetration_sdf_mm"] for g in rows])
     if all("qpos_sampled" in g for g in rows):
         out["qpos_sampled"] = np.concatenate([g["qpos_sampled"] for g in rows])
     path = Path(path)
@@ -838,13 +841,31 @@ def grasp_penetration(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> 
     return pen
 
 
-def summarize(kin, qpos, object_name, success, names, mu, sd, pen=None) -> dict:
-    """The results-file metrics (fractions, rad, mm) from per-grasp verdicts (``pen``: precomputed
-    :func:`grasp_penetration`, m)."""
+def grasp_penetration_sdf(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> np.ndarray:
+    """(G,) per-grasp max depth of hand surface points inside the object by its SDF (m; ``sdf_penetration_depth``):
+    the same quantity as :func:`grasp_penetration` without the nearest-point rule's false depths at edges."""
+    from sdjax.data import objects
+    from sdjax.tasks.grasp_metrics import sdf_penetration_depth
+
+    pen = np.zeros(len(qpos))
+    if not len(qpos):
+        return pen
+    hp = np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)))
+    for n in names:
+        sel = np.nonzero(object_name == n)[0]
+        if len(sel):
+            pen[sel] = sdf_penetration_depth(hp[sel], objects.get_object(n).sdf)
+    return pen
+
+
+def summarize(kin, qpos, object_name, success, names, mu, sd, pen=None, pen_sdf=None) -> dict:
+    """The results-file metrics (fractions, rad, mm) from per-grasp verdicts (``pen`` / ``pen_sdf``: precomputed
+    :func:`grasp_penetration` / :func:`grasp_penetration_sdf`, m)."""
     from sdjax.tasks.grasp_metrics import grasp_metrics
 
     pen = grasp_penetration(kin, qpos, object_name, names) if pen is None else pen
-    m = grasp_metrics(qpos[:, 9:33], success, object_name, penetration=pen, mu=mu, sigma=sd)
+    pen_sdf = grasp_penetration_sdf(kin, qpos, object_name, names) if pen_sdf is None else pen_sdf
+    m = grasp_metrics(qpos[:, 9:33], success, object_name, penetration=pen, mu=mu, sigma=sd, penetration_sdf=pen_sdf)
     ks = m.get("ksigma", {})
 
     def kval(k):
@@ -853,9 +874,11 @@ def summarize(kin, qpos, object_name, success, names, mu, sd, pen=None) -> dict:
 
     return {"success_1sigma": kval(1), "success_2sigma": kval(2), "success_3sigma": kval(3),
             "success_all": float(m["success_rate"]), "diversity_rad": float(m["diversity_rad"]),
-            "penetration_mm": float(m["penetration_mm"]), "grasps": int(m["n"]),
+            "penetration_mm": float(m["penetration_mm"]), "penetration_sdf_mm": float(m["penetration_sdf_mm"]),
+            "grasps": int(m["n"]),
             "ksigma_subset_sizes": {str(k): (v.get("n") if isinstance(v, dict) else None) for k, v in ks.items()},
-            "mean_penetration_all_mm": float(1000 * pen.mean()), "per_object": m["per_object"]}
+            "mean_penetration_all_mm": float(1000 * pen.mean()),
+            "mean_penetration_sdf_all_mm": float(1000 * np.mean(pen_sdf)), "per_object": m["per_object"]}
 
 
 def training_summary(cfg: ExperimentConfig) -> dict:
@@ -941,7 +964,9 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
                 f"{timing['rerank_s']:.2f} s")
         pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
-        samples.append((label, g, timing, pen))
+        pen_sdf = grasp_penetration_sdf(kin, g["qpos"], g["object_name"], names)
+        g["penetration_sdf_mm"] = 1000.0 * np.maximum(pen_sdf, 0.0)
+        samples.append((label, g, timing, (pen, pen_sdf)))
     # every setting's grasps in one physics call per protocol: on MJX one batch per piece bucket, so each bucket
     # compiles once and runs full batches instead of one small batch per setting
     q_all = np.concatenate([g["qpos"] for _, g, _, _ in samples])
@@ -958,13 +983,13 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
         v = st.pop("verdicts", None)  # None from a physics function that does not report them
         phases = None if v is None else failure_phases(v, pr.max_displacement, pr.max_init_penetration)
         i = 0
-        for label, g, timing, pen in samples:
+        for label, g, timing, (pen, pen_sdf) in samples:
             k = len(g["qpos"])
             success = success_all[i:i + k]
             i += k
             g.setdefault("success", success)  # verdicts of the first protocol, for figures and the viewer
             out.setdefault(proto, {})[label] = summarize(kin, g["qpos"], g["object_name"], success, names, mu, sd,
-                                                         pen=pen)
+                                                         pen=pen, pen_sdf=pen_sdf)
             if phases is not None:  # where each failing grasp let go (sdjax.sim.failure_phases)
                 out[proto][label]["failure_phases"] = phase_counts(phases[i - k:i])
             out["timing"][f"{label}_{proto}"] = {
@@ -997,13 +1022,15 @@ def print_table(rec: dict) -> None:
             continue
         t = Table(title=f"grasp_multidex, protocol {proto}, {len(rec['objects'])} objects x {rec['per_object']} "
                         f"(lambda = {rec['guidance_scale']}, {rec['backend']})")
-        for c in ("guidance", "succ 1sig %", "2sig %", "3sig %", "all %", "div (rad)", "pen (mm)", "grasps"):
+        for c in ("guidance", "succ 1sig %", "2sig %", "3sig %", "all %", "div (rad)", "pen (mm)", "pen SDF (mm)",
+                  "grasps"):
             t.add_column(c, justify="right")
         for label in ("without_guidance", "with_guidance"):
             m = rec[proto][label]
             t.add_row(label.split("_")[0], *(f"{100 * m[k]:.2f}" for k in ("success_1sigma", "success_2sigma",
                                                                             "success_3sigma", "success_all")),
-                      f"{m['diversity_rad']:.4f}", f"{m['penetration_mm']:.2f}", str(m["grasps"]))
+                      f"{m['diversity_rad']:.4f}", f"{m['penetration_mm']:.2f}",
+                      f"{m.get('penetration_sdf_mm', float('nan')):.2f}", str(m["grasps"]))
         Console().print(t)
         for label in ("without_guidance", "with_guidance"):
             fp = rec[proto][label].get("failure_phases")

@@ -4,11 +4,16 @@ Conventions:
   * ``joints``: (G, 24) MultiDex joint angles (rad), i.e. qpos[:, 9:33].
   * ``success``: (G,) bool verdicts from ``sdjax.sim.evaluate_grasps``.
   * ``object_names``: (G,) str, for per-object breakdowns.
+  * Penetration: ``penetration_depth`` is the original's nearest-point rule (the paper's column);
+    ``sdf_penetration_depth`` measures the same max depth by the object's SDF, which the nearest-point rule
+    overstates on flat-faced objects (see its docstring).
   * NaN handling: a rate over an empty set is NaN (JSON ``null``), never 0; the original tables print "0.00" for
     empty k-sigma subsets, which we keep distinguishable as ``n = 0``.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -79,14 +84,61 @@ def penetration_depth(hand_pts: np.ndarray, obj_pts: np.ndarray, obj_normals: np
     return np.max(np.where(inside, dist, -dist).reshape(hp.shape[:2]), axis=1)
 
 
+def sdf_penetration_depth(hand_pts: np.ndarray, sdf) -> np.ndarray:
+    """Per-grasp max depth of hand surface points inside the object by its signed distance field, m.
+
+    The nearest-point rule of ``penetration_depth`` (the original's metric) signs each hand point by the normal of
+    its nearest object sample. Near an edge of a flat-faced object (a can, a box) a point several millimetres outside
+    can take a sample across the edge whose normal faces away from it, and counts as inside by its whole distance
+    (``evals/grasp_depth_links.py`` measured such points 10-15 mm outside, and the convex hulls of the physics test
+    contain none of them). The SDF is signed by the watertight mesh itself, so this depth has no such false positives.
+
+    Args:
+      hand_pts: (G, P, 3) hand surface points in the object frame, m.
+      sdf: the object's ``sdjax.data.sdf.SDFGrid`` (negative inside).
+    Returns:
+      (G,) m; negative when every hand point is outside.
+    """
+    import jax.numpy as jnp
+
+    hp = np.asarray(hand_pts, np.float32)
+    if hp.ndim != 3 or hp.shape[-1] != 3:
+        raise ValueError(f"hand_pts: expected (G, P, 3), got {hp.shape}")
+    if not hp.size:
+        return np.zeros(len(hp))
+    flat = hp.reshape(-1, 3)
+    n = len(flat)
+    flat = np.concatenate([flat, np.zeros((-n % _SDF_CHUNK, 3), np.float32)])
+    fn = _sdf_points()
+    d = np.concatenate([np.asarray(fn(sdf, jnp.asarray(flat[a:a + _SDF_CHUNK])))
+                        for a in range(0, len(flat), _SDF_CHUNK)])[:n]
+    return -d.astype(np.float64).reshape(hp.shape[:2]).min(axis=1)
+
+
+_SDF_CHUNK = 1 << 16  # points per call: one compiled program whatever the grasp count
+
+
+@functools.cache
+def _sdf_points():
+    """The jitted (SDFGrid, (N, 3)) -> (N,) signed distance of many points."""
+    import jax
+
+    from sdjax.data.sdf import sdf_value
+
+    return jax.jit(jax.vmap(sdf_value, in_axes=(None, 0)))
+
+
 def grasp_metrics(joints: np.ndarray, success: np.ndarray, object_names: np.ndarray, *, penetration: np.ndarray | None
-                  = None, mu: np.ndarray | None = None, sigma: np.ndarray | None = None) -> dict:
+                  = None, mu: np.ndarray | None = None, sigma: np.ndarray | None = None,
+                  penetration_sdf: np.ndarray | None = None) -> dict:
     """Table-A1 metrics overall and per object.
 
     Args:
       joints: (G, 24) rad.  success: (G,) bool.  object_names: (G,) str.
       penetration: (G,) m per grasp (``penetration_depth``), optional.
       mu, sigma: (24,) training joint statistics for k-sigma success, optional.
+      penetration_sdf: (G,) m per grasp by the object's signed distance field (``sdf_penetration_depth``), optional;
+        adds ``penetration_sdf_mm`` beside ``penetration_mm``, overall and per object.
     Returns:
       {"n", "success_rate", "diversity_rad", "penetration_mm" (mean over successful grasps), "ksigma" (if mu/sigma),
        "per_object": {name: {"n", "success_rate", "diversity_rad", "penetration_mm"}}}.
@@ -97,14 +149,17 @@ def grasp_metrics(joints: np.ndarray, success: np.ndarray, object_names: np.ndar
     if not (len(q) == len(s) == len(names)):
         raise ValueError(f"joints, success, object_names: lengths differ ({len(q)}, {len(s)}, {len(names)})")
     pen = None if penetration is None else np.asarray(penetration, np.float64)
+    pen_sdf = None if penetration_sdf is None else np.asarray(penetration_sdf, np.float64)
 
-    def pen_mm(mask):
-        if pen is None or not np.any(mask):
+    def pen_mm(mask, values=pen):
+        if values is None or not np.any(mask):
             return float("nan")
-        return float(1000.0 * pen[mask].mean())
+        return float(1000.0 * values[mask].mean())
 
     out = {"n": int(len(s)), "success_rate": success_rate(s), "diversity_rad": diversity(q, s, names),
            "penetration_mm": pen_mm(s)}
+    if pen_sdf is not None:
+        out["penetration_sdf_mm"] = pen_mm(s, pen_sdf)
     if mu is not None and sigma is not None:
         out["ksigma"] = ksigma_success(q, s, mu, sigma)
     out["per_object"] = {}
@@ -112,4 +167,6 @@ def grasp_metrics(joints: np.ndarray, success: np.ndarray, object_names: np.ndar
         m = names == o
         out["per_object"][str(o)] = {"n": int(m.sum()), "success_rate": success_rate(s[m]),
                                      "diversity_rad": diversity(q[m], s[m], names[m]), "penetration_mm": pen_mm(m & s)}
+        if pen_sdf is not None:
+            out["per_object"][str(o)]["penetration_sdf_mm"] = pen_mm(m & s, pen_sdf)
     return out
