@@ -9,6 +9,12 @@ depth, the share of grasps whose deepest point lies on a link the guidance canno
 the movable (finger) links and over the fixed ones. Which links are fixed is derived, not listed: a link is fixed when
 moving every guided joint leaves its pose unchanged.
 
+It also checks the nearest-point rule against the object's SDF (``sdf_penetration_depth``): the mean max depth by
+each, the share of grasps whose nearest-point depth exceeds the SDF's by more than 5 mm, and the hand points the
+nearest-point rule puts more than 5 mm inside while the SDF puts them more than 5 mm outside ("false inside"), with
+the share of those that any convex piece of the physics test's decomposition contains (an independent check of which
+of the two is wrong: the pieces are the geometry the simulator collides with).
+
     python evals/grasp_depth_links.py raw_0=/tmp/raw_0.npz raw_0.1=/tmp/raw_0.1.npz \\
         --out docs/results/grasp_depth_links.json
 """
@@ -62,6 +68,53 @@ def point_depths(kin, qpos: np.ndarray, object_name: np.ndarray) -> np.ndarray:
         inside = np.einsum("ij,ij->i", op[idx] - flat, on[idx]) > 0
         out[sel] = np.where(inside, dist, -dist).reshape(len(sel), -1)
     return out
+
+
+def sdf_point_depths(hand_pts_by_object: dict, obj) -> np.ndarray:
+    """(G, P) depth (m, positive inside) of hand points (G, P, 3) by the object's SDF."""
+    from sdjax.tasks.grasp_metrics import _SDF_CHUNK, _sdf_points
+
+    import jax.numpy as jnp
+
+    hp = np.asarray(hand_pts_by_object, np.float32)
+    flat = hp.reshape(-1, 3)
+    n = len(flat)
+    flat = np.concatenate([flat, np.zeros((-n % _SDF_CHUNK, 3), np.float32)])
+    d = np.concatenate([np.asarray(_sdf_points()(obj.sdf, jnp.asarray(flat[a:a + _SDF_CHUNK])))
+                        for a in range(0, len(flat), _SDF_CHUNK)])[:n]
+    return -d.astype(np.float64).reshape(hp.shape[:2])
+
+
+def in_any_hull(points: np.ndarray, hulls) -> np.ndarray:
+    """(N,) bool: the points some convex piece ((verts, faces) pairs) contains."""
+    from scipy.spatial import Delaunay
+
+    pts = np.asarray(points, np.float64)
+    out = np.zeros(len(pts), bool)
+    for v, _ in hulls:
+        out |= Delaunay(np.asarray(v, np.float64)).find_simplex(pts) >= 0
+    return out
+
+
+def sdf_check(kin, qpos: np.ndarray, object_name: np.ndarray, depth: np.ndarray, margin: float = 0.005) -> dict:
+    """Nearest-point depths ``depth`` (G, P) against the SDF's, per grasp and over points (module docstring)."""
+    from experiments.grasp_multidex import _surface_points
+    from sdjax.data import objects
+
+    import jax.numpy as jnp
+
+    hp = np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)), np.float64)
+    sdf = np.zeros_like(depth)
+    false_in = contained = 0
+    for n in sorted(set(object_name.tolist())):
+        sel = np.nonzero(object_name == n)[0]
+        o = objects.get_object(n)
+        sdf[sel] = sdf_point_depths(hp[sel], o)
+        f = (depth[sel] > margin) & (sdf[sel] < -margin)
+        false_in += int(f.sum())
+        contained += int(in_any_hull(hp[sel][f], o.hulls).sum()) if f.any() else 0
+    return {"max_sdf": sdf.max(axis=1), "overstated": depth.max(axis=1) - sdf.max(axis=1) > margin,
+            "false_inside_points": false_in, "false_inside_in_a_hull": contained}
 
 
 def depth_split(depth: np.ndarray, point_link: np.ndarray, fixed: np.ndarray) -> dict[str, np.ndarray]:
@@ -120,13 +173,25 @@ def main(argv=None) -> int:
         if "qpos" not in g.files or "object_name" not in g.files:
             p.error(f"{path}: expected a grasps file with qpos and object_name, got {sorted(g.files)}")
         names = np.asarray(g["object_name"]).astype(str)
-        split = depth_split(point_depths(kin, np.asarray(g["qpos"]), names), point_link, fixed)
+        depth = point_depths(kin, np.asarray(g["qpos"]), names)
+        split = depth_split(depth, point_link, fixed)
         s = summarize(split, names, kin.link_names)
+        chk = sdf_check(kin, np.asarray(g["qpos"]), names, depth)
+        s.update(mean_max_depth_sdf_mm=float(1000 * chk["max_sdf"].mean()),
+                 share_overstated_by_5mm=float(chk["overstated"].mean()),
+                 false_inside_points=chk["false_inside_points"],
+                 false_inside_points_in_a_hull=chk["false_inside_in_a_hull"])
+        for n, v in s["per_object"].items():
+            m = names == n
+            v.update(mean_max_depth_sdf_mm=float(1000 * chk["max_sdf"][m].mean()),
+                     share_overstated_by_5mm=float(chk["overstated"][m].mean()))
         s.update(path=path, guidance_scale=float(g["guidance_scale"]) if "guidance_scale" in g.files else None)
         rec["files"][label] = s
         print(f"{label}: max depth {s['mean_max_depth_mm']:.2f} mm, fixed links {s['mean_max_depth_fixed_links_mm']:.2f}"
               f" mm, finger links {s['mean_max_depth_finger_links_mm']:.2f} mm, deepest on a fixed link "
-              f"{100 * s['share_deepest_on_fixed_link']:.1f} % of {s['grasps']}")
+              f"{100 * s['share_deepest_on_fixed_link']:.1f} % of {s['grasps']}; by the SDF {s['mean_max_depth_sdf_mm']:.2f}"
+              f" mm ({100 * s['share_overstated_by_5mm']:.1f} % overstated by > 5 mm; {s['false_inside_points']} false"
+              f" inside points, {s['false_inside_points_in_a_hull']} of them in a convex piece)")
     rec.update(machine=machine_name(), command=command_line(), date=today())
     write_json(args.out, rec)
     print(f"wrote {args.out}")

@@ -92,16 +92,25 @@ def main() -> None:
         if proto not in rec:
             continue
         L += [f"## Protocol `{proto}`", "",
-              "| sampling | success 1 sigma % | 2 sigma % | 3 sigma % | all % | diversity (rad) | penetration (mm) | grasps |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| sampling | success 1 sigma % | 2 sigma % | 3 sigma % | all % | diversity (rad) | penetration (mm) | "
+              "penetration, SDF (mm) | grasps |",
+              "|---|---|---|---|---|---|---|---|---|"]
         for label in ("without_guidance", "with_guidance"):
             m = rec[proto][label]
             L.append(f"| {label.replace('_', ' ')} | {_pct(m['success_1sigma'])} | {_pct(m['success_2sigma'])} | "
                      f"{_pct(m['success_3sigma'])} | {_pct(m['success_all'])} | {m['diversity_rad']:.4f} | "
-                     f"{m['penetration_mm']:.2f} | {m['grasps']} |")
+                     f"{m['penetration_mm']:.2f} | {_num(m.get('penetration_sdf_mm'))} | {m['grasps']} |")
         L.append("")
+    if "penetration_sdf_mm" in rec.get("scenediffuser", {}).get("with_guidance", {}):
+        L += ["Penetration: the paper's metric, each grasp's max nearest-point depth of the hand surface points "
+              "(4096 object points with normals), mean over successful grasps. Penetration, SDF: the same max depth "
+              "signed by the object's SDF, which the nearest-point rule overstates on flat-faced objects (see 'Where "
+              "the penetration comes from').", ""]
     L += goals_markdown(rec)
     L += sweep_markdown(sweep_record(rec, ROOT / "docs/results"))
+    links = ROOT / "docs/results/grasp_depth_links.json"
+    if links.exists():
+        L += depth_links_markdown(json.loads(links.read_text()))
     con = ROOT / "docs/results/grasp_guidance_contacts.json"
     if con.exists():
         L += contacts_markdown(json.loads(con.read_text()), rec)
@@ -460,6 +469,12 @@ def goals_markdown(rec: dict, results: Path | None = None) -> list[str]:
             f"{m['mean_penetration_all_mm']:.2f} mm)" for lam, m in ok))
     elif len(rec.get("sweep", [])) > 2:
         L.append("- in the sweep, no lambda lowers penetration at success within 3 points")
+    if "penetration_sdf_mm" in w and "penetration_sdf_mm" in wo:
+        ps, pso = w["penetration_sdf_mm"], wo["penetration_sdf_mm"]
+        L.append(f"- penetration by the object's SDF (the same max depth without the nearest-point rule's false "
+                 f"depths at edges; not the paper's metric): {pso:.2f} -> {ps:.2f} mm with guidance: "
+                 f"{mark(ps < 10)} < 10 mm; {mark(ps < pso and d_succ >= -3)} lower penetration at success within "
+                 "3 points")
     for name, raw in _raw_pipeline_records(rec, results or ROOT / "docs" / "results"):
         rw, rwo = raw["scenediffuser"]["with_guidance"], raw["scenediffuser"]["without_guidance"]
         d = 100 * (rw["success_all"] - rwo["success_all"])
@@ -470,6 +485,60 @@ def goals_markdown(rec: dict, results: Path | None = None) -> list[str]:
                  "within 3 points")
     if rec["machine"] != "h100":
         L.append(f"- measured on {rec['machine']}, not the H100 the goals are set for")
+    return L + [""]
+
+
+def depth_links_markdown(rec: dict) -> list[str]:
+    """Section from ``evals/grasp_depth_links.py``: the nearest-point rule against the SDF, and which links hold the
+    max depth (the ones the guidance mask fixes, or fingers), per grasps file and per object."""
+    files = rec.get("files", {})
+    if not files:
+        return []
+    L = ["## Where the penetration comes from", "",
+         f"Generated from `docs/results/grasp_depth_links.json` ({rec['machine']}, {rec['date']}). Command: "
+         f"`{rec['command']}`. Each grasps file holds the kept samples (all of them, passing or not) of one "
+         "sampling setting on the 10 unseen objects. 'nearest point': each grasp's max depth by the paper's rule; "
+         "'SDF': by the object's signed distance field; 'overstated': grasps whose nearest-point depth exceeds the "
+         "SDF's by more than 5 mm; 'false inside': hand points more than 5 mm inside by the nearest-point rule and "
+         "more than 5 mm outside by the SDF, and how many of them any convex piece of the physics test's "
+         "decomposition contains; 'fixed links': " + ", ".join(rec.get("fixed_links", [])) + ", which the "
+         "guidance mask (no translation, no wrist joints) cannot move.", "",
+         "| grasps file | lambda | grasps | mean max depth, nearest point (mm) | SDF (mm) | overstated % | "
+         "false inside points (in a convex piece) | deepest point on a fixed link % | max depth, fixed links (mm) | "
+         "max depth, finger links (mm) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for label, f in files.items():
+        lam = "-" if f.get("guidance_scale") is None else f"{f['guidance_scale']:g}"
+        L.append(f"| `{Path(f['path']).name}` | {lam} | {f['grasps']} | "
+                 f"{f['mean_max_depth_mm']:.2f} | {_num(f.get('mean_max_depth_sdf_mm'))} | "
+                 f"{_num(f.get('share_overstated_by_5mm'), 100, 1)} | {f.get('false_inside_points', 'n/a')} "
+                 f"({f.get('false_inside_points_in_a_hull', 'n/a')}) | {100 * f['share_deepest_on_fixed_link']:.1f} | "
+                 f"{f['mean_max_depth_fixed_links_mm']:.2f} | {f['mean_max_depth_finger_links_mm']:.2f} |")
+    labels = list(files)
+    objs = sorted(next(iter(files.values()))["per_object"])
+    last = files[labels[-1]]["per_object"]
+    gap = {o: last[o]["mean_max_depth_mm"] - last[o].get("mean_max_depth_sdf_mm", float("nan")) for o in objs}
+    big = [o for o in objs if gap[o] > 2.0]
+    if big:
+        L += ["", f"In `{labels[-1]}` the two rules differ by more than 2 mm (mean) on {', '.join(big)}; on the other "
+              f"{len(objs) - len(big)} objects by at most {max([gap[o] for o in objs if o not in big] or [0]):.2f} mm."]
+    for lab in labels:  # a guided file against the lambda = 0 file of the same pipeline (label prefix)
+        base = next((b for b in labels if b != lab and b.rsplit("_", 1)[0] == lab.rsplit("_", 1)[0]
+                     and files[b].get("guidance_scale") == 0), None)
+        f = files[lab]
+        if base is None or not f.get("guidance_scale") or "mean_max_depth_sdf_mm" not in f:
+            continue
+        b = files[base]
+        L += ["", f"Guidance (`{base}` -> `{lab}`): nearest-point depth {b['mean_max_depth_mm']:.2f} -> "
+              f"{f['mean_max_depth_mm']:.2f} mm, SDF depth {b['mean_max_depth_sdf_mm']:.2f} -> "
+              f"{f['mean_max_depth_sdf_mm']:.2f} mm."]
+    L += ["", "Per object, mean max depth by the nearest-point rule / by the SDF (mm):", "",
+          "| object | " + " | ".join(f"`{lab}`" for lab in labels) + " |", "|---|" + "---|" * len(labels)]
+    for o in objs:
+        cells = []
+        for lab in labels:
+            v = files[lab]["per_object"].get(o, {})
+            cells.append(f"{_num(v.get('mean_max_depth_mm'))} / {_num(v.get('mean_max_depth_sdf_mm'))}")
+        L.append(f"| {o} | " + " | ".join(cells) + " |")
     return L + [""]
 
 
@@ -857,8 +926,10 @@ def contacts_markdown(con: dict, rec: dict) -> list[str]:
          + "). The `scenediffuser` test squeezes only the finger joints that move a hand point within 5 mm of the "
          "object, so a grasp whose fingers the guidance lifted off the surface closes fewer joints on it. The mask "
          "of the original (kept: no guidance on the translation and the two wrist joints) leaves the palm where it "
-         "is, so where the max depth stops falling with lambda, the remaining penetration is likely one that finger "
-         "motion cannot remove (an interpretation; not checked point by point).", "",
+         "is. Where the max depth stops falling with lambda, the palm is not the main reason: 'Where the "
+         "penetration comes from' (above) finds the deepest point on the forearm, wrist or palm in about 5-10 % of "
+         "grasps, and much of the remaining depth is the nearest-point rule's false depth at the edges of "
+         "flat-faced objects, which no motion of the hand out of the object removes.", "",
          "| lambda | hand points within 5 mm | finger joints squeezed | grasps with none squeezed % | "
          "mean max depth (mm) | success (sweep) % |", "|---|---|---|---|---|---|"]
     for r in con["rows"]:

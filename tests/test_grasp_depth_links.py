@@ -46,3 +46,30 @@ def test_the_max_of_the_point_depths_is_the_results_penetration(kin):
     assert d.shape == (6, len(np.asarray(kin.point_link)))
     ref = grasp_penetration(kin, g["qpos"][sel], names[sel], ["contactdb+cube_small"])
     np.testing.assert_allclose(d.max(axis=1), ref, atol=1e-9)
+
+
+def test_render_grasp_reports_both_depth_rules_and_the_sdf_goal_line():
+    import render_grasp as rg
+
+    def f(lam, np_mm, sdf_mm):
+        obj = {"mean_max_depth_mm": np_mm, "mean_max_depth_sdf_mm": sdf_mm}
+        return {"path": f"x/s_{lam}.npz", "guidance_scale": lam, "grasps": 2, "mean_max_depth_mm": np_mm,
+                "mean_max_depth_sdf_mm": sdf_mm, "share_overstated_by_5mm": 0.5, "false_inside_points": 7,
+                "false_inside_points_in_a_hull": 0, "share_deepest_on_fixed_link": 0.1,
+                "mean_max_depth_fixed_links_mm": -3.0, "mean_max_depth_finger_links_mm": 8.0,
+                "per_object": {"can": obj, "ball": {"mean_max_depth_mm": 4.0, "mean_max_depth_sdf_mm": 3.9}}}
+
+    rec = {"machine": "cpu", "date": "d", "command": "c", "fixed_links": ["palm"],
+           "files": {"rr_0": f(0.0, 12.0, 5.0), "rr_0.1": f(0.1, 11.0, 4.0)}}
+    md = "\n".join(rg.depth_links_markdown(rec))
+    assert "| `s_0.1.npz` | 0.1 | 2 | 11.00 | 4.00 | 50.0 | 7 (0) | 10.0 | -3.00 | 8.00 |" in md
+    assert "differ by more than 2 mm (mean) on can; on the other 1 objects by at most 0.10 mm" in md
+    assert "Guidance (`rr_0` -> `rr_0.1`): nearest-point depth 12.00 -> 11.00 mm, SDF depth 5.00 -> 4.00 mm" in md
+    m = {"success_1sigma": 0.5, "success_2sigma": 0.5, "success_3sigma": 0.5, "success_all": 0.5,
+         "diversity_rad": 0.2, "penetration_mm": 12.0, "mean_penetration_all_mm": 12.0, "grasps": 4}
+    goal = {"machine": "h100", "guidance_scale": 0.1, "scenediffuser": {
+        "without_guidance": {**m, "penetration_sdf_mm": 5.0},
+        "with_guidance": {**m, "success_all": 0.48, "penetration_sdf_mm": 4.0}}}
+    g = "\n".join(rg.goals_markdown(goal))
+    assert "penetration 12.00 mm: misses < 10 mm" in g
+    assert "5.00 -> 4.00 mm with guidance: meets < 10 mm; meets lower penetration at success within 3 points" in g

@@ -62,3 +62,28 @@ def test_penetration_depth_equals_a_brute_force_nearest_point_search():
     ref = np.max(sign * np.linalg.norm(diff, axis=-1), axis=1)
     np.testing.assert_allclose(penetration_depth(hand, obj, nrm), ref, atol=1e-12)
     assert penetration_depth(np.zeros((0, 5, 3)), obj, nrm).shape == (0,)
+
+
+def test_sdf_penetration_depth_matches_the_box_closed_form_where_the_nearest_point_rule_overstates():
+    """A 6 x 4 x 10 cm box: the SDF depth is the closed form; a point 1 cm outside next to an edge, whose nearest
+    surface sample lies across the edge on the top face, counts as 1 cm inside by the nearest-point rule."""
+    import trimesh
+
+    from sdjax.data.sdf import build_sdf_grid
+    from sdjax.tasks.grasp_metrics import sdf_penetration_depth
+
+    half = np.array([0.03, 0.02, 0.05])
+    box = trimesh.creation.box(extents=2 * half)
+    grid = build_sdf_grid(box.vertices, box.faces, n=48)
+    hand = np.array([[[0.0, 0.0, 0.045], [0.0, 0.0, 0.2]],    # 5 mm below the top face
+                     [[0.02, 0.0, 0.0], [0.0, 0.1, 0.0]],     # 10 mm inside the +x face
+                     [[0.0, 0.0, 0.08], [0.1, 0.0, 0.0]]])    # outside: 3 cm clear of the top
+    np.testing.assert_allclose(sdf_penetration_depth(hand, grid), [0.005, 0.01, -0.03], atol=1e-3)
+    # the top face sampled densely, the side faces sparsely (as a 4096-point cloud samples a tall thin edge)
+    g = np.linspace(-1.0, 1.0, 41)
+    top = np.stack(np.meshgrid(half[0] * g, half[1] * g), -1).reshape(-1, 2)
+    obj = np.concatenate([np.c_[top, np.full(len(top), half[2])], [[half[0], 0.0, -0.04]]])
+    nrm = np.concatenate([np.tile([0.0, 0.0, 1.0], (len(top), 1)), [[1.0, 0.0, 0.0]]])
+    edge = np.array([[[half[0] + 0.01, 0.0, half[2] - 0.001]]])  # 1 cm outside the +x face, 1 mm below the top
+    assert penetration_depth(edge, obj, nrm)[0] == pytest.approx(np.hypot(0.01, 0.001), abs=1e-9)
+    assert sdf_penetration_depth(edge, grid)[0] == pytest.approx(-0.01, abs=1e-3)
