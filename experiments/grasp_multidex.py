@@ -37,11 +37,19 @@ class GraspData:
     split: str = "multidex"  # multidex (48 seen / 10 unseen) | all
     objects: tuple = ()  # restrict to these objects (training); empty = the split's seen objects
     object_pcds: str = ""  # object_pcds_nors.pkl for training clouds; empty = beside the dataset, else the library
-    # > 0: train only on grasps whose max hand-into-object depth (grasp_penetration, nearest-point rule) is at most
-    # this many mm. The synthesized data passes the scenediffuser test with a long tail of deep grasps (905 validated
-    # grasps of 2026-12-21: median 3.9 mm, 90th percentile 50 mm), which a model trained on them reproduces
+    # > 0: train only on grasps whose max hand-into-object depth is at most this many mm, by ``penetration_rule``
     max_penetration_mm: float = 0.0
+    # the depth of max_penetration_mm: "sdf" (the object's signed distance field, grasp_penetration_sdf) or
+    # "nearest_point" (the paper's metric, grasp_penetration). The nearest-point rule overstates the depth at the
+    # edges of flat-faced objects: the shipped 4,690 validated grasps have a mean max depth of 23.5 mm by it and
+    # 2.4 mm by the SDF, and a 10 mm limit by it drops 1,616 of them, every grasp of the pyramids and of
+    # sub_train_lego_duplo, where the SDF drops 10 (evals/grasp_data_penetration.py). Checkpoints saved before this
+    # field existed used nearest_point (LEGACY_DEFAULTS).
+    penetration_rule: str = "sdf"
 
+
+# what a checkpoint saved before a field existed was trained with (sdjax.train.with_legacy_defaults)
+LEGACY_DEFAULTS = {"data.penetration_rule": "nearest_point"}
 
 CONFIG = ExperimentConfig(
     name="grasp_multidex",
@@ -197,17 +205,25 @@ def make_normalizer(d: GraspData, x27: np.ndarray):
     return task.normalizer_from_data(x27[:, :3], hand.lower, hand.upper)
 
 
-def training_penetration_mm(d: GraspData, ds, rows: np.ndarray) -> np.ndarray:
+PENETRATION_RULES = ("sdf", "nearest_point")
+
+
+def training_penetration_mm(d: GraspData, ds, rows: np.ndarray, rule: str | None = None) -> np.ndarray:
     """(G,) max depth (mm) of the hand's surface points inside the object for the grasps of ``ds`` selected by the
-    boolean mask ``rows`` (``grasp_penetration`` in the object frame against the library's object points); +inf for
-    the rows not selected."""
+    boolean mask ``rows``, in the object frame, by ``rule`` (default ``d.penetration_rule``): ``"sdf"``
+    (:func:`grasp_penetration_sdf`) or ``"nearest_point"`` (:func:`grasp_penetration`, the library's object points);
+    +inf for the rows not selected."""
     from sdjax.robots import build_kinematics, load_hand
 
+    rule = d.penetration_rule if rule is None else rule
+    if rule not in PENETRATION_RULES:
+        raise ValueError(f"data.penetration_rule: expected one of {PENETRATION_RULES}, got {rule!r}")
     out = np.full(len(ds.qpos), np.inf)
     sel = np.flatnonzero(rows)
     names = ds.object_name[sel]
     kin = build_kinematics(load_hand(d.hand))
-    out[sel] = 1000.0 * grasp_penetration(kin, ds.qpos[sel], names, sorted(set(names.tolist())))
+    fn = grasp_penetration_sdf if rule == "sdf" else grasp_penetration
+    out[sel] = 1000.0 * fn(kin, ds.qpos[sel], names, sorted(set(names.tolist())))
     return out
 
 
@@ -227,7 +243,8 @@ def train_data(cfg: ExperimentConfig) -> GraspTrainData:
         keep &= training_penetration_mm(d, ds, keep) <= d.max_penetration_mm
     if not keep.any():
         raise ValueError(f"no training grasps left after filtering (objects={sorted(keep_names)[:5]}..., "
-                         f"only_success={d.only_success}, max_penetration_mm={d.max_penetration_mm})")
+                         f"only_success={d.only_success}, max_penetration_mm={d.max_penetration_mm}, "
+                         f"penetration_rule={d.penetration_rule!r})")
     view = gd.ur_training_view(ds)
     x27, rot, obj_names = view["x"][keep], view["object_rot_mat"][keep], view["object_name"][keep]
     names = sorted(set(obj_names))
@@ -888,7 +905,8 @@ def training_summary(cfg: ExperimentConfig) -> dict:
             "n_points": m.n_points, "T": cfg.diffusion.steps, "batch_size": t.batch_size, "lr": t.lr,
             "max_steps": t.steps, "time_limit_s": t.time_limit_s,
             "dataset": cfg.data.data_dir or str(resolve_dataset(cfg.data.dataset)),
-            "max_penetration_mm": cfg.data.max_penetration_mm}
+            "max_penetration_mm": cfg.data.max_penetration_mm,
+            **({"penetration_rule": cfg.data.penetration_rule} if cfg.data.max_penetration_mm > 0 else {})}
 
 
 def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:

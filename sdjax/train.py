@@ -11,6 +11,7 @@ Determinism: batch ``i`` is drawn from ``np.random.default_rng([seed, i])`` and 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import time
@@ -367,6 +368,22 @@ class LoadedModel:
         return make_schedule(self.cfg.diffusion)
 
 
+def with_legacy_defaults(saved: dict, legacy: dict[str, Any]) -> dict:
+    """A checkpoint's saved config with the fields it lacks set to what a run before they existed did.
+
+    ``legacy``: dotted field -> value (an experiment's ``LEGACY_DEFAULTS``), for fields added after checkpoints were
+    written whose new default differs from the old behaviour; fields the checkpoint has are kept.
+    """
+    out = copy.deepcopy(saved)
+    for key, value in legacy.items():
+        *parents, leaf = key.split(".")
+        node = out
+        for p in parents:
+            node = node.setdefault(p, {})
+        node.setdefault(leaf, value)
+    return out
+
+
 def load_checkpoint(out_dir: str | Path, step: int | None = None, *, weights: str = "auto") -> LoadedModel:
     """Rebuild the model from the checkpoint's own config and restore every weight (encoder included).
 
@@ -378,8 +395,8 @@ def load_checkpoint(out_dir: str | Path, step: int | None = None, *, weights: st
     if weights not in ("auto", "ema", "raw"):
         raise ValueError(f"weights: expected auto, ema or raw, got {weights!r}")
     meta = ckpt.read_config(out_dir, step)
-    template = experiments.get(meta["experiment"]).CONFIG
-    cfg = config_lib.from_dict(template, meta["config"])
+    mod = experiments.get(meta["experiment"])
+    cfg = config_lib.from_dict(mod.CONFIG, with_legacy_defaults(meta["config"], getattr(mod, "LEGACY_DEFAULTS", {})))
     model, state, _ = init_state(cfg)
     got_step, restored = ckpt.restore(out_dir, state, step)
     has_ema = restored.ema_params is not None

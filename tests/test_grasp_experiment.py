@@ -104,11 +104,14 @@ def test_tiny_train_loss_falls_and_samples_stay_in_joint_limits(tmp_path):
     np.testing.assert_allclose(dd["qpos"], one_d["qpos"], atol=2e-4)
 
 
-def test_max_penetration_trains_on_the_shallow_grasps_only():
-    """``data.max_penetration_mm`` drops the validated grasps whose hand sits deeper in the object than the limit;
-    the rest are the same rows as without it (the normaliser is refitted on what is kept)."""
+@pytest.mark.parametrize("rule", ["sdf", "nearest_point"])
+def test_max_penetration_trains_on_the_shallow_grasps_only(rule):
+    """``data.max_penetration_mm`` drops the validated grasps whose hand sits deeper in the object than the limit
+    (by ``data.penetration_rule``); the rest are the same rows as without it (the normaliser is refitted on what is
+    kept)."""
     mod = experiments.get("grasp_multidex")
-    base = {"data.dataset": "assets/grasps_small/grasps.npz", "data.num_points": 128, "model.n_points": 128}
+    base = {"data.dataset": "assets/grasps_small/grasps.npz", "data.num_points": 128, "model.n_points": 128,
+            "data.penetration_rule": rule}
     cfg0 = experiments.load_config("grasp_multidex", "demo", base)
     d0 = mod.train_data(cfg0)
     ds = mod.load_grasps(cfg0.data)
@@ -123,5 +126,23 @@ def test_max_penetration_trains_on_the_shallow_grasps_only():
     x0 = np.asarray(d0.normalizer.denormalize(jnp.asarray(d0.x)))[shallow]
     np.testing.assert_allclose(np.asarray(d1.normalizer.denormalize(jnp.asarray(d1.x))), x0, atol=1e-4)
     assert mod.training_summary(cfg1)["max_penetration_mm"] == thr
-    with pytest.raises(ValueError, match="max_penetration_mm"):
-        mod.train_data(experiments.load_config("grasp_multidex", "demo", {**base, "data.max_penetration_mm": 1e-9}))
+    assert mod.training_summary(cfg1)["penetration_rule"] == rule
+    other = mod.training_penetration_mm(cfg0.data, ds, rows, rule="nearest_point" if rule == "sdf" else "sdf")
+    assert not np.allclose(other[rows], pen[rows])  # the two rules are different depths
+    if rule == "nearest_point":  # every shipped grasp touches the object by this rule, so a tiny limit keeps none
+        with pytest.raises(ValueError, match="max_penetration_mm"):
+            mod.train_data(experiments.load_config("grasp_multidex", "demo", {**base, "data.max_penetration_mm": 1e-9}))
+    with pytest.raises(ValueError, match="penetration_rule"):
+        mod.training_penetration_mm(cfg0.data, ds, rows, rule="mesh")
+
+
+def test_a_checkpoint_saved_before_a_field_existed_loads_with_its_old_behaviour():
+    from sdjax.train import with_legacy_defaults
+
+    mod = experiments.get("grasp_multidex")
+    old = {"data": {"max_penetration_mm": 10.0}, "train": {"steps": 5}}
+    got = with_legacy_defaults(old, mod.LEGACY_DEFAULTS)
+    assert got["data"]["penetration_rule"] == "nearest_point" and "penetration_rule" not in old["data"]
+    assert with_legacy_defaults({"data": {"penetration_rule": "sdf"}}, mod.LEGACY_DEFAULTS)["data"] == {
+        "penetration_rule": "sdf"}
+    assert mod.CONFIG.data.penetration_rule == "sdf"
