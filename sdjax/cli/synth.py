@@ -139,8 +139,8 @@ def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True
     from sdjax.data import multidex, objects
     from sdjax.results import write_json
     from sdjax.robots import load_hand
-    from sdjax.synth import (dataset_statistics, grasp_penetration, load_shard, save_shard, settings_hash,
-                             shard_complete, shard_path, synthesize_objects)
+    from sdjax.synth import (dataset_statistics, grasp_penetration, grasp_penetration_sdf, load_shard, save_shard,
+                             settings_hash, shard_complete, shard_path, synthesize_objects)
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -197,19 +197,22 @@ def run(cfg, out_dir: str | Path, *, resume: bool = False, progress: bool = True
     obj_names = np.concatenate([np.full(len(s.qpos), s.name) for s in sl])
     sd = np.concatenate([s.success_scenediffuser for s in sl])
     st = np.concatenate([s.success_strict for s in sl])
-    pen = []
+    pen, pen_sdf = [], []
     for s in sl:
-        p = np.full(len(s.qpos), np.nan)
+        p, ps = np.full(len(s.qpos), np.nan), np.full(len(s.qpos), np.nan)
         m = s.success_scenediffuser
-        p[m] = grasp_penetration(hand, objects.get_object(s.name), s.qpos[m])
+        o = objects.get_object(s.name)
+        p[m] = grasp_penetration(hand, o, s.qpos[m])
+        ps[m] = grasp_penetration_sdf(hand, o, s.qpos[m])
         pen.append(p)
-    pen = np.concatenate(pen)
+        pen_sdf.append(ps)
+    pen, pen_sdf = np.concatenate(pen), np.concatenate(pen_sdf)
     meta = {"source": "sdjax-synth", "preset": preset, "command": command, "frame": "object", "hand": cfg.hand,
             "settings_hash": h, "config": cfg.to_dict(),
             "rows": "all candidates; success_scenediffuser marks the physics-validated grasps",
             "strict_on": cfg.strict_on}
     ds = gd.make_grasp_dataset(qpos, obj_names, success_scenediffuser=sd, success_strict=st, metadata=meta)
-    stats = dataset_statistics(ds, penetration=pen)
+    stats = dataset_statistics(ds, penetration=pen, penetration_sdf=pen_sdf)
     stats["synth_s"] = float(sum(s.synth_s for s in sl))
     stats["sim_s"] = float(sum(s.sim_s for s in sl))
     stats["strict_on"] = cfg.strict_on
@@ -318,8 +321,10 @@ def _preset_markdown(name: str, rec: dict) -> str:
               f"| strict pass rate (of candidates; strict tested on {rec.get('strict_tested', '?')} rows) | "
               f"{rec.get('strict_pass_rate', float('nan')):.3f} |",
               f"| joint diversity (rad; SceneDiffuser 0.05-0.34) | {rec['diversity_rad']:.3f} |",
-              f"| penetration (mm, mean / max over validated) | {rec['penetration_mm']:.2f} / "
+              f"| penetration (mm, mean / max over validated; nearest-point rule) | {rec['penetration_mm']:.2f} / "
               f"{rec.get('penetration_mm_max', float('nan')):.2f} |"]
+    if rec.get("penetration_sdf_mm") is not None:
+        lines.append(f"| penetration by the objects' SDF (mm, mean over validated) | {rec['penetration_sdf_mm']:.2f} |")
     return "\n".join(lines)
 
 
@@ -338,6 +343,7 @@ def merge_results(path: str | Path, stats: dict, *, preset: str, command: str) -
                  candidates_per_object=stats.get("candidates_per_object"), complete=stats.get("complete", True),
                  unfinished=stats.get("unfinished", []),
                  strict_tested=stats.get("strict_tested"), run=stats.get("run"),
+                 **({"penetration_sdf_mm": stats["penetration_sdf_mm"]} if "penetration_sdf_mm" in stats else {}),
                  machine=(stats.get("run") or {}).get("machine") or machine_name(), command=command, date=today())
     presets = rec.setdefault("presets", {})
     if rec.get("preset") and rec["preset"] not in presets:  # a file written before presets were kept apart

@@ -36,7 +36,7 @@ from sdjax.synth._quality import SQUEEZE_FEATURES, batch_features, feature_names
 from sdjax.synth._refine import RefineConfig, refine_energy, refine_grasp, refine_grasps
 from sdjax.synth._scorer import GraspScorer, init_scorer, load_scorer, roc_auc, train_scorer
 from sdjax.synth._rounds import candidate_keys, pipeline_synth_hand, shard_complete, synthesize_objects
-from sdjax.synth._stats import dataset_statistics, grasp_penetration
+from sdjax.synth._stats import dataset_statistics, grasp_penetration, grasp_penetration_sdf
 
 __all__ = [
     "GraspScorer",
@@ -61,6 +61,7 @@ __all__ = [
     "PipelineConfig",
     "dataset_statistics",
     "grasp_penetration",
+    "grasp_penetration_sdf",
     "load_shard",
     "object_key",
     "save_shard",

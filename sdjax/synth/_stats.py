@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["dataset_statistics", "grasp_penetration"]
+__all__ = ["dataset_statistics", "grasp_penetration", "grasp_penetration_sdf"]
 
 
 def grasp_penetration(hand, obj, qpos: np.ndarray, *, chunk: int = 64) -> np.ndarray:
@@ -35,12 +35,38 @@ def grasp_penetration(hand, obj, qpos: np.ndarray, *, chunk: int = 64) -> np.nda
     return np.concatenate(out)
 
 
-def dataset_statistics(ds, penetration: np.ndarray | None = None) -> dict:
+def grasp_penetration_sdf(hand, obj, qpos: np.ndarray, *, chunk: int = 64) -> np.ndarray:
+    """Per-grasp max depth (m) of the hand surface points inside the object by its SDF
+    (``sdjax.tasks.grasp_metrics.sdf_penetration_depth``): ``grasp_penetration`` without the nearest-point rule's
+    false depths at the edges of flat-faced objects.
+
+    Args:
+      hand: HandModel. obj: SimObject (object frame, with ``sdf``). qpos: (G, 33) object-frame grasps.
+    Returns:
+      (G,) m (negative when the whole hand is outside).
+    """
+    from sdjax.robots import build_kinematics, hand_points, qpos33_to_pose
+    from sdjax.tasks.grasp_metrics import sdf_penetration_depth
+
+    q = np.asarray(qpos, np.float32)
+    if q.ndim != 2 or q.shape[1] != 33:
+        raise ValueError(f"qpos: expected (G, 33), got {q.shape}")
+    if len(q) == 0:
+        return np.zeros(0)
+    kin = build_kinematics(hand)
+    pts_fn = jax.jit(jax.vmap(lambda x: hand_points(kin, *qpos33_to_pose(x))[0]))
+    return np.concatenate([sdf_penetration_depth(np.asarray(pts_fn(jnp.asarray(q[i:i + chunk]))), obj.sdf)
+                           for i in range(0, len(q), chunk)])
+
+
+def dataset_statistics(ds, penetration: np.ndarray | None = None,
+                       penetration_sdf: np.ndarray | None = None) -> dict:
     """Summary of a candidate dataset (``GraspDataset`` with ``success_scenediffuser``).
 
     Args:
       ds: all candidates with verdicts.
       penetration: (G,) m per candidate (``grasp_penetration``), or None; only validated rows are used.
+      penetration_sdf: (G,) m per candidate (``grasp_penetration_sdf``), or None: adds ``penetration_sdf_mm``.
     Returns:
       dict: objects, candidates, grasps_total (validated), grasps_per_object {name: n}, grasps_per_object_min,
       candidate_pass_rate, strict_pass_rate (over all candidates), strict_pass_rate_of_validated,
@@ -72,4 +98,7 @@ def dataset_statistics(ds, penetration: np.ndarray | None = None) -> dict:
     else:
         out["penetration_mm"] = float("nan")
         out["penetration_mm_max"] = float("nan")
+    if penetration_sdf is not None:
+        out["penetration_sdf_mm"] = (float(1000.0 * np.asarray(penetration_sdf, np.float64)[s].mean()) if s.any()
+                                     else float("nan"))
     return out
