@@ -44,6 +44,11 @@ def test_short_run_yields_validated_grasps(out_dir):
     assert stats["grasps_total"] == s.num_validated
     assert stats["candidate_pass_rate"] == pytest.approx(s.num_validated / 8)
     assert np.isfinite(stats["penetration_mm"]) and stats["penetration_mm"] < 30.0
+    # the SDF depth of the same validated grasps, recomputed here from the shard and the object's SDF grid
+    from sdjax.synth import grasp_penetration_sdf
+
+    ref = 1000.0 * grasp_penetration_sdf(load_hand("shadowhand"), get_object(OBJ), q).mean()
+    assert stats["penetration_sdf_mm"] == pytest.approx(ref, abs=1e-6)
 
 
 def test_cli_dataset_round_trips(out_dir):
