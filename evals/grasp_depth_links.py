@@ -70,21 +70,6 @@ def point_depths(kin, qpos: np.ndarray, object_name: np.ndarray) -> np.ndarray:
     return out
 
 
-def sdf_point_depths(hand_pts_by_object: dict, obj) -> np.ndarray:
-    """(G, P) depth (m, positive inside) of hand points (G, P, 3) by the object's SDF."""
-    from sdjax.tasks.grasp_metrics import _SDF_CHUNK, _sdf_points
-
-    import jax.numpy as jnp
-
-    hp = np.asarray(hand_pts_by_object, np.float32)
-    flat = hp.reshape(-1, 3)
-    n = len(flat)
-    flat = np.concatenate([flat, np.zeros((-n % _SDF_CHUNK, 3), np.float32)])
-    d = np.concatenate([np.asarray(_sdf_points()(obj.sdf, jnp.asarray(flat[a:a + _SDF_CHUNK])))
-                        for a in range(0, len(flat), _SDF_CHUNK)])[:n]
-    return -d.astype(np.float64).reshape(hp.shape[:2])
-
-
 def in_any_hull(points: np.ndarray, hulls) -> np.ndarray:
     """(N,) bool: the points some convex piece ((verts, faces) pairs) contains."""
     from scipy.spatial import Delaunay
@@ -100,6 +85,7 @@ def sdf_check(kin, qpos: np.ndarray, object_name: np.ndarray, depth: np.ndarray,
     """Nearest-point depths ``depth`` (G, P) against the SDF's, per grasp and over points (module docstring)."""
     from experiments.grasp_multidex import _surface_points
     from sdjax.data import objects
+    from sdjax.tasks.grasp_metrics import sdf_point_depths
 
     import jax.numpy as jnp
 
@@ -109,7 +95,7 @@ def sdf_check(kin, qpos: np.ndarray, object_name: np.ndarray, depth: np.ndarray,
     for n in sorted(set(object_name.tolist())):
         sel = np.nonzero(object_name == n)[0]
         o = objects.get_object(n)
-        sdf[sel] = sdf_point_depths(hp[sel], o)
+        sdf[sel] = sdf_point_depths(hp[sel], o.sdf)
         f = (depth[sel] > margin) & (sdf[sel] < -margin)
         false_in += int(f.sum())
         contained += int(in_any_hull(hp[sel][f], o.hulls).sum()) if f.any() else 0

@@ -9,6 +9,21 @@ import numpy as np
 __all__ = ["dataset_statistics", "grasp_penetration", "grasp_penetration_sdf"]
 
 
+def _per_grasp_depth(hand, qpos: np.ndarray, chunk: int, depth_fn) -> np.ndarray:
+    """(G,) ``depth_fn((g, P, 3) hand surface points)`` over chunks of ``chunk`` object-frame grasps (G, 33)."""
+    from sdjax.robots import build_kinematics, hand_points, qpos33_to_pose
+
+    q = np.asarray(qpos, np.float32)
+    if q.ndim != 2 or q.shape[1] != 33:
+        raise ValueError(f"qpos: expected (G, 33), got {q.shape}")
+    if len(q) == 0:
+        return np.zeros(0)
+    kin = build_kinematics(hand)
+    pts_fn = jax.jit(jax.vmap(lambda x: hand_points(kin, *qpos33_to_pose(x))[0]))
+    return np.concatenate([depth_fn(np.asarray(pts_fn(jnp.asarray(q[i:i + chunk]))))
+                           for i in range(0, len(q), chunk)])
+
+
 def grasp_penetration(hand, obj, qpos: np.ndarray, *, chunk: int = 64) -> np.ndarray:
     """Per-grasp penetration (m) by SceneDiffuser's metric: max signed nearest-point depth of the hand surface points
     (``sdjax.robots.hand_points``) against the object's first 4096 surface points with normals.
@@ -18,21 +33,9 @@ def grasp_penetration(hand, obj, qpos: np.ndarray, *, chunk: int = 64) -> np.nda
     Returns:
       (G,) m (negative when the whole hand is outside).
     """
-    from sdjax.robots import build_kinematics, hand_points, qpos33_to_pose
     from sdjax.tasks.grasp_metrics import penetration_depth
 
-    q = np.asarray(qpos, np.float32)
-    if q.ndim != 2 or q.shape[1] != 33:
-        raise ValueError(f"qpos: expected (G, 33), got {q.shape}")
-    if len(q) == 0:
-        return np.zeros(0)
-    kin = build_kinematics(hand)
-    pts_fn = jax.jit(jax.vmap(lambda x: hand_points(kin, *qpos33_to_pose(x))[0]))
-    out = []
-    for i in range(0, len(q), chunk):
-        hp = np.asarray(pts_fn(jnp.asarray(q[i:i + chunk])))
-        out.append(penetration_depth(hp, obj.points, obj.normals))
-    return np.concatenate(out)
+    return _per_grasp_depth(hand, qpos, chunk, lambda hp: penetration_depth(hp, obj.points, obj.normals))
 
 
 def grasp_penetration_sdf(hand, obj, qpos: np.ndarray, *, chunk: int = 64) -> np.ndarray:
@@ -45,18 +48,9 @@ def grasp_penetration_sdf(hand, obj, qpos: np.ndarray, *, chunk: int = 64) -> np
     Returns:
       (G,) m (negative when the whole hand is outside).
     """
-    from sdjax.robots import build_kinematics, hand_points, qpos33_to_pose
     from sdjax.tasks.grasp_metrics import sdf_penetration_depth
 
-    q = np.asarray(qpos, np.float32)
-    if q.ndim != 2 or q.shape[1] != 33:
-        raise ValueError(f"qpos: expected (G, 33), got {q.shape}")
-    if len(q) == 0:
-        return np.zeros(0)
-    kin = build_kinematics(hand)
-    pts_fn = jax.jit(jax.vmap(lambda x: hand_points(kin, *qpos33_to_pose(x))[0]))
-    return np.concatenate([sdf_penetration_depth(np.asarray(pts_fn(jnp.asarray(q[i:i + chunk]))), obj.sdf)
-                           for i in range(0, len(q), chunk)])
+    return _per_grasp_depth(hand, qpos, chunk, lambda hp: sdf_penetration_depth(hp, obj.sdf))
 
 
 def dataset_statistics(ds, penetration: np.ndarray | None = None,

@@ -99,20 +99,26 @@ def sdf_penetration_depth(hand_pts: np.ndarray, sdf) -> np.ndarray:
     Returns:
       (G,) m; negative when every hand point is outside.
     """
-    import jax.numpy as jnp
-
     hp = np.asarray(hand_pts, np.float32)
     if hp.ndim != 3 or hp.shape[-1] != 3:
         raise ValueError(f"hand_pts: expected (G, P, 3), got {hp.shape}")
     if not hp.size:
         return np.zeros(len(hp))
+    return sdf_point_depths(hp, sdf).max(axis=1)
+
+
+def sdf_point_depths(hand_pts: np.ndarray, sdf) -> np.ndarray:
+    """(G, P) depth (m, positive inside, negative outside) of every hand point (G, P, 3) by the object's SDF."""
+    import jax.numpy as jnp
+
+    hp = np.asarray(hand_pts, np.float32)
     flat = hp.reshape(-1, 3)
     n = len(flat)
     flat = np.concatenate([flat, np.zeros((-n % _SDF_CHUNK, 3), np.float32)])
     fn = _sdf_points()
     d = np.concatenate([np.asarray(fn(sdf, jnp.asarray(flat[a:a + _SDF_CHUNK])))
                         for a in range(0, len(flat), _SDF_CHUNK)])[:n]
-    return -d.astype(np.float64).reshape(hp.shape[:2]).min(axis=1)
+    return -d.astype(np.float64).reshape(hp.shape[:2])
 
 
 _SDF_CHUNK = 1 << 16  # points per call: one compiled program whatever the grasp count
