@@ -292,6 +292,9 @@ def train(
     if hasattr(data, "metadata"):  # e.g. normalisation bounds derived from the training set
         cfg_dict["data_meta"] = data.metadata()
     if resume and mgr is not None and mgr.latest_step() is not None:
+        if ckpt.read_config(out).get("sampling_only"):
+            raise ValueError(f"{out} is a sampling-only checkpoint (export_sampling_checkpoint: its raw weights and "
+                             "optimizer state are zeros); resume from the checkpoint it was exported from")
         state = jax.tree.map(jnp.asarray, _restore_for_resume(out, state))
     elif mgr is not None and mgr.latest_step() is not None and not resume:
         raise FileExistsError(f"{out} already holds checkpoints; pass --resume to continue or choose another --out")
@@ -384,6 +387,30 @@ def with_legacy_defaults(saved: dict, legacy: dict[str, Any]) -> dict:
     return out
 
 
+def export_sampling_checkpoint(src: str | Path, dst: str | Path, step: int | None = None) -> Path:
+    """Write a copy of a checkpoint that samples exactly as its moving-average weights do, at about a quarter of
+    its size: the raw weights and the optimizer state are zeroed (zeros compress to almost nothing in orbax's
+    store), the moving average, the config and the step are kept, and the config is marked ``sampling_only``, so
+    ``load_checkpoint(..., weights="raw")`` and ``train(..., resume=True)`` refuse it. For carrying a trained model
+    to another machine (a device call carries 64 MiB); returns ``dst``.
+    """
+    import experiments
+
+    meta = ckpt.read_config(src, step)
+    mod = experiments.get(meta["experiment"])
+    cfg = config_lib.from_dict(mod.CONFIG, with_legacy_defaults(meta["config"], getattr(mod, "LEGACY_DEFAULTS", {})))
+    _, state, _ = init_state(cfg)
+    got, restored = ckpt.restore(src, state, step)
+    if restored.ema_params is None:
+        raise ValueError(f"{src} step {got} has no moving average of its weights (train.ema_decay = 0); a "
+                         "sampling-only copy would lose the weights it samples with")
+    zero = lambda tree: jax.tree.map(jnp.zeros_like, tree)  # noqa: E731
+    slim = restored.replace(params=zero(restored.params), opt_state=zero(restored.opt_state))
+    dst = Path(dst)
+    ckpt.save(ckpt.manager(dst, keep=1), got, slim, {**meta, "sampling_only": True, "exported_from": str(src)})
+    return dst
+
+
 def load_checkpoint(out_dir: str | Path, step: int | None = None, *, weights: str = "auto") -> LoadedModel:
     """Rebuild the model from the checkpoint's own config and restore every weight (encoder included).
 
@@ -403,6 +430,9 @@ def load_checkpoint(out_dir: str | Path, step: int | None = None, *, weights: st
     if weights == "ema" and not has_ema:
         raise ValueError(f"{out_dir} step {got_step} has no moving average of its weights (trained with "
                          "train.ema_decay = 0); evaluate its raw weights (weights 'raw' or 'auto')")
+    if meta.get("sampling_only") and weights == "raw":
+        raise ValueError(f"{out_dir} is a sampling-only checkpoint: it keeps the moving average of the weights, "
+                         "not the raw weights; sample with weights 'ema' or 'auto'")
     use_ema = has_ema and weights != "raw"
     return LoadedModel(cfg=cfg, model=model, params=restored.ema_params if use_ema else restored.params,
                        stats=restored.stats, step=got_step, meta=meta.get("data_meta", {}),

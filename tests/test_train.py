@@ -175,3 +175,20 @@ def test_prefetched_batches_are_the_plain_loops_batches_in_order(tmp_path):
     b = train_lib.train(config_lib.replace(cfg, {"train.data_workers": 0}), data, out_dir=tmp_path / "plain",
                         progress=False)
     assert _leaves_equal(a.state.params, b.state.params)
+
+
+def test_a_sampling_only_export_samples_like_its_source_and_refuses_raw_weights_and_resume(tmp_path):
+    cfg = tiny_cfg(tmp_path, **{"train.ema_decay": 0.6})
+    data = experiments.get("toy2d").train_data(cfg)
+    train_lib.train(cfg, data, out_dir=tmp_path / "a", progress=False)
+    train_lib.export_sampling_checkpoint(tmp_path / "a", tmp_path / "slim")
+    src, slim = train_lib.load_checkpoint(tmp_path / "a"), train_lib.load_checkpoint(tmp_path / "slim")
+    assert slim.weights == "ema" and slim.step == src.step
+    assert _leaves_equal(slim.params, src.params)  # the moving average, bit for bit
+    with pytest.raises(ValueError, match="sampling-only"):
+        train_lib.load_checkpoint(tmp_path / "slim", weights="raw")
+    with pytest.raises(ValueError, match="sampling-only"):
+        train_lib.train(cfg, data, out_dir=tmp_path / "slim", resume=True, progress=False)
+    train_lib.train(tiny_cfg(tmp_path), data, out_dir=tmp_path / "b", progress=False)
+    with pytest.raises(ValueError, match="no moving average"):
+        train_lib.export_sampling_checkpoint(tmp_path / "b", tmp_path / "slim_b")

@@ -16,7 +16,10 @@
 # docs/results/grasp_multidex.json + docs/results_grasp.md into $OUT (at home, `python evals/render_grasp.py`
 # redraws docs/img/grasp_guidance_sweep.png from the json).
 # Carry [".whl", ".objbundle", "runs/data/multidex_like/grasps.npz"] (the dataset: `sdjax-synth --preset
-# multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle).
+# multidex_like`, see evals/device/synth_h100.sh; the object clouds come from the bundle). To evaluate a model trained
+# in an earlier call on a fresh machine (TRAIN_S=0): `python evals/device/make_carry.py --eval-only runs/grasp_h100`
+# at home, carry [".whl", ".objbundle_unseen", "runs/grasp_h100_ema<step>"] (about 63 MB with the tree) and run
+# `mv .objbundle_unseen .objbundle && CKPT=runs/grasp_h100_ema<step> TRAIN_S=0 ... bash evals/device/grasp_multidex_h100.sh`.
 # PRESET (default cpu): the sdjax-train preset. On 2026-12-22 the two presets trained side by side for 420 s on the
 # same 1,204 grasps (evals/device/grasp_train_pair_h100.sh): cpu's PointNet / d_model 256 x 1 network reached 31.4 %
 # unguided success in C MuJoCo, h100's PointNet++ / 512 x 4 network (lr 3e-4) 9.4 % (docs/results_grasp.md).

@@ -118,13 +118,49 @@ def warp_parts(dest_root: Path) -> list[Path]:
     return out
 
 
+def eval_carry(run_dir: Path) -> int:
+    """The ``--eval-only`` folders (see its help); prints their sizes."""
+    import shutil
+
+    import experiments
+    from sdjax import checkpoint
+    from sdjax.data.objects import bundle_path
+    from sdjax.train import export_sampling_checkpoint
+
+    step = checkpoint.latest_step(run_dir)
+    if step is None:
+        raise SystemExit(f"--eval-only: no checkpoint under {run_dir / 'checkpoints'}")
+    dst = ROOT / "runs" / f"{run_dir.name}_ema{step}"
+    if dst.exists():
+        shutil.rmtree(dst)
+    export_sampling_checkpoint(run_dir, dst, step)
+    bundle, out = ROOT / ".objbundle", ROOT / ".objbundle_unseen"
+    if not bundle.is_dir():
+        raise SystemExit("--eval-only: build .objbundle/ first (python evals/device/make_carry.py)")
+    out.mkdir(exist_ok=True)
+    _, unseen = experiments.get("grasp_multidex")._split_objects("multidex")
+    for name in unseen:
+        shutil.copy2(bundle_path(name, bundle), out)
+    for d in (dst, out):
+        print(f"{d.relative_to(ROOT)}: {sum(p.stat().st_size for p in d.rglob('*') if p.is_file()) / 2**20:.1f} MiB")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--arm", action="store_true", help="also build .whl_arm/ (ompl 2.0.1)")
     ap.add_argument("--no-bundle", action="store_true", help="skip .objbundle/")
     ap.add_argument("--warp", action="store_true", help="also build .wp1/, .wp2/ (warp-lang in two parts)")
     ap.add_argument("--warp-only", action="store_true", help="build only .wp1/, .wp2/")
+    ap.add_argument("--eval-only", metavar="RUN_DIR", default=None,
+                    help="build only what evaluating a trained grasp_multidex model needs beside .whl/: "
+                         "runs/<name>_ema<step>/, a sampling-only copy of RUN_DIR's latest checkpoint "
+                         "(sdjax.train.export_sampling_checkpoint, about 11 MB for the cpu preset against 41 MB), "
+                         "and .objbundle_unseen/, the 10 unseen objects of .objbundle/ (2.3 MB); carry both with "
+                         ".whl and run `mv .objbundle_unseen .objbundle` first on the device")
     a = ap.parse_args(argv)
+    if a.eval_only:
+        return eval_carry(Path(a.eval_only))
     if a.warp or a.warp_only:
         for d in warp_parts(ROOT):
             print(f"{d.name}: {(d / 'warp.tar.xz.part').stat().st_size / 2**20:.1f} MiB")
