@@ -688,8 +688,9 @@ def limits_markdown(results: Path) -> list[str]:
               "fingers closed, before any load; `+x` ... `-z` = the first push that moved it that far "
               "(`sdjax.sim.failure_phases`).", "",
               "| record | machine | step | weights | objects | scene | sampler | refinement | rerank | sampling | "
-              "success all % | penetration (mm) | diversity (rad) | grasps | failures by phase |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "success all % | penetration (mm) | penetration, SDF (mm) | diversity (rad) | grasps | "
+              "failures by phase |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for name, r in variants:
             smp = r.get("sampler", {"method": "ddpm"})
             method = smp["method"] + (f" {smp.get('ddim_steps') or 'T'} steps, eta {smp.get('eta', 0):g}"
@@ -703,7 +704,8 @@ def limits_markdown(results: Path) -> list[str]:
                              f"{_refine_label(r.get('refine'))} | {_rerank_label(r.get('rerank'))} | "
                              f"{label.replace('_', ' ')}{_score_guide_label(r, label)} | "
                              f"{_pct_short(m['success_all'])} | "
-                             f"{_num(m['penetration_mm'])} | {_num(m['diversity_rad'], digits=4)} | {m['grasps']} | "
+                             f"{_num(m['penetration_mm'])} | {_num(m.get('penetration_sdf_mm'))} | "
+                             f"{_num(m['diversity_rad'], digits=4)} | {m['grasps']} | "
                              f"{_phases(m.get('failure_phases'))} |")
         L += refine_pairs_markdown(variants)
         sc = results / "grasp_scorer.json"
