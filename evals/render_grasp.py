@@ -475,6 +475,22 @@ def goals_markdown(rec: dict, results: Path | None = None) -> list[str]:
                  f"depths at edges; not the paper's metric): {pso:.2f} -> {ps:.2f} mm with guidance: "
                  f"{mark(ps < 10)} < 10 mm; {mark(ps < pso and d_succ >= -3)} lower penetration at success within "
                  "3 points")
+    elif "penetration_sdf_mm" not in w:  # a headline from before the SDF depth: the latest record of its checkpoint
+        sdf = [(n, r) for n, r in _eval_records(results or ROOT / "docs" / "results")
+               if r.get("step") == rec.get("step") and r.get("weights") == rec.get("weights")
+               and "penetration_sdf_mm" in r.get("scenediffuser", {}).get("with_guidance", {})]
+        if sdf:
+            name, r = max(sdf, key=lambda nr: nr[1].get("date", ""))
+            rw, rwo = r["scenediffuser"]["with_guidance"], r["scenediffuser"]["without_guidance"]
+            d = 100 * (rw["success_all"] - rwo["success_all"])
+            L.append(f"- this record predates the SDF depth; the same checkpoint in `{name}` ({r['machine']}, "
+                     f"{len(r['objects'])} x {r['per_object']}, {_rerank_label(r.get('rerank'))}): success "
+                     f"{100 * rwo['success_all']:.2f} -> {100 * rw['success_all']:.2f} % ({d:+.2f} points), penetration "
+                     f"{rwo['penetration_mm']:.2f} -> {rw['penetration_mm']:.2f} mm by the paper's rule and "
+                     f"{rwo['penetration_sdf_mm']:.2f} -> {rw['penetration_sdf_mm']:.2f} mm by the SDF: "
+                     f"{mark(rw['penetration_sdf_mm'] < 10)} < 10 mm, "
+                     f"{mark(rw['penetration_sdf_mm'] < rwo['penetration_sdf_mm'] and d >= -3)} lower penetration "
+                     "at success within 3 points, by the SDF")
     for name, raw in _raw_pipeline_records(rec, results or ROOT / "docs" / "results"):
         rw, rwo = raw["scenediffuser"]["with_guidance"], raw["scenediffuser"]["without_guidance"]
         d = 100 * (rw["success_all"] - rwo["success_all"])

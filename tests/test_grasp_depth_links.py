@@ -73,3 +73,24 @@ def test_render_grasp_reports_both_depth_rules_and_the_sdf_goal_line():
     g = "\n".join(rg.goals_markdown(goal))
     assert "penetration 12.00 mm: misses < 10 mm" in g
     assert "5.00 -> 4.00 mm with guidance: meets < 10 mm; meets lower penetration at success within 3 points" in g
+
+
+def test_a_headline_without_the_sdf_depth_cites_the_latest_record_of_its_checkpoint_that_has_it(tmp_path):
+    import json
+
+    import render_grasp as rg
+
+    m = {"success_1sigma": 0.5, "success_2sigma": 0.5, "success_3sigma": 0.5, "success_all": 0.5,
+         "diversity_rad": 0.2, "penetration_mm": 12.0, "mean_penetration_all_mm": 12.0, "grasps": 4}
+    head = {"machine": "h100", "guidance_scale": 0.1, "step": 7, "weights": "ema",
+            "scenediffuser": {"without_guidance": m, "with_guidance": m}}
+    for name, step, date, sdf in (("grasp_variants_old.json", 7, "2026-01-01", 9.0),
+                                  ("grasp_variants_new.json", 7, "2026-02-01", 4.0),
+                                  ("grasp_variants_other_step.json", 8, "2026-03-01", 1.0)):
+        r = {"machine": "cpu", "objects": ["a"], "per_object": 2, "step": step, "weights": "ema", "date": date,
+             "scenediffuser": {"without_guidance": {**m, "penetration_sdf_mm": 5.0},
+                               "with_guidance": {**m, "success_all": 0.45, "penetration_sdf_mm": sdf}}}
+        (tmp_path / name).write_text(json.dumps(r))
+    g = "\n".join(rg.goals_markdown(head, tmp_path))
+    assert "the same checkpoint in `grasp_variants_new.json`" in g
+    assert "5.00 -> 4.00 mm by the SDF: meets < 10 mm, misses lower penetration at success within 3 points" in g
