@@ -481,8 +481,7 @@ def goals_markdown(rec: dict, results: Path | None = None) -> list[str]:
                and "penetration_sdf_mm" in r.get("scenediffuser", {}).get("with_guidance", {})]
         if sdf:
             name, r = max(sdf, key=lambda nr: nr[1].get("date", ""))
-            rw, rwo = r["scenediffuser"]["with_guidance"], r["scenediffuser"]["without_guidance"]
-            d = 100 * (rw["success_all"] - rwo["success_all"])
+            rw, rwo, d = _guidance_pair(r)
             L.append(f"- this record predates the SDF depth; the same checkpoint in `{name}` ({r['machine']}, "
                      f"{len(r['objects'])} x {r['per_object']}, {_rerank_label(r.get('rerank'))}): success "
                      f"{100 * rwo['success_all']:.2f} -> {100 * rw['success_all']:.2f} % ({d:+.2f} points), penetration "
@@ -492,8 +491,7 @@ def goals_markdown(rec: dict, results: Path | None = None) -> list[str]:
                      f"{mark(rw['penetration_sdf_mm'] < rwo['penetration_sdf_mm'] and d >= -3)} lower penetration "
                      "at success within 3 points, by the SDF")
     for name, raw in _raw_pipeline_records(rec, results or ROOT / "docs" / "results"):
-        rw, rwo = raw["scenediffuser"]["with_guidance"], raw["scenediffuser"]["without_guidance"]
-        d = 100 * (rw["success_all"] - rwo["success_all"])
+        rw, rwo, d = _guidance_pair(raw)
         L.append(f"- guidance against lambda = 0 on the raw samples of the same checkpoint (no refinement, no "
                  f"reranking; `{name}`): success {100 * rwo['success_all']:.2f} -> {100 * rw['success_all']:.2f} % "
                  f"({d:+.2f} points), penetration {rwo['penetration_mm']:.2f} -> {rw['penetration_mm']:.2f} mm: "
@@ -556,6 +554,12 @@ def depth_links_markdown(rec: dict) -> list[str]:
             cells.append(f"{_num(v.get('mean_max_depth_mm'))} / {_num(v.get('mean_max_depth_sdf_mm'))}")
         L.append(f"| {o} | " + " | ".join(cells) + " |")
     return L + [""]
+
+
+def _guidance_pair(r: dict) -> tuple[dict, dict, float]:
+    """A record's scenediffuser rows with and without guidance, and the success change (points)."""
+    rw, rwo = r["scenediffuser"]["with_guidance"], r["scenediffuser"]["without_guidance"]
+    return rw, rwo, 100 * (rw["success_all"] - rwo["success_all"])
 
 
 def _raw_pipeline_records(rec: dict, results: Path) -> list[tuple[str, dict]]:
