@@ -48,25 +48,25 @@ def fixed_links(kin) -> np.ndarray:
     return ~moved
 
 
-def point_depths(kin, qpos: np.ndarray, object_name: np.ndarray) -> np.ndarray:
-    """(G, P) signed nearest-point depth (m) of every hand surface point, as in ``penetration_depth``."""
-    from scipy.spatial import cKDTree
-
-    from experiments.grasp_multidex import _surface_points
-    from sdjax.data import objects
-
+def hand_surface_points(kin, qpos: np.ndarray) -> np.ndarray:
+    """(G, P, 3) hand surface points (m, object frame) of object-frame grasps (G, 33)."""
     import jax.numpy as jnp
 
-    hp = np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)), np.float64)
+    from experiments.grasp_multidex import _surface_points
+
+    return np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)), np.float64)
+
+
+def point_depths(hp: np.ndarray, object_name: np.ndarray) -> np.ndarray:
+    """(G, P) signed nearest-point depth (m) of every hand surface point ``hp`` (G, P, 3), as in
+    ``penetration_depth``, against each grasp's object."""
+    from sdjax.data import objects
+    from sdjax.tasks.grasp_metrics import nearest_point_depths
+
     out = np.zeros(hp.shape[:2])
     for n in sorted(set(object_name.tolist())):
         sel = np.nonzero(object_name == n)[0]
-        pts, nrm = objects.get_surface(n)
-        op, on = np.asarray(pts, np.float64)[:4096], np.asarray(nrm, np.float64)[:4096]
-        flat = hp[sel].reshape(-1, 3)
-        dist, idx = cKDTree(op).query(flat, workers=-1)
-        inside = np.einsum("ij,ij->i", op[idx] - flat, on[idx]) > 0
-        out[sel] = np.where(inside, dist, -dist).reshape(len(sel), -1)
+        out[sel] = nearest_point_depths(hp[sel], *objects.get_surface(n))
     return out
 
 
@@ -81,15 +81,12 @@ def in_any_hull(points: np.ndarray, hulls) -> np.ndarray:
     return out
 
 
-def sdf_check(kin, qpos: np.ndarray, object_name: np.ndarray, depth: np.ndarray, margin: float = 0.005) -> dict:
-    """Nearest-point depths ``depth`` (G, P) against the SDF's, per grasp and over points (module docstring)."""
-    from experiments.grasp_multidex import _surface_points
+def sdf_check(hp: np.ndarray, object_name: np.ndarray, depth: np.ndarray, margin: float = 0.005) -> dict:
+    """Nearest-point depths ``depth`` (G, P) of the hand points ``hp`` (G, P, 3) against the SDF's, per grasp and
+    over points (module docstring)."""
     from sdjax.data import objects
     from sdjax.tasks.grasp_metrics import sdf_point_depths
 
-    import jax.numpy as jnp
-
-    hp = np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)), np.float64)
     sdf = np.zeros_like(depth)
     false_in = contained = 0
     for n in sorted(set(object_name.tolist())):
@@ -159,10 +156,11 @@ def main(argv=None) -> int:
         if "qpos" not in g.files or "object_name" not in g.files:
             p.error(f"{path}: expected a grasps file with qpos and object_name, got {sorted(g.files)}")
         names = np.asarray(g["object_name"]).astype(str)
-        depth = point_depths(kin, np.asarray(g["qpos"]), names)
+        hp = hand_surface_points(kin, np.asarray(g["qpos"]))
+        depth = point_depths(hp, names)
         split = depth_split(depth, point_link, fixed)
         s = summarize(split, names, kin.link_names)
-        chk = sdf_check(kin, np.asarray(g["qpos"]), names, depth)
+        chk = sdf_check(hp, names, depth)
         s.update(mean_max_depth_sdf_mm=float(1000 * chk["max_sdf"].mean()),
                  share_overstated_by_5mm=float(chk["overstated"].mean()),
                  false_inside_points=chk["false_inside_points"],
@@ -173,9 +171,10 @@ def main(argv=None) -> int:
                      share_overstated_by_5mm=float(chk["overstated"][m].mean()))
         s.update(path=path, guidance_scale=float(g["guidance_scale"]) if "guidance_scale" in g.files else None)
         rec["files"][label] = s
-        print(f"{label}: max depth {s['mean_max_depth_mm']:.2f} mm, fixed links {s['mean_max_depth_fixed_links_mm']:.2f}"
-              f" mm, finger links {s['mean_max_depth_finger_links_mm']:.2f} mm, deepest on a fixed link "
-              f"{100 * s['share_deepest_on_fixed_link']:.1f} % of {s['grasps']}; by the SDF {s['mean_max_depth_sdf_mm']:.2f}"
+        print(f"{label}: max depth {s['mean_max_depth_mm']:.2f} mm, fixed links "
+              f"{s['mean_max_depth_fixed_links_mm']:.2f} mm, finger links {s['mean_max_depth_finger_links_mm']:.2f} "
+              f"mm, deepest on a fixed link {100 * s['share_deepest_on_fixed_link']:.1f} % of {s['grasps']}; by the "
+              f"SDF {s['mean_max_depth_sdf_mm']:.2f}"
               f" mm ({100 * s['share_overstated_by_5mm']:.1f} % overstated by > 5 mm; {s['false_inside_points']} false"
               f" inside points, {s['false_inside_points_in_a_hull']} of them in a convex piece)")
     rec.update(machine=machine_name(), command=command_line(), date=today())

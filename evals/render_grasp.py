@@ -484,8 +484,8 @@ def goals_markdown(rec: dict, results: Path | None = None) -> list[str]:
             rw, rwo, d = _guidance_pair(r)
             L.append(f"- this record predates the SDF depth; the same checkpoint in `{name}` ({r['machine']}, "
                      f"{len(r['objects'])} x {r['per_object']}, {_rerank_label(r.get('rerank'))}): success "
-                     f"{100 * rwo['success_all']:.2f} -> {100 * rw['success_all']:.2f} % ({d:+.2f} points), penetration "
-                     f"{rwo['penetration_mm']:.2f} -> {rw['penetration_mm']:.2f} mm by the paper's rule and "
+                     f"{100 * rwo['success_all']:.2f} -> {100 * rw['success_all']:.2f} % ({d:+.2f} points), "
+                     f"penetration {rwo['penetration_mm']:.2f} -> {rw['penetration_mm']:.2f} mm by the paper's rule and "
                      f"{rwo['penetration_sdf_mm']:.2f} -> {rw['penetration_sdf_mm']:.2f} mm by the SDF: "
                      f"{mark(rw['penetration_sdf_mm'] < 10)} < 10 mm, "
                      f"{mark(rw['penetration_sdf_mm'] < rwo['penetration_sdf_mm'] and d >= -3)} lower penetration "

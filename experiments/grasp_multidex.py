@@ -651,7 +651,8 @@ def rerank_sampled(cfg: ExperimentConfig, grasps: dict, object_names: list[str],
     idx = object_index(object_names, grasps["object_name"])
     objs = _synth_objects(tuple(object_names))
     t: dict | None = None if timing is None else {}
-    logit = np.asarray(_run_timed(lambda: scorer.logit(batch_features(sh, objs, idx, grasps["qpos"], scorer.squeeze)), t))
+    logit = np.asarray(_run_timed(
+        lambda: scorer.logit(batch_features(sh, objs, idx, grasps["qpos"], scorer.squeeze)), t))
     depth_mm = np.zeros(len(logit))
     too_deep = np.zeros(len(logit), bool)
     if max_depth_mm is not None:
@@ -841,21 +842,30 @@ def _surface_points(kin, q33):
     return jax.vmap(one)(q33)
 
 
+def _per_object_depth(kin, qpos: np.ndarray, object_name: np.ndarray, names, depth_of) -> np.ndarray:
+    """(G,) ``depth_of(hand points (g, P, 3), object name)`` for each object's rows; the hand FK of every row runs
+    in one call."""
+    pen = np.zeros(len(qpos))
+    if not len(qpos):
+        return pen
+    hp = np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)))
+    for n in names:
+        sel = np.nonzero(object_name == n)[0]
+        if len(sel):
+            pen[sel] = depth_of(hp[sel], n)
+    return pen
+
+
 def grasp_penetration(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> np.ndarray:
     """(G,) per-grasp max signed depth of hand surface points inside the object (m), nearest-point rule."""
     from sdjax.data import objects
     from sdjax.tasks.grasp_metrics import penetration_depth
 
-    pen = np.zeros(len(qpos))
-    if not len(qpos):
-        return pen
-    hp = np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)))  # every row in one call
-    for n in names:
-        sel = np.nonzero(object_name == n)[0]
-        if len(sel):
-            pts, nrm = objects.get_surface(n)  # no SDF grid needed (a cold host need not rebuild it)
-            pen[sel] = penetration_depth(hp[sel], pts[:4096], nrm[:4096])
-    return pen
+    def depth_of(hp, n):
+        pts, nrm = objects.get_surface(n)  # no SDF grid needed (a cold host need not rebuild it)
+        return penetration_depth(hp, pts[:4096], nrm[:4096])
+
+    return _per_object_depth(kin, qpos, object_name, names, depth_of)
 
 
 def grasp_penetration_sdf(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> np.ndarray:
@@ -864,15 +874,8 @@ def grasp_penetration_sdf(kin, qpos: np.ndarray, object_name: np.ndarray, names)
     from sdjax.data import objects
     from sdjax.tasks.grasp_metrics import sdf_penetration_depth
 
-    pen = np.zeros(len(qpos))
-    if not len(qpos):
-        return pen
-    hp = np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)))
-    for n in names:
-        sel = np.nonzero(object_name == n)[0]
-        if len(sel):
-            pen[sel] = sdf_penetration_depth(hp[sel], objects.get_object(n).sdf)
-    return pen
+    return _per_object_depth(kin, qpos, object_name, names,
+                             lambda hp, n: sdf_penetration_depth(hp, objects.get_object(n).sdf))
 
 
 def summarize(kin, qpos, object_name, success, names, mu, sd, pen=None, pen_sdf=None) -> dict:

@@ -387,6 +387,15 @@ def with_legacy_defaults(saved: dict, legacy: dict[str, Any]) -> dict:
     return out
 
 
+def checkpoint_config(meta: dict) -> config_lib.ExperimentConfig:
+    """The experiment config a checkpoint was trained with (``ckpt.read_config`` output), fields added since it was
+    saved set to their ``LEGACY_DEFAULTS``."""
+    import experiments
+
+    mod = experiments.get(meta["experiment"])
+    return config_lib.from_dict(mod.CONFIG, with_legacy_defaults(meta["config"], getattr(mod, "LEGACY_DEFAULTS", {})))
+
+
 def export_sampling_checkpoint(src: str | Path, dst: str | Path, step: int | None = None) -> Path:
     """Write a copy of a checkpoint that samples exactly as its moving-average weights do, at about a quarter of
     its size: the raw weights and the optimizer state are zeroed (zeros compress to almost nothing in orbax's
@@ -394,12 +403,8 @@ def export_sampling_checkpoint(src: str | Path, dst: str | Path, step: int | Non
     ``load_checkpoint(..., weights="raw")`` and ``train(..., resume=True)`` refuse it. For carrying a trained model
     to another machine (a device call carries 64 MiB); returns ``dst``.
     """
-    import experiments
-
     meta = ckpt.read_config(src, step)
-    mod = experiments.get(meta["experiment"])
-    cfg = config_lib.from_dict(mod.CONFIG, with_legacy_defaults(meta["config"], getattr(mod, "LEGACY_DEFAULTS", {})))
-    _, state, _ = init_state(cfg)
+    _, state, _ = init_state(checkpoint_config(meta))
     got, restored = ckpt.restore(src, state, step)
     if restored.ema_params is None:
         raise ValueError(f"{src} step {got} has no moving average of its weights (train.ema_decay = 0); a "
@@ -417,13 +422,10 @@ def load_checkpoint(out_dir: str | Path, step: int | None = None, *, weights: st
     ``weights``: "auto" samples with the moving average where the checkpoint has one (trained with
     ``--train.ema_decay`` > 0), else the raw weights; "ema" requires the average; "raw" takes the raw weights.
     """
-    import experiments
-
     if weights not in ("auto", "ema", "raw"):
         raise ValueError(f"weights: expected auto, ema or raw, got {weights!r}")
     meta = ckpt.read_config(out_dir, step)
-    mod = experiments.get(meta["experiment"])
-    cfg = config_lib.from_dict(mod.CONFIG, with_legacy_defaults(meta["config"], getattr(mod, "LEGACY_DEFAULTS", {})))
+    cfg = checkpoint_config(meta)
     model, state, _ = init_state(cfg)
     got_step, restored = ckpt.restore(out_dir, state, step)
     has_ema = restored.ema_params is not None

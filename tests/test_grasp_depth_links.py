@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from grasp_depth_links import depth_split, fixed_links, point_depths, summarize
+from grasp_depth_links import depth_split, fixed_links, hand_surface_points, point_depths, summarize
 
 from sdjax.robots import build_kinematics, load_hand
 
@@ -42,7 +42,7 @@ def test_the_max_of_the_point_depths_is_the_results_penetration(kin):
     g = np.load("assets/grasps_small/grasps.npz")
     names = g["object_name"].astype(str)
     sel = np.nonzero(names == "contactdb+cube_small")[0][:6]
-    d = point_depths(kin, g["qpos"][sel], names[sel])
+    d = point_depths(hand_surface_points(kin, g["qpos"][sel]), names[sel])
     assert d.shape == (6, len(np.asarray(kin.point_link)))
     ref = grasp_penetration(kin, g["qpos"][sel], names[sel], ["contactdb+cube_small"])
     np.testing.assert_allclose(d.max(axis=1), ref, atol=1e-9)

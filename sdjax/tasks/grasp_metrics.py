@@ -70,18 +70,26 @@ def penetration_depth(hand_pts: np.ndarray, obj_pts: np.ndarray, obj_normals: np
     Returns:
       (G,) m; negative when every hand point is outside.
     """
-    from scipy.spatial import cKDTree
-
     hp = np.asarray(hand_pts, np.float64)
     if hp.ndim != 3 or hp.shape[-1] != 3:
         raise ValueError(f"hand_pts: expected (G, P, 3), got {hp.shape}")
-    op = np.asarray(obj_pts, np.float64)[:4096]
-    on = np.asarray(obj_normals, np.float64)[:4096]
     if not hp.size:
         return np.zeros(len(hp))
-    dist, idx = cKDTree(op).query(hp.reshape(-1, 3), workers=-1)
-    inside = np.einsum("ij,ij->i", op[idx] - hp.reshape(-1, 3), on[idx]) > 0
-    return np.max(np.where(inside, dist, -dist).reshape(hp.shape[:2]), axis=1)
+    return nearest_point_depths(hp, obj_pts, obj_normals).max(axis=1)
+
+
+def nearest_point_depths(hand_pts: np.ndarray, obj_pts: np.ndarray, obj_normals: np.ndarray) -> np.ndarray:
+    """(G, P) signed nearest-point depth (m, positive inside) of every hand point (G, P, 3), the rule of
+    ``penetration_depth`` against the first 4096 object points."""
+    from scipy.spatial import cKDTree
+
+    hp = np.asarray(hand_pts, np.float64)
+    op = np.asarray(obj_pts, np.float64)[:4096]
+    on = np.asarray(obj_normals, np.float64)[:4096]
+    flat = hp.reshape(-1, 3)
+    dist, idx = cKDTree(op).query(flat, workers=-1)
+    inside = np.einsum("ij,ij->i", op[idx] - flat, on[idx]) > 0
+    return np.where(inside, dist, -dist).reshape(hp.shape[:2])
 
 
 def sdf_penetration_depth(hand_pts: np.ndarray, sdf) -> np.ndarray:
