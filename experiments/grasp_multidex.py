@@ -42,7 +42,7 @@ class GraspData:
     # the depth of max_penetration_mm: "sdf" (the object's signed distance field, grasp_penetration_sdf) or
     # "nearest_point" (the paper's metric, grasp_penetration). The nearest-point rule overstates the depth at the
     # edges of flat-faced objects: the shipped 4,690 validated grasps have a mean max depth of 23.5 mm by it and
-    # 2.4 mm by the SDF, and a 10 mm limit by it drops 1,616 of them, every grasp of the pyramids and of
+    # 2.4 mm by the SDF, and a 10 mm limit by it drops 1,626 of them, every grasp of the pyramids and of
     # sub_train_lego_duplo, where the SDF drops 10 (evals/grasp_data_penetration.py). Checkpoints saved before this
     # field existed used nearest_point (LEGACY_DEFAULTS).
     penetration_rule: str = "sdf"
