@@ -493,10 +493,17 @@ def goals_markdown(rec: dict, results: Path | None = None) -> list[str]:
     for name, raw in _raw_pipeline_records(rec, results or ROOT / "docs" / "results"):
         rw, rwo, d = _guidance_pair(raw)
         L.append(f"- guidance against lambda = 0 on the raw samples of the same checkpoint (no refinement, no "
-                 f"reranking; `{name}`): success {100 * rwo['success_all']:.2f} -> {100 * rw['success_all']:.2f} % "
+                 f"reranking; `{name}`, {raw['machine']}): success {100 * rwo['success_all']:.2f} -> {100 * rw['success_all']:.2f} % "
                  f"({d:+.2f} points), penetration {rwo['penetration_mm']:.2f} -> {rw['penetration_mm']:.2f} mm: "
                  f"{mark(rw['penetration_mm'] < rwo['penetration_mm'] and d >= -3)} lower penetration at success "
                  "within 3 points")
+    for name, r in _repeat_records(rec, results or ROOT / "docs" / "results"):
+        rw, rwo, d = _guidance_pair(r)
+        L.append(f"- the same checkpoint, pipeline and seed on {r['machine']} ({r['date']}, `{name}`): success "
+                 f"{100 * rwo['success_all']:.2f} -> {100 * rw['success_all']:.2f} % ({d:+.2f} points), penetration "
+                 f"{rwo['penetration_mm']:.2f} -> {rw['penetration_mm']:.2f} mm; same seed, so the difference from this "
+                 "record is run-to-run noise between the cards (their kernels may sum in another order, and one "
+                 "flipped rerank choice swaps a grasp)")
     if rec["machine"] != "h100":
         L.append(f"- measured on {rec['machine']}, not the H100 the goals are set for")
     return L + [""]
@@ -564,17 +571,27 @@ def _guidance_pair(r: dict) -> tuple[dict, dict, float]:
 
 def _raw_pipeline_records(rec: dict, results: Path) -> list[tuple[str, dict]]:
     """Records (``docs/results/grasp_variants_*.json``, ``grasp_multidex_h*_*.json``) of ``rec``'s checkpoint step,
-    machine, weights and objects x rotations that sampled without refinement, reranking or success guidance: the
+    weights and objects x rotations (on any machine: the card changes the samples only by run-to-run noise) that sampled without refinement, reranking or success guidance: the
     headline's model in the original's pipeline (sample with or without guidance, test)."""
     if rec.get("refine") is None and rec.get("rerank") is None:
         return []
     out = []
     for name, r in _eval_records(results):
-        same = all(r.get(k) == rec.get(k) for k in ("step", "machine", "weights", "per_object", "objects"))
+        same = all(r.get(k) == rec.get(k) for k in ("step", "weights", "per_object", "objects"))
         if (same and r.get("refine") is None and r.get("rerank") is None and r.get("score_guidance") is None
                 and {"with_guidance", "without_guidance"} <= set(r.get("scenediffuser", {}))):
             out.append((name, r))
     return out
+
+
+def _repeat_records(rec: dict, results: Path) -> list[tuple[str, dict]]:
+    """Records of ``rec``'s checkpoint step, weights, objects x rotations, sampling pipeline (refinement, reranking,
+    score guidance), lambda and seed measured on another machine: the same evaluation repeated on another card."""
+    keys = ("step", "weights", "per_object", "objects", "refine", "rerank", "score_guidance", "guidance_scale",
+            "sampler", "seed")
+    return [(name, r) for name, r in _eval_records(results)
+            if r.get("machine") != rec.get("machine") and all(r.get(k) == rec.get(k) for k in keys)
+            and {"with_guidance", "without_guidance"} <= set(r.get("scenediffuser", {}))]
 
 
 def _eval_records(results: Path) -> list[tuple[str, dict]]:

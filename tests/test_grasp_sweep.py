@@ -233,7 +233,7 @@ def test_render_grasp_device_records_list_every_row_and_check_goals_on_the_lates
     def record(step, backend, succ):
         t = {"sample_s": 0.4, "grasps": 640, "grasps_in_batch": 1280, "simulate_s": 32.0, "backend": backend,
              **({"compile_s": 120.0} if backend == "mjx" else {})}
-        return {"machine": "h100", "step": step, "backend_by_protocol": {"scenediffuser": backend},
+        return {"machine": "h100", "date": "2026-12-23", "step": step, "backend_by_protocol": {"scenediffuser": backend},
                 "objects": [f"o{i}" for i in range(10)], "per_object": 64, **({"weights": "ema"} if step == 200 else {}),
                 "early_exit": True, "guidance_scale": 0.1, "command": f"eval {backend} {step}",
                 "training": {"command": "train"}, "sweep": [],
@@ -372,7 +372,7 @@ def test_render_grasp_pairs_scorers_on_the_same_candidates_and_checks_guidance_o
                 "diversity_rad": 0.2, "penetration_mm": pen, "mean_penetration_all_mm": pen, "grasps": 640}
 
     def record(succ_wo, succ_w, pen_wo, pen_w, rerank=None, refine=None, step=7):
-        return {"machine": "h100", "step": step, "weights": "ema", "objects": ["a", "b"], "per_object": 64,
+        return {"machine": "h100", "date": "2026-12-23", "step": step, "weights": "ema", "objects": ["a", "b"], "per_object": 64,
                 "guidance_scale": 0.1, "rerank": rerank, "refine": refine, "score_guidance": None,
                 "scenediffuser": {"without_guidance": metrics(succ_wo, pen_wo),
                                   "with_guidance": metrics(succ_w, pen_w)}}
@@ -397,7 +397,18 @@ def test_render_grasp_pairs_scorers_on_the_same_candidates_and_checks_guidance_o
     goals = "\n".join(rg.goals_markdown(sq, tmp_path))
     assert "guidance against lambda = 0: penetration 12.00 -> 12.50 mm, success -4.00 points: misses" in goals
     assert goals.count("raw samples of the same checkpoint") == 1
-    assert ("(no refinement, no reranking; `grasp_variants_h100_s7_raw.json`): success 30.00 -> 31.00 % "
+    assert ("(no refinement, no reranking; `grasp_variants_h100_s7_raw.json`, h100): success 30.00 -> 31.00 % "
             "(+1.00 points), penetration 18.40 -> 12.70 mm: meets") in goals
+    assert "on another card" not in goals and "run-to-run noise" not in goals  # no repeat on another machine yet
     # a record that is itself the raw pipeline gets no such line
     assert "raw samples" not in "\n".join(rg.goals_markdown(recs["grasp_variants_h100_s7_raw.json"], tmp_path))
+    # the same evaluation repeated on an H200: its line names that record; the raw samples (h100) still count
+    rep = dict(sq, machine="h200", date="2026-12-24")
+    rep["scenediffuser"] = {"without_guidance": metrics(0.61, 11.0), "with_guidance": metrics(0.60, 12.0)}
+    (tmp_path / "grasp_multidex_h200_s7_sq.json").write_text(json.dumps(rep))
+    goals = "\n".join(rg.goals_markdown(rep, tmp_path))
+    assert ("the same checkpoint, pipeline and seed on h100 (2026-12-23, `grasp_multidex_h100_s7_sq.json`): success "
+            "62.00 -> 58.00 % (-4.00 points), penetration 12.00 -> 12.50 mm") in goals
+    assert goals.count("the same checkpoint, pipeline and seed") == 1  # not the other scorer's or K's records
+    assert "`grasp_variants_h100_s7_raw.json`, h100): success 30.00 -> 31.00 %" in goals
+    assert "measured on h200, not the H100" in goals
