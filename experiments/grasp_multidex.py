@@ -842,40 +842,52 @@ def _surface_points(kin, q33):
     return jax.vmap(one)(q33)
 
 
-def _per_object_depth(kin, qpos: np.ndarray, object_name: np.ndarray, names, depth_of) -> np.ndarray:
-    """(G,) ``depth_of(hand points (g, P, 3), object name)`` for each object's rows; the hand FK of every row runs
-    in one call."""
-    pen = np.zeros(len(qpos))
+def _per_object_depths(kin, qpos: np.ndarray, object_name: np.ndarray, names, *depth_of) -> tuple[np.ndarray, ...]:
+    """One (G,) array per function of ``depth_of``: ``f(hand points (g, P, 3), object name)`` for each object's
+    rows; the hand FK of every row runs once, in one call, whatever the number of functions."""
+    out = tuple(np.zeros(len(qpos)) for _ in depth_of)
     if not len(qpos):
-        return pen
+        return out
     hp = np.asarray(_surface_points(kin, jnp.asarray(qpos, jnp.float32)))
     for n in names:
         sel = np.nonzero(object_name == n)[0]
         if len(sel):
-            pen[sel] = depth_of(hp[sel], n)
-    return pen
+            for pen, f in zip(out, depth_of):
+                pen[sel] = f(hp[sel], n)
+    return out
+
+
+def _nearest_point_depth(hp: np.ndarray, name: str) -> np.ndarray:
+    """(g,) max nearest-point depth (m) of hand points ``hp`` (g, P, 3) in object ``name``."""
+    from sdjax.data import objects
+    from sdjax.tasks.grasp_metrics import penetration_depth
+
+    pts, nrm = objects.get_surface(name)  # no SDF grid needed (a cold host need not rebuild it)
+    return penetration_depth(hp, pts[:4096], nrm[:4096])
+
+
+def _sdf_depth(hp: np.ndarray, name: str) -> np.ndarray:
+    """(g,) max SDF depth (m) of hand points ``hp`` (g, P, 3) in object ``name``."""
+    from sdjax.data import objects
+    from sdjax.tasks.grasp_metrics import sdf_penetration_depth
+
+    return sdf_penetration_depth(hp, objects.get_object(name).sdf)
 
 
 def grasp_penetration(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> np.ndarray:
     """(G,) per-grasp max signed depth of hand surface points inside the object (m), nearest-point rule."""
-    from sdjax.data import objects
-    from sdjax.tasks.grasp_metrics import penetration_depth
-
-    def depth_of(hp, n):
-        pts, nrm = objects.get_surface(n)  # no SDF grid needed (a cold host need not rebuild it)
-        return penetration_depth(hp, pts[:4096], nrm[:4096])
-
-    return _per_object_depth(kin, qpos, object_name, names, depth_of)
+    return _per_object_depths(kin, qpos, object_name, names, _nearest_point_depth)[0]
 
 
 def grasp_penetration_sdf(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> np.ndarray:
     """(G,) per-grasp max depth of hand surface points inside the object by its SDF (m; ``sdf_penetration_depth``):
     the same quantity as :func:`grasp_penetration` without the nearest-point rule's false depths at edges."""
-    from sdjax.data import objects
-    from sdjax.tasks.grasp_metrics import sdf_penetration_depth
+    return _per_object_depths(kin, qpos, object_name, names, _sdf_depth)[0]
 
-    return _per_object_depth(kin, qpos, object_name, names,
-                             lambda hp, n: sdf_penetration_depth(hp, objects.get_object(n).sdf))
+
+def grasp_penetrations(kin, qpos: np.ndarray, object_name: np.ndarray, names) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`grasp_penetration`, :func:`grasp_penetration_sdf`) of the same rows, from one hand FK."""
+    return _per_object_depths(kin, qpos, object_name, names, _nearest_point_depth, _sdf_depth)
 
 
 def summarize(kin, qpos, object_name, success, names, mu, sd, pen=None, pen_sdf=None) -> dict:
@@ -883,6 +895,8 @@ def summarize(kin, qpos, object_name, success, names, mu, sd, pen=None, pen_sdf=
     :func:`grasp_penetration` / :func:`grasp_penetration_sdf`, m)."""
     from sdjax.tasks.grasp_metrics import grasp_metrics
 
+    if pen is None and pen_sdf is None:
+        pen, pen_sdf = grasp_penetrations(kin, qpos, object_name, names)
     pen = grasp_penetration(kin, qpos, object_name, names) if pen is None else pen
     pen_sdf = grasp_penetration_sdf(kin, qpos, object_name, names) if pen_sdf is None else pen_sdf
     m = grasp_metrics(qpos[:, 9:33], success, object_name, penetration=pen, mu=mu, sigma=sd, penetration_sdf=pen_sdf)
@@ -983,9 +997,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
             g = rerank_sampled(cfg, g, names, scorer, args.per_object, timing, max_depth_mm=max_depth)
             log(f"kept the best {len(g['qpos'])} of {draw * len(names)} by the scorer, lambda {lam:g}: "
                 f"{timing['rerank_s']:.2f} s")
-        pen = grasp_penetration(kin, g["qpos"], g["object_name"], names)
+        pen, pen_sdf = grasp_penetrations(kin, g["qpos"], g["object_name"], names)
         g["penetration_mm"] = 1000.0 * np.maximum(pen, 0.0)  # depth inside the object; 0 when not touching
-        pen_sdf = grasp_penetration_sdf(kin, g["qpos"], g["object_name"], names)
         g["penetration_sdf_mm"] = 1000.0 * np.maximum(pen_sdf, 0.0)
         samples.append((label, g, timing, (pen, pen_sdf)))
     # every setting's grasps in one physics call per protocol: on MJX one batch per piece bucket, so each bucket

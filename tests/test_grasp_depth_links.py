@@ -48,6 +48,20 @@ def test_the_max_of_the_point_depths_is_the_results_penetration(kin):
     np.testing.assert_allclose(d.max(axis=1), ref, atol=1e-9)
 
 
+def test_both_depths_from_one_hand_fk_equal_each_rule_alone(kin):
+    from experiments.grasp_multidex import grasp_penetration, grasp_penetration_sdf, grasp_penetrations
+
+    g = np.load("assets/grasps_small/grasps.npz")
+    names = g["object_name"].astype(str)
+    objs = ["contactdb+cube_small", "contactdb+cylinder_small"]
+    sel = np.concatenate([np.nonzero(names == o)[0][:3] for o in objs])[[0, 3, 1, 4, 2, 5]]  # objects interleaved
+    pen, pen_sdf = grasp_penetrations(kin, g["qpos"][sel], names[sel], objs)
+    np.testing.assert_allclose(pen, grasp_penetration(kin, g["qpos"][sel], names[sel], objs), atol=1e-9)
+    np.testing.assert_allclose(pen_sdf, grasp_penetration_sdf(kin, g["qpos"][sel], names[sel], objs), atol=1e-9)
+    assert not np.allclose(pen, pen_sdf)  # two rules, two answers: neither array is the other's copy
+    assert all(len(a) == 0 for a in grasp_penetrations(kin, g["qpos"][:0], names[:0], objs))
+
+
 def test_render_grasp_reports_both_depth_rules_and_the_sdf_goal_line():
     import render_grasp as rg
 

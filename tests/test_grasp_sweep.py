@@ -132,8 +132,7 @@ def test_evaluate_runs_one_physics_call_per_protocol_and_maps_verdicts_back(monk
     monkeypatch.setattr(gm, "sample_grasps", fake_sample)
     monkeypatch.setattr(gm, "sample_grasps_sweep", fake_sweep)
     monkeypatch.setattr(gm, "physics_test", fake_physics)
-    monkeypatch.setattr(gm, "grasp_penetration", lambda kin, q, on, nm: np.zeros(len(q)))
-    monkeypatch.setattr(gm, "grasp_penetration_sdf", lambda kin, q, on, nm: np.full(len(q), 0.002))
+    monkeypatch.setattr(gm, "grasp_penetrations", lambda kin, q, on, nm: (np.zeros(len(q)), np.full(len(q), 0.002)))
     monkeypatch.setattr(gm, "summarize", lambda kin, q, on, success, nm, mu, sd, pen=None, pen_sdf=None: {
         "success_all": float(np.mean(success)), "rows": q[:, 1].tolist(), "lam": sorted(set(q[:, 0].tolist()))})
     args = argparse.Namespace(objects=names, per_object=per, guidance_scale=0.1, guidance_sweep=(1.0,), seed=0,
