@@ -411,3 +411,37 @@ def test_render_grasp_pairs_scorers_on_the_same_candidates_and_checks_guidance_o
     assert goals.count("the same checkpoint, pipeline and seed") == 1  # not the other scorer's or K's records
     assert "`grasp_variants_h100_s7_raw.json`, h100): success 30.00 -> 31.00 %" in goals
     assert "measured on h200, not the H100" in goals
+
+
+def test_render_grasp_bins_seen_object_success_by_training_grasps(tmp_path):
+    import json
+
+    import render_grasp as rg
+
+    names = [f"obj{i:02d}" for i in range(48)]
+    counts = {n: 4 * i for i, n in enumerate(names)}  # 0, 4, ..., 188 grasps
+    (tmp_path / "grasp_data.json").write_text(json.dumps({"grasps_per_object": counts}))
+    # success rises with the count except one object: a rank correlation just below 1
+    succ = {n: min(1.0, i / 40) for i, n in enumerate(names)}
+    succ["obj47"] = 0.0
+    per = {n: {"n": 16, "success_rate": v} for n, v in succ.items()}
+    rec = {"machine": "cpu", "step": 5, "objects": names, "per_object": 16,
+           "scenediffuser": {"without_guidance": {"success_all": 0.5, "per_object": per}}}
+    (tmp_path / "grasp_variants_cpu_seen.json").write_text(json.dumps(rec))
+    # a record of the 10 unseen objects is not a seen-objects record
+    (tmp_path / "grasp_variants_cpu_unseen.json").write_text(json.dumps(dict(rec, objects=names[:10])))
+    md = "\n".join(rg.seen_objects_data_markdown(tmp_path))
+    rows = [line for line in md.splitlines() if line.startswith("| `")]
+    assert len(rows) == 1 and "`grasp_variants_cpu_seen.json` | cpu | 5 | 16 |" in rows[0]
+    from scipy.stats import spearmanr
+
+    rho = spearmanr([succ[n] for n in names], [counts[n] for n in names]).statistic
+    assert f"| {rho:.2f} |" in rows[0] and 0.5 < rho < 1
+    # 0-9 grasps: obj00-obj02 (0, 4, 8 grasps) at 0, 2.5, 5 % -> mean 2.5 %; >= 150: obj38-obj47, nine at 95-100 %
+    # (capped at 1) and obj47 at 0
+    assert "| 2.5 % (3) |" in rows[0]
+    top = [succ[n] for n in names if counts[n] >= 150]
+    assert f"| {100 * sum(top) / len(top):.1f} % ({len(top)}) |" in rows[0]
+    assert rows[0].endswith("| obj00 0 % (0), obj47 0 % (188), obj01 2 % (4), obj02 5 % (8), obj03 8 % (12) |")
+    (tmp_path / "grasp_data.json").unlink()
+    assert rg.seen_objects_data_markdown(tmp_path) == []
