@@ -10,6 +10,8 @@
 # sdjax-train --data.max_penetration_mm / --data.penetration_rule. PEN_RULE=sdf needs every seen object's SDF grid,
 # which a compact bundle rebuilds on load (1-3 s an object) before training starts; by the SDF only 10 of the
 # shipped 4,690 grasps lie deeper than 10 mm, so MAX_PEN=0 trains on nearly the same grasps without that cost.
+# On 2026-12-24 (H200) MAX_PEN=0 TRAIN_S=420 LABEL_S=0 trained from scratch to step 57,549; with the headline
+# evaluation it reached 58.4 / 55.6 % (docs/data.md, "Training on all 4,690").
 set -x
 source evals/device/setup.sh || exit 1
 TRAIN_S=${TRAIN_S:-270}; PER_OBJECT=${PER_OBJECT:-16}; RERANK_K=${RERANK_K:-4}; LABEL_S=${LABEL_S:-200}
