@@ -573,7 +573,8 @@ def _guidance_pair(r: dict) -> tuple[dict, dict, float]:
 def _raw_pipeline_records(rec: dict, results: Path) -> list[tuple[str, dict]]:
     """Records (``docs/results/grasp_variants_*.json``, ``grasp_multidex_h*_*.json``) of ``rec``'s checkpoint step,
     weights and objects x rotations (on any machine: the card changes the samples only by run-to-run noise) that
-    sampled without refinement, reranking or success guidance: the headline's model in the original's pipeline (sample with or without guidance, test)."""
+    sampled without refinement, reranking or success guidance: the headline's model in the original's pipeline
+    (sample with or without guidance, test)."""
     if rec.get("refine") is None and rec.get("rerank") is None:
         return []
     out = []
@@ -775,7 +776,8 @@ def seen_objects_data_markdown(results: Path) -> list[str]:
     from scipy.stats import spearmanr
 
     L = ["Seen (training) objects one by one: success without guidance against the object's validated training "
-         f"grasps (`docs/results/grasp_data.json`, {min(counts.values())}-{max(counts.values())} per object; the issue asks for at least 200). Objects the "
+         f"grasps (`docs/results/grasp_data.json`, {min(counts.values())}-{max(counts.values())} per object; the "
+         "issue asks for at least 200). Objects the "
          "synthesizer validates few grasps for are also the ones the physics test rarely passes, so the count "
          "measures how hard an object is as well as how much data the model saw. The counts are the shipped "
          "dataset's, not always what a checkpoint trained on: earlier checkpoints trained on earlier rounds of it, "
