@@ -10,7 +10,7 @@ from _grasp_cases import away, close_grasp, cylinder_object, get_hand, opened
 
 from sdjax.geometry.rotations import matrix_to_rot6d
 from sdjax.sim import SCENEDIFFUSER, STRICT, GraspProtocol, build_grasp_scene, evaluate_grasps, get_protocol
-from sdjax.sim._common import object_xfrc, phase_of_frame, qpos33_to_sim, squeeze_step
+from sdjax.sim._common import ObjectWrench, object_xfrc, phase_of_frame, qpos33_to_sim, squeeze_step
 from sdjax.sim._mujoco_backend import hand_points_world, initial_state, squeeze_signal
 
 
@@ -101,6 +101,21 @@ def test_object_xfrc_closed_forms():
     np.testing.assert_allclose(f[3:], -100 * I @ v[3:])
     g = object_xfrc(np, STRICT, q, v, 5, 2.0, com, I, 1e-3)  # -z gravity, no damping
     np.testing.assert_allclose(g, [0, 0, -2.0 * 9.81, 0, 0, 0])
+
+
+@pytest.mark.parametrize("protocol", [SCENEDIFFUSER, STRICT], ids=["scenediffuser", "strict"])
+def test_scalar_wrench_equals_object_xfrc(protocol):
+    """C MuJoCo's scalar wrench against the array form the MJX backend uses, on random states of every phase."""
+    rng = np.random.default_rng(1)
+    for _ in range(100):
+        q = np.r_[rng.normal(size=3), rng.normal(size=4)]
+        q[3:] /= np.linalg.norm(q[3:])
+        v, com, A = rng.normal(size=6), 0.03 * rng.normal(size=3), rng.normal(size=(3, 3))
+        inertia = 1e-3 * A @ A.T
+        phase = int(rng.integers(-1, 6))
+        got = ObjectWrench(protocol, 0.3, com, inertia, 2e-4)(q.tolist(), v.tolist(), phase)
+        np.testing.assert_allclose(got, object_xfrc(np, protocol, q, v, phase, 0.3, com, inertia, 2e-4),
+                                   rtol=1e-12, atol=1e-14)
 
 
 def test_phase_and_squeeze_step_and_conversion():

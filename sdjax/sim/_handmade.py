@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 
 from sdjax.geometry.rotations import matrix_to_rot6d
-from sdjax.sim._common import object_xfrc
+from sdjax.sim._common import ObjectWrench
 from sdjax.sim._mujoco_backend import initial_state
 from sdjax.sim._protocol import SCENEDIFFUSER, GraspProtocol
 from sdjax.sim._scene import build_grasp_scene
@@ -54,12 +54,12 @@ def close_grasp(hand, obj, *, half_width: float, shift=(0.0, 0.0, 0.0), closure:
     if d.ncon:
         raise RuntimeError(f"close_grasp: the open hand already touches the object ({d.ncon} contacts)")
     qa, va = sc.obj_qpos_adr, sc.obj_dof_adr
+    wrench = ObjectWrench(protocol, sc.obj_mass, sc.obj_com, sc.obj_inertia, sc.obj_volume)
     for f in range(frames):
         a = min(1.0, f / ramp)
         d.ctrl[sc.ctrl_of_dof] = sc.to_sim((1 - a) * start + a * target)
         for _ in range(protocol.substeps):
-            d.xfrc_applied[sc.obj_body] = object_xfrc(np, protocol, d.qpos[qa:qa + 7], d.qvel[va:va + 6], -1,
-                                                      sc.obj_mass, sc.obj_com, sc.obj_inertia, sc.obj_volume)
+            d.xfrc_applied[sc.obj_body] = wrench(d.qpos[qa:qa + 7].tolist(), d.qvel[va:va + 6].tolist(), -1)
             mujoco.mj_step(m, d)
     if d.ncon < min_contacts:
         raise RuntimeError(f"close_grasp: closing did not cage the object ({d.ncon} < {min_contacts} contacts)")

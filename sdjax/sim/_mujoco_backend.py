@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
-from sdjax.sim._common import object_xfrc, phase_of_frame, squeeze_step
+from sdjax.sim._common import ObjectWrench, phase_of_frame, squeeze_step
 from sdjax.sim._scene import GraspScene
 
 
@@ -79,12 +79,14 @@ def run_one(scene: GraspScene, q30: np.ndarray, tree: cKDTree | None = None, ear
     finite = True
     frames_run = pr.num_frames
     phase_start = pr.settle_frames
+    wrench = ObjectWrench(pr, scene.obj_mass, scene.obj_com, scene.obj_inertia, scene.obj_volume)
+    qpos, qvel, xfrc = d.qpos, d.qvel, d.xfrc_applied  # views into d, valid for its lifetime
+    step = mujoco.mj_step
     for frame in range(pr.num_frames):
         phase = int(phase_of_frame(frame, pr))
         for _ in range(pr.substeps):
-            d.xfrc_applied[ob] = object_xfrc(np, pr, d.qpos[qa:qa + 7], d.qvel[va:va + 6], phase, scene.obj_mass,
-                                             scene.obj_com, scene.obj_inertia, scene.obj_volume)
-            mujoco.mj_step(m, d)
+            xfrc[ob] = wrench(qpos[qa:qa + 7].tolist(), qvel[va:va + 6].tolist(), phase)
+            step(m, d)
         frame_pos[frame + 1] = d.qpos[qa:qa + 3]
         if not np.all(np.isfinite(d.qpos)):
             finite = False
