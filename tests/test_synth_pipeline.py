@@ -177,6 +177,14 @@ def test_round_size_runs_the_same_candidates_in_shorter_rounds(tmp_path):
     assert r.batches == 1
     np.testing.assert_allclose(s.qpos, r.qpos, atol=1e-6)
     np.testing.assert_array_equal(s.success_scenediffuser, r.success_scenediffuser)
+    # without pipelining (each round's physics before the next synthesis) the same rounds give the same shard
+    seq = small.replace(pipeline=False)
+    assert settings_hash(seq) == settings_hash(CFG)
+    run(seq, tmp_path / "seq", progress=False, command="test", preset="test")
+    q = load_shard(shard_path(tmp_path / "seq", OBJ))
+    assert q.batches == 3
+    np.testing.assert_array_equal(q.qpos, s.qpos)
+    np.testing.assert_array_equal(q.success_scenediffuser, s.success_scenediffuser)
     with pytest.raises(ValueError, match="round_size"):
         CFG.replace(round_size=0)
 

@@ -75,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk", type=int, default=None, help="rows per MJX physics batch (adaptive allocation)")
     p.add_argument("--no-mjx-stream", action="store_true",
                    help="MJX filter with full rollouts instead of the early-exit slot stream (same verdict rule)")
+    p.add_argument("--no-pipeline", action="store_true",
+                   help="--sim mujoco: wait for each round's physics before synthesizing the next (by default the next "
+                        "round synthesizes while the process pool tests the last one)")
     p.add_argument("--mjx-impl", choices=("jax", "warp"), default=None,
                    help="MJX filter implementation: jax (default) or warp (MuJoCo Warp, needs warp-lang; full rollouts)")
     p.add_argument("--filter-protocol", default=None, metavar="SPEC",
@@ -123,6 +126,8 @@ def config_from_args(args: argparse.Namespace):
         kw["synth"] = dataclasses.replace(cfg.synth, **synth)
     if args.no_mjx_stream:
         kw["mjx_stream"] = False
+    if getattr(args, "no_pipeline", False):
+        kw["pipeline"] = False
     return cfg.replace(**kw)
 
 
@@ -239,7 +244,9 @@ def _run_summary(rounds: list[dict]) -> dict:
     last, steady = rounds[-1], rounds[1:]
     val = sum(r["round_validated"] for r in steady)
     sim = sum(r["round_sim_s"] for r in steady)
-    sec = sim + sum(r["round_synth_s"] for r in steady)
+    # wall seconds between rounds' verdicts where recorded (a pipelined run overlaps synthesis and physics)
+    sec = (sum(r["round_wall_s"] for r in steady) if all("round_wall_s" in r for r in steady)
+           else sim + sum(r["round_synth_s"] for r in steady))
     return {"rounds": len(rounds), "machine": machine_name(), "elapsed_s": last["elapsed_s"],
             "compile_s": last["compile_s"], "synth_s": last["synth_s"], "sim_s": last["sim_s"],
             "validated": sum(r["round_validated"] for r in rounds), "candidates": sum(r["rows"] for r in rounds),

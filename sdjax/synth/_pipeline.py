@@ -68,6 +68,10 @@ class PipelineConfig:
         candidates in shorter rounds (a CPU run of a GPU preset that saves, and can be stopped, every few minutes).
         Synthesis calls stay ``batch`` rows (padded) so the candidates are the same bits whatever the round size;
         a round of ``round_size`` x objects well below ``batch`` pays for the padding.
+      pipeline: C MuJoCo filter only: synthesize round k + 1 on the accelerator while round k's physics runs on the
+        process pool, so the two overlap. Round k + 1 is allocated before round k's verdicts are in, so an object
+        may get one round more than it needed (never past ``max_candidates``); the candidates stay those of the
+        object's key sequence, only the prefix can be one round longer. Not part of the settings hash.
     """
 
     objects: tuple[str, ...] = ()
@@ -90,6 +94,7 @@ class PipelineConfig:
     round_size: int | None = None
     mjx_impl: str = "jax"
     filter_protocol: str = "scenediffuser"
+    pipeline: bool = True
 
     def __post_init__(self):
         if self.round_size is not None and self.round_size < 1:
@@ -239,7 +244,7 @@ def settings_hash(cfg: PipelineConfig) -> str:
     physics backend (MJX and C MuJoCo verdicts agree to about 0.9, see ``sdjax.sim``)."""
     d = cfg.to_dict()
     for k in ("objects", "workers", "sim_backend", "allocation", "chunk", "per_object", "max_candidates",
-              "mjx_stream", "round_size", "mjx_impl"):
+              "mjx_stream", "round_size", "mjx_impl", "pipeline"):
         d.pop(k)
     for group, fields in _NEUTRAL.items():
         sub = d[group] if group else d

@@ -106,15 +106,18 @@ class _Obj:
                            batches=self.rounds, synth_s=self.synth_s, sim_s=self.sim_s, settings=settings)
 
 
-def _allocate(states: list[_Obj], todo: list[int], buckets: dict, cfg: PipelineConfig) -> dict[int, int]:
+def _allocate(states: list[_Obj], todo: list[int], buckets: dict, cfg: PipelineConfig,
+              reserved: dict[int, int] | None = None) -> dict[int, int]:
     """Candidates per object index for the next round.
 
     ``fixed``: ``batch`` for every unfinished object. ``adaptive``: one piece bucket per round, the one with the most
     validated grasps still missing, gets exactly ``chunk`` rows, shared among its unfinished objects by what each
     still needs at its observed pass rate (prior 0.25); rows left over go to the objects that need most, as extra
-    candidates.
+    candidates. ``reserved``: candidates per object already synthesized in a round still being filtered (they count
+    against ``max_candidates``).
     """
-    left = {i: cfg.max_candidates - states[i].n_cand for i in todo}
+    reserved = reserved or {}
+    left = {i: cfg.max_candidates - states[i].n_cand - reserved.get(i, 0) for i in todo}
     if cfg.allocation == "fixed":
         return {i: min(cfg.round_size or cfg.batch, left[i]) for i in todo}
     missing = lambda i: max(0, cfg.per_object - states[i].n_val)  # noqa: E731
@@ -220,55 +223,90 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
     round_s = None
     durations: list[float] = []
     rnd = 0
-    try:
-        while todo:
-            elapsed = time.perf_counter() - t_start
-            if time_budget is not None and elapsed + (round_s or 0.0) > time_budget:
-                break  # (a budget of 0 starts no round: the shards are only assembled)
-            t_round = time.perf_counter()
-            alloc = _allocate(states, todo, buckets, cfg)
-            # --- synthesis: all rows of the round, in calls of a fixed row count (one compile) ---
-            oi = np.concatenate([np.full(k, i) for i, k in alloc.items()]).astype(np.int32)
-            start = {i: states[i].n_cand for i in alloc}
-            ks = jnp.concatenate([candidate_keys(keys[i], start[i], k, cfg.batch) for i, k in alloc.items()])
-            t0 = time.perf_counter()
-            q, e = _synth_in_calls(sh, stack, oi, ks, cfg)
-            t_syn = time.perf_counter() - t0
-            # --- physics filter ---
-            t0 = time.perf_counter()
+    reserved = {i: 0 for i in range(len(names))}  # candidates of rounds synthesized but not yet filtered
+    inflight = None  # the C MuJoCo path: the round whose physics runs on the pool while the next one synthesizes
+    t_done = time.perf_counter()  # when the last round's verdicts came in
+
+    def finish(r):
+        """Take a started round's verdicts into the object states: shards, strict tests, ``on_round``."""
+        nonlocal rnd, round_s, t_done
+        alloc, oi, q, e, t_syn = r["alloc"], r["oi"], r["q"], r["e"], r["synth_s"]
+        t0 = time.perf_counter()
+        if r["jobs"] is None:  # MJX: the filter runs now
             sd, pen, c_s = _filter(q, oi, alloc, buckets, scenes["scenediffuser"], programs, pool, cfg)
-            t_sim = time.perf_counter() - t0 - c_s
-            tot["compile_s"] += c_s
-            tot["synth_s"] += t_syn
-            tot["sim_s"] += t_sim
-            # --- bookkeeping: per object rows, shards ---
-            off = 0
-            for i, k in alloc.items():
-                r = slice(off, off + k)
-                off += k
-                s = states[i]
-                s.add(qpos=q[r], energy=e[r], sd=sd[r], st=np.zeros(k, bool), pen=pen[r], tested=np.zeros(k, bool))
-                s.rounds += 1
-                s.synth_s += t_syn * k / len(oi)
-                s.sim_s += t_sim * k / len(oi)
-            # --- strict verdicts in the background ---
-            _submit_strict(pool, pending, in_flight, alloc, scenes["strict"], states, cfg)
-            dirty.update(alloc)
-            dirty.update(_collect_strict(pending, in_flight, states, wait=not mjx))
-            _save(dirty, states, save, settings)
-            todo = [i for i in todo if not states[i].complete(cfg)]
-            rnd += 1
-            # a round's expected length: the longest since the first one (which compiles the synthesizer), without
-            # physics compiles (the stream filter compiles every bucket before round 1, the batched one compiles a
-            # bucket in its first round)
-            durations.append(time.perf_counter() - t_round - c_s)
-            round_s = max(durations[1:]) if len(durations) > 1 else durations[0]
-            if on_round is not None:
-                on_round(dict(round=rnd, rows=len(oi), validated=sum(s.n_val for s in states),
-                              candidates=sum(s.n_cand for s in states), finished=len(names) - len(todo),
-                              round_validated=int(sd.sum()), round_synth_s=t_syn, round_sim_s=t_sim,
-                              pending_strict=sum(len(p[1]) for p in pending),
-                              elapsed_s=time.perf_counter() - t_start, **tot))
+        else:
+            sd, pen, c_s = _collect_filter(len(q), r["jobs"])
+        # physics seconds of the round: the MJX filter's run, or (C MuJoCo) from submission to the last verdict,
+        # which overlaps the next round's synthesis
+        t_sim = (time.perf_counter() - t0 - c_s) if r["jobs"] is None else time.perf_counter() - r["submitted"]
+        tot["compile_s"] += c_s
+        tot["synth_s"] += t_syn
+        tot["sim_s"] += t_sim
+        off = 0
+        for i, k in alloc.items():
+            sl = slice(off, off + k)
+            off += k
+            st = states[i]
+            st.add(qpos=q[sl], energy=e[sl], sd=sd[sl], st=np.zeros(k, bool), pen=pen[sl], tested=np.zeros(k, bool))
+            st.rounds += 1
+            st.synth_s += t_syn * k / len(oi)
+            st.sim_s += t_sim * k / len(oi)
+            reserved[i] -= k
+        # --- strict verdicts in the background ---
+        _submit_strict(pool, pending, in_flight, alloc, scenes["strict"], states, cfg)
+        dirty.update(alloc)
+        dirty.update(_collect_strict(pending, in_flight, states, wait=cfg.sim_backend == "mujoco" and not pipelined))
+        _save(dirty, states, save, settings)
+        rnd += 1
+        now = time.perf_counter()
+        # a round's expected length: the longest since the first one (which compiles the synthesizer), without
+        # physics compiles (the stream filter compiles every bucket before round 1, the batched one compiles a
+        # bucket in its first round); pipelined, the time between two rounds' verdicts
+        durations.append(now - t_done - c_s)
+        round_s = max(durations[1:]) if len(durations) > 1 else durations[0]
+        wall = now - t_done - c_s
+        t_done = now
+        if on_round is not None:
+            on_round(dict(round=rnd, rows=len(oi), validated=sum(x.n_val for x in states),
+                          candidates=sum(x.n_cand for x in states), finished=len(names) - len(unfinished()),
+                          round_validated=int(sd.sum()), round_synth_s=t_syn, round_sim_s=t_sim, round_wall_s=wall,
+                          pending_strict=sum(len(p[1]) for p in pending),
+                          elapsed_s=time.perf_counter() - t_start, **tot))
+
+    def unfinished():
+        return [i for i in range(len(states))
+                if not _complete(states[i].n_val, states[i].n_cand + reserved[i], cfg)]
+
+    pipelined = cfg.sim_backend == "mujoco" and cfg.pipeline
+    try:
+        while todo or inflight is not None:
+            elapsed = time.perf_counter() - t_start
+            started = None
+            # (a budget of 0 starts no round: the shards are only assembled)
+            if todo and not (time_budget is not None and elapsed + (round_s or 0.0) > time_budget):
+                alloc = _allocate(states, todo, buckets, cfg, reserved)
+                # --- synthesis: all rows of the round, in calls of a fixed row count (one compile) ---
+                oi = np.concatenate([np.full(k, i) for i, k in alloc.items()]).astype(np.int32)
+                ks = jnp.concatenate([candidate_keys(keys[i], states[i].n_cand + reserved[i], k, cfg.batch)
+                                      for i, k in alloc.items()])
+                t0 = time.perf_counter()
+                q, e = _synth_in_calls(sh, stack, oi, ks, cfg)
+                started = dict(alloc=alloc, oi=oi, q=q, e=e, synth_s=time.perf_counter() - t0, jobs=None)
+                for i, k in alloc.items():
+                    reserved[i] += k
+                if cfg.sim_backend == "mujoco":  # queued now; collected after the next round's synthesis
+                    started["jobs"] = _submit_filter(q, oi, alloc, scenes["scenediffuser"], pool)
+                    started["submitted"] = time.perf_counter()
+            if inflight is not None:
+                finish(inflight)
+                inflight = None
+            if started is None:
+                break
+            if pipelined:
+                inflight = started
+            else:
+                finish(started)
+            todo = unfinished()
         # rows no round has submitted yet (a resumed run's backlog), then wait for what the budget allows
         _submit_strict(pool, pending, in_flight, range(len(states)), scenes["strict"], states, cfg)
         deadline = None if time_budget is None else t_start + time_budget
@@ -337,6 +375,22 @@ def _synth_in_calls(sh, stack, oi, keys, cfg):
     return np.concatenate(qs), np.concatenate(es)
 
 
+def _submit_filter(q, oi, alloc, scenes, pool) -> list:
+    """Queue the C MuJoCo filter tests of a round's rows on ``pool``: [(rows, PendingVerdicts)] per object."""
+    ok = np.all(np.isfinite(q), axis=1)
+    jobs = [np.where(ok & (oi == i))[0] for i in alloc]
+    return [(r, pool.submit(scenes[i], q[r], early_exit=True)) for i, r in zip(alloc, jobs) if len(r)]
+
+
+def _collect_filter(n: int, jobs: list):
+    """Wait for ``_submit_filter``'s tests: success (n,), initial penetration (n,), compile s (0)."""
+    sd, pen = np.zeros(n, bool), np.full(n, np.nan)
+    for r, p in jobs:
+        v = p.result()
+        sd[r], pen[r] = v.success, v.init_penetration
+    return sd, pen, 0.0
+
+
 def _filter(q, oi, alloc, buckets, scenes, programs, pool, cfg):
     """Protocol-``scenediffuser`` verdicts of the round's rows: success (B,), initial penetration (B,), compile s."""
     from sdjax.sim import verdicts_from_trajectories
@@ -347,12 +401,7 @@ def _filter(q, oi, alloc, buckets, scenes, programs, pool, cfg):
     ok = np.all(np.isfinite(q), axis=1)
     compile_s = 0.0
     if cfg.sim_backend == "mujoco":
-        jobs = [(i, np.where(ok & (oi == i))[0]) for i in alloc]
-        jobs = [(i, r, pool.submit(scenes[i], q[r], early_exit=True)) for i, r in jobs if len(r)]
-        for i, r, p in jobs:
-            v = p.result()
-            sd[r], pen[r] = v.success, v.init_penetration
-        return sd, pen, compile_s
+        return _collect_filter(B, _submit_filter(q, oi, alloc, scenes, pool))
     from sdjax.sim._mjx_backend import program_for_scenes, run_batch_mjx_multi
 
     for key, members in buckets.items():
