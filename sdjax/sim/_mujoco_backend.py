@@ -54,13 +54,16 @@ def initial_penetration(d: mujoco.MjData) -> float:
     return float(max(0.0, -np.min(d.contact.dist[: d.ncon])))
 
 
-def run_one(scene: GraspScene, q30: np.ndarray, tree: cKDTree | None = None, early_exit: bool = False) -> dict:
+def run_one(scene: GraspScene, q30: np.ndarray, tree: cKDTree | None = None, early_exit: bool = False,
+            wrench=None) -> dict:
     """Run the protocol for one grasp ``q30`` (30,) in C MuJoCo.
 
     Args:
       early_exit: stop at the end of the first load phase whose displacement fails the pass rule (the verdict is
         then already known: about 60 % of synthesized candidates fail the first push, so a filter runs about 1.5x
         fewer frames); the frames not simulated are NaN in ``frame_pos`` while ``finite`` stays True.
+      wrench: ``(obj_q, obj_v, phase) -> (6,)`` object wrench per substep (default: the scene's ``ObjectWrench``;
+        ``evals/bench_mujoco_wrench.py`` passes the array form to time the two).
     Returns:
       dict with ``targets`` (30,), ``init_penetration`` (m), ``frame_pos`` (num_frames + 1, 3) object origin after
       each frame (row 0 = start), ``finite`` (bool), ``frames_run`` (int).
@@ -79,7 +82,7 @@ def run_one(scene: GraspScene, q30: np.ndarray, tree: cKDTree | None = None, ear
     finite = True
     frames_run = pr.num_frames
     phase_start = pr.settle_frames
-    wrench = ObjectWrench(pr, scene.obj_mass, scene.obj_com, scene.obj_inertia, scene.obj_volume)
+    wrench = wrench or ObjectWrench(pr, scene.obj_mass, scene.obj_com, scene.obj_inertia, scene.obj_volume)
     qpos, qvel, xfrc = d.qpos, d.qvel, d.xfrc_applied  # views into d, valid for its lifetime
     step = mujoco.mj_step
     for frame in range(pr.num_frames):
