@@ -160,6 +160,13 @@ class GraspTrainData:
                 "grasps": int(len(self.x)), "joint_mean": x27[:, 3:].mean(0).tolist(),
                 "joint_std": x27[:, 3:].std(0).tolist()}
 
+    def with_normalizer(self, normalizer: dict) -> "GraspTrainData":
+        """The same grasps normalised by ``normalizer`` (a ``GraspNormalizer.to_dict()``, e.g. the one a checkpoint
+        was trained with, for fine-tuning it); values may then fall slightly outside [-1, 1]."""
+        norm = task.GraspNormalizer.from_dict(normalizer)
+        x27 = self.normalizer.denormalize(jnp.asarray(self.x))
+        return dataclasses.replace(self, x=np.asarray(norm.normalize(x27), np.float32), normalizer=norm)
+
     def batch(self, rng: np.random.Generator, batch_size: int) -> dict[str, np.ndarray]:
         i = rng.integers(0, len(self.x), size=batch_size)
         n_all = self.clouds.shape[1]

@@ -276,11 +276,16 @@ def train(
     devices: list | None = None,
     progress: bool = True,
     save: bool = True,
+    init: "LoadedModel | None" = None,
 ) -> TrainResult:
     """Train ``cfg`` on ``data`` for ``cfg.train.steps`` steps, checkpointing into ``out_dir``.
 
     With ``resume`` and an existing checkpoint, training continues from its step with identical results to an
     uninterrupted run. The metrics log is ``out_dir/metrics.jsonl`` (one JSON object per logged step).
+
+    ``init`` (a ``LoadedModel``, see ``fine_tune_start``): a fresh run starts from its weights (its moving average,
+    where it sampled with one) instead of a random initialisation, with a new optimizer state at step 0; ignored when
+    ``resume`` finds a checkpoint in ``out_dir`` (a resumed fine-tune continues from its own checkpoint).
     """
     out = Path(out_dir or cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -291,6 +296,14 @@ def train(
     cfg_dict = {"experiment": cfg.name, "config": config_lib.to_dict(cfg), "command": command_line()}
     if hasattr(data, "metadata"):  # e.g. normalisation bounds derived from the training set
         cfg_dict["data_meta"] = data.metadata()
+    if init is not None:
+        if config_lib.to_dict(init.cfg.model) != config_lib.to_dict(cfg.model):
+            raise ValueError("init: the checkpoint's network differs from cfg.model; build cfg with fine_tune_start")
+        p = jax.tree.map(jnp.array, init.params)
+        state = state.replace(params=p, stats=jax.tree.map(jnp.array, init.stats), opt_state=tx.init(p),
+                              ema_params=jax.tree.map(jnp.array, p) if state.ema_params is not None else None)
+        cfg_dict["init_from"] = {"path": str(getattr(init, "source", "")), "step": int(init.step),
+                                 "weights": init.weights}
     if resume and mgr is not None and mgr.latest_step() is not None:
         if ckpt.read_config(out).get("sampling_only"):
             raise ValueError(f"{out} is a sampling-only checkpoint (export_sampling_checkpoint: its raw weights and "
@@ -360,6 +373,7 @@ class LoadedModel:
     command: str = ""  # the command line that trained it ("" for checkpoints written before it was saved)
     trained_data: Any = None  # the data config it was trained with, where sdjax-eval overrode ``data.*`` (else cfg.data)
     weights: str = "raw"  # "ema" when ``params`` are the moving average of the training weights
+    source: str = ""  # the checkpoint folder, where fine_tune_start loaded it
 
     def module(self) -> nnx.Module:
         m = self.model.module(self.params, self.stats)
@@ -414,6 +428,19 @@ def export_sampling_checkpoint(src: str | Path, dst: str | Path, step: int | Non
     dst = Path(dst)
     ckpt.save(ckpt.manager(dst, keep=1), got, slim, {**meta, "sampling_only": True, "exported_from": str(src)})
     return dst
+
+
+def fine_tune_start(src: str | Path, cfg: config_lib.ExperimentConfig
+                    ) -> tuple[config_lib.ExperimentConfig, LoadedModel]:
+    """What ``train(..., init=...)`` starts a fine-tune from: ``cfg`` with the network (``model``) and diffusion
+    settings of the checkpoint in ``src`` (they define the weights), and that checkpoint loaded with the weights it
+    samples with (``load_checkpoint(src)``; a sampling-only export works). The training, data and output settings
+    stay ``cfg``'s. Raises ValueError when ``src`` holds another experiment."""
+    loaded = load_checkpoint(src)
+    if loaded.cfg.name != cfg.name:
+        raise ValueError(f"--init-from {src} holds a {loaded.cfg.name!r} model, not {cfg.name!r}")
+    loaded = dataclasses.replace(loaded, source=str(src))
+    return dataclasses.replace(cfg, model=loaded.cfg.model, diffusion=loaded.cfg.diffusion), loaded
 
 
 def load_checkpoint(out_dir: str | Path, step: int | None = None, *, weights: str = "auto") -> LoadedModel:

@@ -192,3 +192,23 @@ def test_a_sampling_only_export_samples_like_its_source_and_refuses_raw_weights_
     train_lib.train(tiny_cfg(tmp_path), data, out_dir=tmp_path / "b", progress=False)
     with pytest.raises(ValueError, match="no moving average"):
         train_lib.export_sampling_checkpoint(tmp_path / "b", tmp_path / "slim_b")
+
+
+def test_fine_tune_starts_from_the_checkpoints_sampling_weights_with_its_network(tmp_path):
+    """``--init-from``: a sampling-only export seeds a fresh run; with lr 0 its weights stay the source's moving
+    average; the network comes from the checkpoint, whatever the new config says."""
+    cfg = tiny_cfg(tmp_path, **{"train.ema_decay": 0.6})
+    data = experiments.get("toy2d").train_data(cfg)
+    train_lib.train(cfg, data, out_dir=tmp_path / "a", progress=False)
+    train_lib.export_sampling_checkpoint(tmp_path / "a", tmp_path / "slim")
+    src = train_lib.load_checkpoint(tmp_path / "a")
+    other = tiny_cfg(tmp_path, **{"train.lr": 0.0, "train.steps": 2, "model.d_model": 2 * cfg.model.d_model})
+    ft_cfg, init = train_lib.fine_tune_start(tmp_path / "slim", other)
+    assert ft_cfg.model == cfg.model and ft_cfg.train.steps == 2 and init.source == str(tmp_path / "slim")
+    train_lib.train(ft_cfg, data, out_dir=tmp_path / "ft", progress=False, init=init)
+    ft = train_lib.load_checkpoint(tmp_path / "ft", weights="raw")
+    assert ft.step == 2 and _leaves_equal(ft.params, src.params)
+    with pytest.raises(ValueError, match="network differs"):
+        train_lib.train(other, data, out_dir=tmp_path / "bad", progress=False, init=init)
+    with pytest.raises(ValueError, match="not 'grasp_multidex'"):
+        train_lib.fine_tune_start(tmp_path / "slim", experiments.load_config("grasp_multidex", "demo", {}))
