@@ -246,41 +246,43 @@ def _early_exit_section(ee: dict) -> str:
             + _commands(rows) + "\n")
 
 
-def _wrench_section(w) -> str:
-    """C MuJoCo with the scalar object wrench against numpy ``object_xfrc`` (``evals/bench_mujoco_wrench.py``)."""
-    rows = w["runs"] if isinstance(w, dict) else (w or [])
+def _runs_section(rec, title: str, text: str, cols: list[str], headers: list[str]) -> str:
+    """A results file's runs (a list, or {runs: [...]}) as one section: title, text, table, commands."""
+    rows = rec["runs"] if isinstance(rec, dict) else (rec or [])
     if not rows:
         return ""
-    return ("### C MuJoCo: the per-substep object wrench (`evals/bench_mujoco_wrench.py`)\n\n"
-            "The C backend sets the object's damping + load wrench before each of the 5,000 substeps of a "
-            "`scenediffuser` test. Until 2026-12-24 it did so with numpy (`object_xfrc`), which cost about 100 us a "
-            "call against about 50 us for the `mj_step` itself; `ObjectWrench` does the same arithmetic on Python "
-            "floats. Both in one process on the same grasps, every test to the protocol's end; the two differ by "
-            "float rounding only. The C MuJoCo rows of the tables above and below that are dated before "
-            "2026-12-24 ran the numpy form.\n\n"
-            + _table(rows, ["machine", "set", "grasps", "s_per_test_numpy", "s_per_test_scalar", "speedup",
-                            "same_verdicts", "max_position_diff_m"],
-                     ["machine", "grasp set", "grasps", "s/test numpy", "s/test scalar", "speedup",
-                      "same verdicts", "max position difference (m)"])
-            + "\n\nCommands:\n" + _commands(rows) + "\n")
+    return f"### {title}\n\n{text}\n\n" + _table(rows, cols, headers) + "\n\nCommands:\n" + _commands(rows) + "\n"
+
+
+def _wrench_section(w) -> str:
+    """C MuJoCo with the scalar object wrench against numpy ``object_xfrc`` (``evals/bench_mujoco_wrench.py``)."""
+    return _runs_section(
+        w, "C MuJoCo: the per-substep object wrench (`evals/bench_mujoco_wrench.py`)",
+        "The C backend sets the object's damping + load wrench before each of the 5,000 substeps of a "
+        "`scenediffuser` test. Until 2026-12-24 it did so with numpy (`object_xfrc`), which cost about 100 us a "
+        "call against about 50 us for the `mj_step` itself; `ObjectWrench` does the same arithmetic on Python "
+        "floats. Both in one process on the same grasps, every test to the protocol's end; the two differ by "
+        "float rounding only. The C MuJoCo rows of the tables above and below that are dated before "
+        "2026-12-24 ran the numpy form.",
+        ["machine", "set", "grasps", "s_per_test_numpy", "s_per_test_scalar", "speedup", "same_verdicts",
+         "max_position_diff_m"],
+        ["machine", "grasp set", "grasps", "s/test numpy", "s/test scalar", "speedup", "same verdicts",
+         "max position difference (m)"])
 
 
 def _physics_timing_section(t) -> str:
     """Stage timings of one evaluation's C MuJoCo physics (``evals/time_grasp_physics.py``)."""
-    rows = t["runs"] if isinstance(t, dict) else (t or [])
-    if not rows:
-        return ""
-    return ("### The physics of one evaluation, stage by stage (`evals/time_grasp_physics.py`)\n\n"
-            "The grasps of one setting of a saved `sdjax-eval --exp grasp_multidex` run (`--save-grasps`), tested "
-            "again with C MuJoCo on a started process pool: loading the objects, compiling their scenes, spawning "
-            "the workers, and the tests themselves (early exit, as `sdjax-eval` runs them). Agreement: verdicts "
-            "equal to the file's (recorded on another machine or before the scalar wrench, so marginal grasps may "
-            "differ).\n\n"
-            + _table(rows, ["machine", "setting", "grasps", "workers", "load_s", "scenes_s", "pool_start_s", "run_s",
-                            "grasp_tests_per_s", "success", "agreement"],
-                     ["machine", "setting", "grasps", "workers", "load (s)", "scenes (s)", "pool start (s)",
-                      "tests (s)", "grasp tests/s", "success", "agreement with file"])
-            + "\n\nCommands:\n" + _commands(rows) + "\n")
+    return _runs_section(
+        t, "The physics of one evaluation, stage by stage (`evals/time_grasp_physics.py`)",
+        "The grasps of one setting of a saved `sdjax-eval --exp grasp_multidex` run (`--save-grasps`), tested "
+        "again with C MuJoCo on a started process pool: loading the objects, compiling their scenes, spawning "
+        "the workers, and the tests themselves (early exit, as `sdjax-eval` runs them). Agreement: verdicts "
+        "equal to the file's (recorded on another machine or before the scalar wrench, so marginal grasps may "
+        "differ).",
+        ["machine", "setting", "grasps", "workers", "load_s", "scenes_s", "pool_start_s", "run_s",
+         "grasp_tests_per_s", "success", "agreement"],
+        ["machine", "setting", "grasps", "workers", "load (s)", "scenes (s)", "pool start (s)", "tests (s)",
+         "grasp tests/s", "success", "agreement with file"])
 
 
 def _eval_physics_section(results: Path) -> str:
