@@ -30,10 +30,17 @@ from sdjax.results import RESULTS_DIR, stamp, write_json
 
 
 def load_parts(folder) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(qpos (N, 33), object_name (N,), success (N,)) of every candidate in the synthesis shards of ``folder``."""
+    """(qpos (N, 33), object_name (N,), success (N,)) of every candidate in the synthesis shards of ``folder`` on
+    the seen (training) objects: the shipped shards also hold the unseen objects' grasps (the dataset wants all 58
+    objects, as MultiDex has them), which must not train a scorer that ranks grasps on those objects."""
+    from sdjax.data.objects import list_objects
+
+    seen = set(list_objects("seen"))
     q, n, s = [], [], []
     for f in sorted(glob.glob(str(Path(folder) / "*.npz"))):
         z = np.load(f, allow_pickle=True)
+        if str(z["name"]) not in seen:
+            continue
         q.append(z["qpos"])
         n.append(np.full(len(z["qpos"]), str(z["name"])))
         s.append(np.asarray(z["success_scenediffuser"], bool))
