@@ -18,12 +18,20 @@ grasps / (synthesis + physics seconds) over every round after the first, compile
 that run was on. A run of a single round has no steady state: its rate over that round (the synthesizer's compile
 included, the physics compiles excluded, so a lower bound of the steady rate) goes to ``synth_bench["<machine>
 first round"]`` only, never to ``synth_validated_per_s``.
+
+``--from-log`` does the same from the round lines of an ``sdjax-synth`` log (``--run-command`` names the run), for a
+run stopped before it wrote its ``stats.json``: the steady rate is the validated grasps of every round after the
+first over the wall seconds between the first and the last round's line (the pipelined rounds overlap synthesis and
+physics, so their sum would double-count).
+
+    python evals/bench_synth.py --from-log runs/data/x/synth.log --device-tag cpu --run-command "sdjax-synth ..."
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 import tempfile
 import time
 
@@ -54,9 +62,14 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=str(RESULTS_DIR / "grasp_data.json"))
     p.add_argument("--from-stats", default=None, metavar="STATS_JSON",
                    help="record the steady-state rate of this sdjax-synth run's stats.json instead of benchmarking")
+    p.add_argument("--from-log", default=None, metavar="SYNTH_LOG",
+                   help="record the steady-state rate from the round lines of an sdjax-synth log")
+    p.add_argument("--run-command", default=None, help="--from-log: the sdjax-synth command that wrote the log")
     args = p.parse_args(argv)
     if args.from_stats:
         return record_run(args.from_stats, args.out)
+    if args.from_log:
+        return record_log(args.from_log, args.out, args.device_tag or machine_name(), args.run_command or "")
 
     cfg = PRESETS[args.preset]
     scfg = cfg.synth if args.steps is None else dataclasses.replace(cfg.synth, num_steps=args.steps)
@@ -142,6 +155,44 @@ def record_run(stats_path: str, out: str) -> int:
                                                       **entry)
     write_json(out, rec)
     print(f"{machine}: {rate:.3f} validated grasps/s (steady state of {stats_path}); wrote {out}")
+    return 0
+
+
+_ROUND = re.compile(r"round (\d+) .*?; (\d+) rows, (\d+) validated, synth ([\d.]+) s, physics ([\d.]+) s .*?"
+                    r"([\d.]+) s elapsed")
+
+
+def rounds_from_log(text: str) -> list[dict]:
+    """The ``sdjax-synth`` round lines of a log as ``on_round``-like dicts (rows, round_validated, round_synth_s,
+    round_sim_s, elapsed_s), in order."""
+    out = []
+    for m in _ROUND.finditer(text):
+        r, rows, val, syn, sim, el = m.groups()
+        out.append(dict(round=int(r), rows=int(rows), round_validated=int(val), round_synth_s=float(syn),
+                        round_sim_s=float(sim), elapsed_s=float(el)))
+    return out
+
+
+def record_log(log_path: str, out: str, machine: str, run_command: str) -> int:
+    """Write the steady-state rate of the rounds logged in ``log_path`` into ``out`` (see the module docstring)."""
+    from pathlib import Path
+
+    rounds = rounds_from_log(Path(log_path).read_text())
+    if len(rounds) < 2:
+        raise SystemExit(f"{log_path}: {len(rounds)} round lines; a steady rate needs at least two")
+    steady = rounds[1:]
+    wall = rounds[-1]["elapsed_s"] - rounds[0]["elapsed_s"]
+    val = sum(r["round_validated"] for r in steady)
+    rate = val / wall
+    rec = read_json(out, default={}) or {}
+    rec.setdefault("synth_validated_per_s", {})[machine] = rate
+    rec.setdefault("synth_bench", {})[machine] = dict(
+        validated_per_s=rate, tests_per_s=sum(r["rows"] for r in steady) / wall, source="sdjax-synth log",
+        log=str(log_path), run_command=run_command, rounds=len(rounds), steady_rounds=len(steady), wall_s=wall,
+        validated=val, candidates=sum(r["rows"] for r in steady), command=command_line(), date=today())
+    write_json(out, rec)
+    print(f"{machine}: {rate:.3f} validated grasps/s over rounds 2-{rounds[-1]['round']} of {log_path} "
+          f"({val} validated in {wall:.0f} s); wrote {out}")
     return 0
 
 

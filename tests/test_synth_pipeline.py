@@ -284,3 +284,27 @@ def test_shipped_multidex_like_dataset_matches_its_resumable_shards():
     stats = json.loads((root / "stats.json").read_text())
     assert stats["grasps_total"] == int(ds.success_scenediffuser.sum())
     assert stats["candidates"] == len(ds.qpos)
+
+
+def test_bench_synth_reads_the_steady_rate_from_a_logs_round_lines(tmp_path):
+    """``bench_synth.py --from-log``: the real round-line format of ``sdjax-synth``; rounds after the first over the
+    wall seconds between the first and the last line."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_synth", Path(__file__).parents[1] / "evals/bench_synth.py")
+    bs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bs)
+    log = tmp_path / "synth.log"
+    line = ("sdjax-synth: round {r} 0/10 objects done, pass 0.33, strict queue 370; {n} rows, {v} validated, synth "
+            "347.7 s, physics 420.6 s (compiles so far 0 s), {e} s elapsed\n")
+    log.write_text("sdjax-synth: resuming\n" + line.format(r=1, n=960, v=319, e=781) + "noise\n"
+                   + line.format(r=2, n=960, v=317, e=1229) + line.format(r=3, n=288, v=45, e=1700))
+    assert [r["round_validated"] for r in bs.rounds_from_log(log.read_text())] == [319, 317, 45]
+    out = tmp_path / "grasp_data.json"
+    bs.record_log(str(log), str(out), "cpu", "sdjax-synth --preset multidex_like")
+    e = json.loads(out.read_text())["synth_bench"]["cpu"]
+    assert e["validated_per_s"] == pytest.approx((317 + 45) / (1700 - 781))
+    assert e["tests_per_s"] == pytest.approx((960 + 288) / (1700 - 781)) and e["steady_rounds"] == 2
+    (tmp_path / "one.log").write_text(line.format(r=1, n=1, v=1, e=1))
+    with pytest.raises(SystemExit, match="at least two"):
+        bs.record_log(str(tmp_path / "one.log"), str(out), "cpu", "")
