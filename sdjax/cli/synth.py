@@ -301,6 +301,10 @@ def _rate_source(src: dict) -> str:
     if src.get("source") == "sdjax-synth run":
         return (f"steady state of the `{src.get('preset')}` run ({src.get('rounds')} rounds, "
                 f"{src.get('tests_per_s') or float('nan'):.1f} grasp tests/s)")
+    if src.get("source") == "sdjax-synth log":
+        return (f"rounds 2-{src.get('rounds')} of an `sdjax-synth` log (`{src.get('log')}`: {src.get('validated')} "
+                f"validated in {src.get('wall_s') or float('nan'):.0f} s, {src.get('tests_per_s') or float('nan'):.1f} "
+                f"grasp tests/s)")
     return f"{src.get('batches', '?')} timed batches of {src.get('batch', '?')} on {src.get('objects', '?')}"
 
 
