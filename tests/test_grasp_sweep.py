@@ -308,7 +308,10 @@ def test_load_grasps_reads_the_shipped_dataset_when_the_default_is_unbuilt(tmp_p
     monkeypatch.chdir(tmp_path)  # no runs/data/multidex_like/grasps.npz here
     ds = gm.load_grasps(gm.GraspData())
     assert "shipped" in capsys.readouterr().err
-    assert ds.success_scenediffuser.sum() > 0 and set(ds.object_name.tolist()) <= set(gm._split_objects("multidex")[0])
+    seen, unseen = gm._split_objects("multidex")
+    names = set(ds.object_name.tolist())
+    # the shipped file covers the split's objects (the unseen ones too, as MultiDex does); training keeps the seen
+    assert ds.success_scenediffuser.sum() > 0 and set(seen) <= names <= set(seen) | set(unseen)
 
 
 def test_refine_flags_map_to_a_refine_config_and_default_to_off():
@@ -445,3 +448,20 @@ def test_render_grasp_bins_seen_object_success_by_training_grasps(tmp_path):
     assert rows[0].endswith("| obj00 0 % (0), obj47 0 % (188), obj01 2 % (4), obj02 5 % (8), obj03 8 % (12) |")
     (tmp_path / "grasp_data.json").unlink()
     assert rg.seen_objects_data_markdown(tmp_path) == []
+
+
+def test_training_keeps_only_the_splits_seen_objects(monkeypatch):
+    """The shipped dataset holds the unseen objects' grasps too; ``train_data`` must drop them."""
+    from sdjax.data import grasp_dataset as gd
+    from sdjax.geometry.rotations import matrix_to_rot6d
+
+    seen, unseen = gm._split_objects("multidex")
+    rng = np.random.default_rng(0)
+    q = np.concatenate([rng.normal(scale=0.05, size=(6, 3)), np.tile(np.asarray(matrix_to_rot6d(np.eye(3))), (6, 1)),
+                        rng.uniform(0.0, 0.3, size=(6, 24))], axis=1)
+    names = np.array([seen[0]] * 3 + [unseen[0]] * 3)
+    ds = gd.make_grasp_dataset(q, names, success_scenediffuser=np.ones(6, bool))
+    monkeypatch.setattr(gm, "load_grasps", lambda d: ds)
+    monkeypatch.setattr(gm, "training_cloud", lambda d, n: rng.normal(size=(4096, 3)))
+    data = gm.train_data(gm.CONFIG)
+    assert data.object_names == (seen[0],) and len(data.x) == 3
