@@ -42,8 +42,11 @@ class _NumpyWrench:
 
 
 def _passes(r: dict, pr) -> bool:
-    ends = r["frame_pos"][pr.settle_frames::pr.phase_frames]
-    return bool(r["finite"] and np.all(np.linalg.norm(ends[1:] - ends[:-1], axis=1) < pr.max_displacement))
+    """The protocol's verdict of one ``run_one`` result (``sdjax.sim``'s shared pass rule)."""
+    from sdjax.sim import verdicts_from_trajectories
+    from sdjax.sim._mujoco_backend import stack_results
+
+    return bool(verdicts_from_trajectories(*stack_results([r], pr.num_frames), pr, "mujoco").success[0])
 
 
 def time_set(name: str, scene_grasps: list, log) -> dict:

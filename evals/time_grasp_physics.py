@@ -29,10 +29,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _noop() -> int:
-    return os.getpid()
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -81,16 +77,16 @@ def main(argv=None) -> int:
               for o in sim_objs]
     t2 = time.perf_counter()
     with MujocoTestPool(workers) as pool:
-        pids = {pool._ex.submit(_noop).result() for _ in range(4 * workers)}  # spawns every worker
+        started = pool.start()
         t3 = time.perf_counter()
-        pending = [(np.where(names == n)[0], pool.submit(sc, qpos[names == n], early_exit=early))
-                   for n, sc in zip(objs, scenes)]
+        rows_of = [np.flatnonzero(names == n) for n in objs]
+        pending = [(r, pool.submit(sc, qpos[r], early_exit=early)) for r, sc in zip(rows_of, scenes)]
         success = np.zeros(len(qpos), bool)
         for r, pv in pending:
             success[r] = pv.result().success
         t4 = time.perf_counter()
     run = dict(machine=args.machine or results.machine_name(), grasps=int(len(qpos)), objects=len(objs), setting=args.setting,
-               protocol=protocol.name, workers=int(workers), workers_started=len(pids), early_exit=early,
+               protocol=protocol.name, workers=int(workers), workers_started=started, early_exit=early,
                padded=not args.unpadded, load_s=t1 - t0, scenes_s=t2 - t1, pool_start_s=t3 - t2, run_s=t4 - t3,
                total_s=t4 - t0, grasp_tests_per_s=len(qpos) / (t4 - t3), success=float(success.mean()),
                source=str(args.grasps))

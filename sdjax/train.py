@@ -302,7 +302,7 @@ def train(
         p = jax.tree.map(jnp.array, init.params)
         state = state.replace(params=p, stats=jax.tree.map(jnp.array, init.stats), opt_state=tx.init(p),
                               ema_params=jax.tree.map(jnp.array, p) if state.ema_params is not None else None)
-        cfg_dict["init_from"] = {"path": str(getattr(init, "source", "")), "step": int(init.step),
+        cfg_dict["init_from"] = {"path": init.source, "step": int(init.step),
                                  "weights": init.weights}
     if resume and mgr is not None and mgr.latest_step() is not None:
         if ckpt.read_config(out).get("sampling_only"):

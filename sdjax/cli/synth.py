@@ -126,7 +126,7 @@ def config_from_args(args: argparse.Namespace):
         kw["synth"] = dataclasses.replace(cfg.synth, **synth)
     if args.no_mjx_stream:
         kw["mjx_stream"] = False
-    if getattr(args, "no_pipeline", False):
+    if args.no_pipeline:
         kw["pipeline"] = False
     return cfg.replace(**kw)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 import os
+import time
 
 import numpy as np
 
@@ -53,6 +54,11 @@ class PendingVerdicts:
         return verdicts_from_trajectories(pos, pen, scene.from_sim(tg), fin, scene.protocol, "mujoco")
 
 
+def _worker_pid() -> int:
+    time.sleep(0.2)  # long enough that the next warm-up tasks go to other workers, not this one again
+    return os.getpid()
+
+
 def _cpu_only() -> None:
     # workers run C MuJoCo only; should anything in them touch JAX, keep it off the parent's accelerator
     os.environ["JAX_PLATFORMS"] = "cpu"
@@ -67,6 +73,11 @@ class MujocoTestPool:
         self.workers = max(1, int(workers or os.cpu_count() or 1))
         self._ex = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
                                           initializer=_cpu_only)
+
+    def start(self) -> int:
+        """Spawn the workers now instead of at the first ``submit`` (the executor starts them on demand), so that a
+        timing of the tests leaves the start-up out; returns how many distinct workers answered."""
+        return len({f.result() for f in [self._ex.submit(_worker_pid) for _ in range(2 * self.workers)]})
 
     def submit(self, scene: GraspScene, qpos33, *, early_exit: bool = False) -> PendingVerdicts:
         """Queue the grasp tests of ``qpos33`` (B, 33), MultiDex qpos in the object frame, in ``scene``

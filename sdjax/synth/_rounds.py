@@ -255,16 +255,16 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
         # --- strict verdicts in the background ---
         _submit_strict(pool, pending, in_flight, alloc, scenes["strict"], states, cfg)
         dirty.update(alloc)
-        dirty.update(_collect_strict(pending, in_flight, states, wait=cfg.sim_backend == "mujoco" and not pipelined))
+        dirty.update(_collect_strict(pending, in_flight, states, wait=not mjx and not pipelined))
         _save(dirty, states, save, settings)
         rnd += 1
         now = time.perf_counter()
         # a round's expected length: the longest since the first one (which compiles the synthesizer), without
         # physics compiles (the stream filter compiles every bucket before round 1, the batched one compiles a
         # bucket in its first round); pipelined, the time between two rounds' verdicts
-        durations.append(now - t_done - c_s)
-        round_s = max(durations[1:]) if len(durations) > 1 else durations[0]
         wall = now - t_done - c_s
+        durations.append(wall)
+        round_s = max(durations[1:]) if len(durations) > 1 else durations[0]
         t_done = now
         if on_round is not None:
             on_round(dict(round=rnd, rows=len(oi), validated=sum(x.n_val for x in states),
@@ -277,7 +277,7 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
         return [i for i in range(len(states))
                 if not _complete(states[i].n_val, states[i].n_cand + reserved[i], cfg)]
 
-    pipelined = cfg.sim_backend == "mujoco" and cfg.pipeline
+    pipelined = not mjx and cfg.pipeline
     try:
         while todo or inflight is not None:
             elapsed = time.perf_counter() - t_start
@@ -294,7 +294,7 @@ def synthesize_objects(names, hand, cfg: PipelineConfig, *, shards: dict[str, Ob
                 started = dict(alloc=alloc, oi=oi, q=q, e=e, synth_s=time.perf_counter() - t0, jobs=None)
                 for i, k in alloc.items():
                     reserved[i] += k
-                if cfg.sim_backend == "mujoco":  # queued now; collected after the next round's synthesis
+                if not mjx:  # queued now; collected after the next round's synthesis
                     started["jobs"] = _submit_filter(q, oi, alloc, scenes["scenediffuser"], pool)
                     started["submitted"] = time.perf_counter()
             if inflight is not None:
