@@ -259,8 +259,8 @@ def _wrench_section(w) -> str:
     return _runs_section(
         w, "C MuJoCo: the per-substep object wrench (`evals/bench_mujoco_wrench.py`)",
         "The C backend sets the object's damping + load wrench before each of the 5,000 substeps of a "
-        "`scenediffuser` test. Until 2026-12-24 it did so with numpy (`object_xfrc`), which cost about 100 us a "
-        "call against about 50 us for the `mj_step` itself; `ObjectWrench` does the same arithmetic on Python "
+        "`scenediffuser` test. Until 2026-12-24 it did so with numpy (`object_xfrc`), whose per-call array "
+        "overhead cost more than the `mj_step` itself (the difference of the two columns below); `ObjectWrench` does the same arithmetic on Python "
         "floats. Both in one process on the same grasps, every test to the protocol's end; the two differ by "
         "float rounding only. The C MuJoCo rows of the tables above and below that are dated before "
         "2026-12-24 ran the numpy form.",
