@@ -11,6 +11,10 @@
   without its examples, tests and CPU-kernel compiler (warp-clang), as one ``tar.xz`` (about 84 MB) cut in two
   parts (58 + 20 MiB): the first fills one staging call (``evals/device/warp_stage.sh``), the second rides with
   ``.whl/`` in the next call on the same warm machine, whose ``evals/device/setup.sh`` unpacks both.
+* ``.whlxz/site.tar.xz`` (``--site``): the wheels of ``.whl/`` installed (``pip install --target``) and packed as
+  one ``tar.xz``: about 18 MB against 37 MB of wheels, so a call that carries it instead of ``.whl/`` has room for
+  a checkpoint and the unseen objects beside the working tree. ``evals/device/setup.sh`` unpacks it into
+  ``/tmp/site`` when no ``.whl/`` is carried.
 * ``.objbundle/``: every library object in compact form (``python -m sdjax.data.objects --export-bundle``); the
   first build of the objects (convex decomposition, SDF) takes a while on a CPU and is cached.
 """
@@ -118,6 +122,26 @@ def warp_parts(dest_root: Path) -> list[Path]:
     return out
 
 
+def site_xz(dest_root: Path) -> Path:
+    """``.whlxz/site.tar.xz``: every wheel of ``.whl/`` installed into a temporary target folder and packed as one
+    xz tarball (the wheels' zip deflate leaves the shared libraries twice as large)."""
+    import lzma
+    import tarfile
+
+    wheels = sorted(str(p) for p in (dest_root / ".whl").glob("*.whl"))
+    if not wheels:
+        raise SystemExit("--site: no wheels in .whl/; run `python evals/device/make_carry.py` first")
+    out = dest_root / ".whlxz" / "site.tar.xz"
+    out.parent.mkdir(exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-index", "--no-deps", "--no-compile",
+                        "--target", tmp, *wheels], check=True)
+        with lzma.open(out, "wb", preset=9) as f, tarfile.open(fileobj=f, mode="w") as tar:
+            for item in sorted(Path(tmp).iterdir()):
+                tar.add(item, arcname=item.name)
+    return out
+
+
 def eval_carry(run_dir: Path) -> int:
     """The ``--eval-only`` folders (see its help); prints their sizes."""
     import shutil
@@ -158,7 +182,14 @@ def main(argv=None) -> int:
                          "(sdjax.train.export_sampling_checkpoint, about 11 MB for the cpu preset against 41 MB), "
                          "and .objbundle_unseen/, the 10 unseen objects of .objbundle/ (2.3 MB); carry both with "
                          ".whl and run `mv .objbundle_unseen .objbundle` first on the device")
+    ap.add_argument("--site", action="store_true",
+                    help="build only .whlxz/site.tar.xz: .whl/ installed and packed as one tar.xz (about half the "
+                         "size of the wheels; carry it instead of .whl)")
     a = ap.parse_args(argv)
+    if a.site:
+        out = site_xz(ROOT)
+        print(f"{out.relative_to(ROOT)}: {out.stat().st_size / 2**20:.1f} MiB")
+        return 0
     if a.eval_only:
         return eval_carry(Path(a.eval_only))
     if a.warp or a.warp_only:

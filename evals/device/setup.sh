@@ -7,6 +7,16 @@
 export PS4='+ [${SECONDS} s] '
 # installed once per set of wheels: a script sourced after another in the same call (grasp_chain_h100.sh) skips it
 WHEELS=$(ls .whl/*.whl .whl_*/*.whl 2>/dev/null)
+# .whlxz/site.tar.xz (python evals/device/make_carry.py --site): the same wheels installed and packed as one tar.xz
+# (half their size), unpacked into /tmp/site when no wheels are carried
+if [ -z "$WHEELS" ] && [ -f .whlxz/site.tar.xz ] && \
+   [ "$(cat /tmp/site/.sdjax_wheels 2>/dev/null)" != "$(md5sum < .whlxz/site.tar.xz)" ]; then
+  rm -rf /tmp/site && mkdir -p /tmp/site && python3 -c \
+    "import lzma, sys, tarfile; tarfile.open(fileobj=lzma.open(sys.argv[1]), mode='r|').extractall(sys.argv[2])" \
+    .whlxz/site.tar.xz /tmp/site || return 1
+  md5sum < .whlxz/site.tar.xz > /tmp/site/.sdjax_wheels
+  echo "unpacked .whlxz/site.tar.xz into /tmp/site"
+fi
 # a later call on the same warm machine may carry none (to make room for other carries) and reuses /tmp/site
 if [ -z "$WHEELS" ] && [ -f /tmp/site/.sdjax_wheels ]; then
   echo "no wheels carried: using those installed in /tmp/site by an earlier call"
