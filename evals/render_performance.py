@@ -278,11 +278,13 @@ def _physics_timing_section(t) -> str:
         "again with C MuJoCo on a started process pool: loading the objects, compiling their scenes, spawning "
         "the workers, and the tests themselves (early exit, as `sdjax-eval` runs them). Agreement: verdicts "
         "equal to the file's (recorded on another machine or before the scalar wrench, so marginal grasps may "
-        "differ).",
-        ["machine", "setting", "grasps", "workers", "load_s", "scenes_s", "pool_start_s", "run_s",
-         "grasp_tests_per_s", "success", "agreement"],
-        ["machine", "setting", "grasps", "workers", "load (s)", "scenes (s)", "pool start (s)", "tests (s)",
-         "grasp tests/s", "success", "agreement with file"])
+        "differ). Padded: the hulls `sdjax-eval` tests by default (grown by at most 0.5 mm and resampled to 64 "
+        "vertices so that MJX can share programs); not padded: the object's own pieces (`--unpadded`), the "
+        "geometry `sdjax-synth --sim mujoco` validated the training grasps on.",
+        ["machine", "source", "setting", "grasps", "workers", "padded", "load_s", "scenes_s", "pool_start_s",
+         "run_s", "grasp_tests_per_s", "success", "agreement"],
+        ["machine", "grasps file", "setting", "grasps", "workers", "padded", "load (s)", "scenes (s)",
+         "pool start (s)", "tests (s)", "grasp tests/s", "success", "agreement with file"])
 
 
 def _eval_physics_section(results: Path) -> str:
