@@ -93,13 +93,21 @@ WARP_PART_BYTES = 58 * 2**20
 WARP_DROP = ("warp/examples/", "warp/tests/", "warp/bin/warp-clang.so")
 
 
+def tar_xz(src: Path, out: Path, preset: int) -> None:
+    """Pack the entries of the folder ``src`` (named as in it, sorted) into the xz tarball ``out``."""
+    import lzma
+    import tarfile
+
+    with lzma.open(out, "wb", preset=preset) as f, tarfile.open(fileobj=f, mode="w") as tar:
+        for item in sorted(src.iterdir()):
+            tar.add(item, arcname=item.name)
+
+
 def warp_parts(dest_root: Path) -> list[Path]:
     """``.wp1/warp.tar.xz.part``, ``.wp2/...``: warp-lang 1.18.0 without ``warp/examples``, ``warp/tests`` and
     ``warp/bin/warp-clang.so`` (the LLVM that compiles CPU kernels: warp loads it only if present, and the GPU
     route never runs a CPU kernel), tar + xz, cut into parts of ``WARP_PART_BYTES``."""
-    import lzma
     import shutil
-    import tarfile
 
     with tempfile.TemporaryDirectory() as tmp:
         pip_download(Path(tmp), "warp-lang==1.18.0")
@@ -108,9 +116,7 @@ def warp_parts(dest_root: Path) -> list[Path]:
         with zipfile.ZipFile(src) as z:
             z.extractall(pkg, [n for n in z.namelist() if not n.startswith(WARP_DROP)])
         blob = Path(tmp) / "warp.tar.xz"
-        with lzma.open(blob, "wb", preset=6) as f, tarfile.open(fileobj=f, mode="w") as tar:
-            for item in sorted(pkg.iterdir()):
-                tar.add(item, arcname=item.name)
+        tar_xz(pkg, blob, preset=6)
         data = blob.read_bytes()
     out = []
     for i in range(0, len(data), WARP_PART_BYTES):
@@ -125,9 +131,6 @@ def warp_parts(dest_root: Path) -> list[Path]:
 def site_xz(dest_root: Path) -> Path:
     """``.whlxz/site.tar.xz``: every wheel of ``.whl/`` installed into a temporary target folder and packed as one
     xz tarball (the wheels' zip deflate leaves the shared libraries twice as large)."""
-    import lzma
-    import tarfile
-
     wheels = sorted(str(p) for p in (dest_root / ".whl").glob("*.whl"))
     if not wheels:
         raise SystemExit("--site: no wheels in .whl/; run `python evals/device/make_carry.py` first")
@@ -136,9 +139,7 @@ def site_xz(dest_root: Path) -> Path:
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-index", "--no-deps", "--no-compile",
                         "--target", tmp, *wheels], check=True)
-        with lzma.open(out, "wb", preset=9) as f, tarfile.open(fileobj=f, mode="w") as tar:
-            for item in sorted(Path(tmp).iterdir()):
-                tar.add(item, arcname=item.name)
+        tar_xz(Path(tmp), out, preset=9)
     return out
 
 

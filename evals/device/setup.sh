@@ -5,22 +5,27 @@
 # every traced command (the scripts run under set -x) carries the seconds since its script started, so a call cut off
 # by its limit still shows how long setup, training and each stage took
 export PS4='+ [${SECONDS} s] '
-# installed once per set of wheels: a script sourced after another in the same call (grasp_chain_h100.sh) skips it
+# an xz tarball on stdin unpacked into the folder $1 (the site tarball below, the warp-lang parts further down)
+untar_xz() {
+  python3 -c "import lzma, sys, tarfile; tarfile.open(fileobj=lzma.open(sys.stdin.buffer), mode='r|').extractall(sys.argv[1])" "$1"
+}
+# installed once per set of wheels: a script sourced after another in the same call (grasp_chain_h100.sh) skips it;
+# /tmp/site/.sdjax_wheels holds the md5 of what was installed there
 WHEELS=$(ls .whl/*.whl .whl_*/*.whl 2>/dev/null)
-# .whlxz/site.tar.xz (python evals/device/make_carry.py --site): the same wheels installed and packed as one tar.xz
-# (half their size), unpacked into /tmp/site when no wheels are carried
-if [ -z "$WHEELS" ] && [ -f .whlxz/site.tar.xz ] && \
-   [ "$(cat /tmp/site/.sdjax_wheels 2>/dev/null)" != "$(md5sum < .whlxz/site.tar.xz)" ]; then
-  rm -rf /tmp/site && mkdir -p /tmp/site && python3 -c \
-    "import lzma, sys, tarfile; tarfile.open(fileobj=lzma.open(sys.argv[1]), mode='r|').extractall(sys.argv[2])" \
-    .whlxz/site.tar.xz /tmp/site || return 1
-  md5sum < .whlxz/site.tar.xz > /tmp/site/.sdjax_wheels
-  echo "unpacked .whlxz/site.tar.xz into /tmp/site"
-fi
-# a later call on the same warm machine may carry none (to make room for other carries) and reuses /tmp/site
-if [ -z "$WHEELS" ] && [ -f /tmp/site/.sdjax_wheels ]; then
+INSTALLED=$(cat /tmp/site/.sdjax_wheels 2>/dev/null)
+if [ -z "$WHEELS" ] && [ -f .whlxz/site.tar.xz ]; then
+  # .whlxz/site.tar.xz (python evals/device/make_carry.py --site): the same wheels installed and packed as one
+  # tar.xz (half their size)
+  SITE_MD5=$(md5sum < .whlxz/site.tar.xz)
+  if [ "$INSTALLED" != "$SITE_MD5" ]; then
+    rm -rf /tmp/site && mkdir -p /tmp/site && untar_xz /tmp/site < .whlxz/site.tar.xz || return 1
+    echo "$SITE_MD5" > /tmp/site/.sdjax_wheels
+    echo "unpacked .whlxz/site.tar.xz into /tmp/site"
+  fi
+elif [ -z "$WHEELS" ] && [ -n "$INSTALLED" ]; then
+  # a later call on the same warm machine may carry none (to make room for other carries) and reuses /tmp/site
   echo "no wheels carried: using those installed in /tmp/site by an earlier call"
-elif [ "$(cat /tmp/site/.sdjax_wheels 2>/dev/null)" != "$(echo $WHEELS | md5sum)" ]; then
+elif [ "$INSTALLED" != "$(echo $WHEELS | md5sum)" ]; then
   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
     $WHEELS || return 1
   echo $WHEELS | md5sum > /tmp/site/.sdjax_wheels
@@ -34,8 +39,7 @@ export JAX_COMPILATION_CACHE_DIR=$PWD/runs/cache/jax JAX_PERSISTENT_CACHE_MIN_CO
 # into /tmp/site_warp once both are there.
 for d in .wp*/; do [ -f "$d/warp.tar.xz.part" ] && mkdir -p /root/wp && cp "$d/warp.tar.xz.part" "/root/wp/${d%/}.part"; done
 if [ ! -d /tmp/site_warp/warp ] && [ -f /root/wp/.wp1.part ] && [ -f /root/wp/.wp2.part ]; then
-  mkdir -p /tmp/site_warp && cat /root/wp/.wp1.part /root/wp/.wp2.part | python3 -c \
-    "import lzma, sys, tarfile; tarfile.open(fileobj=lzma.open(sys.stdin.buffer), mode='r|').extractall('/tmp/site_warp')"
+  mkdir -p /tmp/site_warp && cat /root/wp/.wp1.part /root/wp/.wp2.part | untar_xz /tmp/site_warp
 fi
 [ -d /tmp/site_warp/warp ] && export PYTHONPATH=$PYTHONPATH:/tmp/site_warp
 mkdir -p runs/cache
