@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     p.add_argument("--run-command", default=None, help="--from-log: the sdjax-synth command that wrote the log")
     args = p.parse_args(argv)
     if args.from_stats:
-        return record_run(args.from_stats, args.out)
+        return record_run(args.from_stats, args.out, args.device_tag)
     if args.from_log:
         return record_log(args.from_log, args.out, args.device_tag or machine_name(), args.run_command or "")
 
@@ -125,16 +125,16 @@ def main(argv=None) -> int:
     return 0
 
 
-def record_run(stats_path: str, out: str) -> int:
-    """Write a synthesis run's steady-state rate into ``out`` (``synth_validated_per_s[machine]``); a one-round run's
-    rate goes to ``synth_bench["<machine> first round"]`` alone."""
+def record_run(stats_path: str, out: str, machine: str | None = None) -> int:
+    """Write a synthesis run's steady-state rate into ``out`` (``synth_validated_per_s[machine]``, ``machine``
+    defaulting to the run's own); a one-round run's rate goes to ``synth_bench["<machine> first round"]`` alone."""
     st = read_json(stats_path)
     run = (st or {}).get("run") or {}
     rate = run.get("steady_validated_per_s")
     first = rate is None and run.get("rounds") == 1 and (run.get("synth_s") or 0) + (run.get("sim_s") or 0) > 0
     if rate is None and not first:
         raise SystemExit(f"{stats_path}: no synthesis round on record (run sdjax-synth with a larger --time-budget)")
-    machine = run["machine"]
+    machine = machine or run["machine"]
     rec = read_json(out, default={}) or {}
     entry = dict(source="sdjax-synth run", stats=str(stats_path), preset=st.get("preset"),
                  run_command=st.get("command"), rounds=run.get("rounds"), synth_s=run.get("synth_s"),

@@ -308,3 +308,22 @@ def test_bench_synth_reads_the_steady_rate_from_a_logs_round_lines(tmp_path):
     (tmp_path / "one.log").write_text(line.format(r=1, n=1, v=1, e=1))
     with pytest.raises(SystemExit, match="at least two"):
         bs.record_log(str(tmp_path / "one.log"), str(out), "cpu", "")
+
+
+def test_depth_statistics_do_not_depend_on_the_chunking(out_dir):
+    """The per-grasp depths pad every chunk to one size (one compiled program for every object): the padding rows'
+    depths never leak into the result, whatever the chunk size, and each grasp's depth is its own."""
+    from sdjax.data.objects import get_object
+    from sdjax.robots import load_hand
+    from sdjax.synth import grasp_penetration, grasp_penetration_sdf
+
+    out, _ = out_dir
+    q = load_shard(shard_path(out, OBJ)).qpos  # 8 candidates
+    hand, obj = load_hand("shadowhand"), get_object(OBJ)
+    for fn in (grasp_penetration, grasp_penetration_sdf):
+        ref = np.array([fn(hand, obj, q[i:i + 1], chunk=1)[0] for i in range(len(q))])
+        assert np.ptp(ref) > 1e-4  # different grasps, different depths
+        for chunk in (3, 8, 64):
+            got = fn(hand, obj, q, chunk=chunk)
+            assert got.shape == (8,)
+            np.testing.assert_allclose(got, ref, atol=1e-6)

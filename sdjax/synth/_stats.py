@@ -9,9 +9,20 @@ import numpy as np
 __all__ = ["dataset_statistics", "grasp_penetration", "grasp_penetration_sdf"]
 
 
+@jax.jit
+def _hand_points(kin, q33):
+    """(g, P, 3) hand surface points of object-frame grasps ``q33`` (g, 33); one program per chunk size."""
+    from sdjax.robots import hand_points, qpos33_to_pose
+
+    return jax.vmap(lambda x: hand_points(kin, *qpos33_to_pose(x))[0])(q33)
+
+
 def _per_grasp_depth(hand, qpos: np.ndarray, chunk: int, depth_fn) -> np.ndarray:
-    """(G,) ``depth_fn((g, P, 3) hand surface points)`` over chunks of ``chunk`` object-frame grasps (G, 33)."""
-    from sdjax.robots import build_kinematics, hand_points, qpos33_to_pose
+    """(G,) ``depth_fn((g, P, 3) hand surface points)`` over chunks of ``chunk`` object-frame grasps (G, 33).
+
+    Every chunk is padded to ``chunk`` rows (the padding's depths are dropped), so that one compiled program serves
+    every object and every dataset size: assembling the 58-object dataset compiled it twice per object before."""
+    from sdjax.robots import build_kinematics
 
     q = np.asarray(qpos, np.float32)
     if q.ndim != 2 or q.shape[1] != 33:
@@ -19,9 +30,12 @@ def _per_grasp_depth(hand, qpos: np.ndarray, chunk: int, depth_fn) -> np.ndarray
     if len(q) == 0:
         return np.zeros(0)
     kin = build_kinematics(hand)
-    pts_fn = jax.jit(jax.vmap(lambda x: hand_points(kin, *qpos33_to_pose(x))[0]))
-    return np.concatenate([depth_fn(np.asarray(pts_fn(jnp.asarray(q[i:i + chunk]))))
-                           for i in range(0, len(q), chunk)])
+    out = []
+    for i in range(0, len(q), chunk):
+        qi = q[i:i + chunk]
+        pad = np.concatenate([qi, np.repeat(qi[-1:], chunk - len(qi), axis=0)])
+        out.append(np.asarray(depth_fn(np.asarray(_hand_points(kin, jnp.asarray(pad)))))[:len(qi)])
+    return np.concatenate(out)
 
 
 def grasp_penetration(hand, obj, qpos: np.ndarray, *, chunk: int = 64) -> np.ndarray:
