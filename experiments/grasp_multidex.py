@@ -46,6 +46,11 @@ class GraspData:
     # sub_train_lego_duplo, where the SDF drops 10 (evals/grasp_data_penetration.py). Checkpoints saved before this
     # field existed used nearest_point (LEGACY_DEFAULTS).
     penetration_rule: str = "sdf"
+    # > 0: train only on grasps whose robustness label (the fraction of noisy re-tests that passed,
+    # evals/grasp_robustness_labels.py) is at least this; validated grasps without a label are dropped
+    min_robustness: float = 0.0
+    # the label file; empty = robustness.npz beside the dataset
+    robustness: str = ""
 
 
 # what a checkpoint saved before a field existed was trained with (sdjax.train.with_legacy_defaults)
@@ -234,6 +239,20 @@ def training_penetration_mm(d: GraspData, ds, rows: np.ndarray, rule: str | None
     return out
 
 
+def robustness_path(d: GraspData) -> Path:
+    """The robustness label file of ``d``: ``d.robustness``, else ``robustness.npz`` beside the dataset."""
+    if d.robustness:
+        return Path(d.robustness)
+    return (Path(d.data_dir) if d.data_dir else resolve_dataset(d.dataset).parent) / "robustness.npz"
+
+
+def training_robustness(d: GraspData, ds) -> np.ndarray:
+    """(G,) robustness label of each grasp of ``ds`` from ``robustness_path(d)``; -1 where a grasp has none."""
+    from sdjax.data import grasp_dataset as gd
+
+    return gd.match_robustness(ds, gd.load_robustness(robustness_path(d)))
+
+
 def train_data(cfg: ExperimentConfig) -> GraspTrainData:
     from sdjax.data import objects
 
@@ -248,10 +267,12 @@ def train_data(cfg: ExperimentConfig) -> GraspTrainData:
         keep &= ds.success_scenediffuser
     if d.max_penetration_mm > 0 and keep.any():
         keep &= training_penetration_mm(d, ds, keep) <= d.max_penetration_mm
+    if d.min_robustness > 0 and keep.any():
+        keep &= training_robustness(d, ds) >= d.min_robustness
     if not keep.any():
         raise ValueError(f"no training grasps left after filtering (objects={sorted(keep_names)[:5]}..., "
                          f"only_success={d.only_success}, max_penetration_mm={d.max_penetration_mm}, "
-                         f"penetration_rule={d.penetration_rule!r})")
+                         f"penetration_rule={d.penetration_rule!r}, min_robustness={d.min_robustness})")
     view = gd.ur_training_view(ds)
     x27, rot, obj_names = view["x"][keep], view["object_rot_mat"][keep], view["object_name"][keep]
     names = sorted(set(obj_names))
@@ -930,7 +951,9 @@ def training_summary(cfg: ExperimentConfig) -> dict:
             "max_steps": t.steps, "time_limit_s": t.time_limit_s,
             "dataset": cfg.data.data_dir or str(resolve_dataset(cfg.data.dataset)),
             "max_penetration_mm": cfg.data.max_penetration_mm,
-            **({"penetration_rule": cfg.data.penetration_rule} if cfg.data.max_penetration_mm > 0 else {})}
+            **({"penetration_rule": cfg.data.penetration_rule} if cfg.data.max_penetration_mm > 0 else {}),
+            **({"min_robustness": cfg.data.min_robustness, "robustness": str(robustness_path(cfg.data))}
+               if cfg.data.min_robustness > 0 else {})}
 
 
 def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:

@@ -146,3 +146,38 @@ def test_a_checkpoint_saved_before_a_field_existed_loads_with_its_old_behaviour(
     assert with_legacy_defaults({"data": {"penetration_rule": "sdf"}}, mod.LEGACY_DEFAULTS)["data"] == {
         "penetration_rule": "sdf"}
     assert mod.CONFIG.data.penetration_rule == "sdf"
+
+
+def test_min_robustness_trains_on_the_labeled_robust_grasps_only(tmp_path):
+    """``data.min_robustness`` keeps the validated grasps whose label (``robustness.npz``, matched by object and
+    exact qpos) reaches it; unlabeled grasps are dropped; a missing label file says how to make one."""
+    mod = experiments.get("grasp_multidex")
+    base = {"data.dataset": "assets/grasps_small/grasps.npz", "data.num_points": 128, "model.n_points": 128}
+    cfg0 = experiments.load_config("grasp_multidex", "demo", base)
+    d0 = mod.train_data(cfg0)
+    ds = mod.load_grasps(cfg0.data)
+    rows = np.flatnonzero(ds.success_scenediffuser & np.isin(ds.object_name, list(d0.object_names)))
+    assert len(rows) == len(d0.x)
+    labeled = rows[: 2 * len(rows) // 3]  # the last third has no label
+    r = np.where(np.arange(len(labeled)) % 2 == 0, 1.0, 0.5)
+    path = tmp_path / "rob.npz"
+    gd.save_robustness(path, gd.RobustnessLabels(ds.qpos[labeled], ds.object_name[labeled], r, {"perturbations": 2}))
+    back = gd.load_robustness(path)
+    assert back.settings == {"perturbations": 2}
+    m = gd.match_robustness(ds, back)
+    np.testing.assert_array_equal(m[labeled], r)
+    assert (np.delete(m, labeled) == -1).all()
+    cfg1 = experiments.load_config("grasp_multidex", "demo", {**base, "data.min_robustness": 1.0,
+                                                              "data.robustness": str(path)})
+    d1 = mod.train_data(cfg1)
+    keep = np.isin(rows, labeled[r >= 1.0])
+    assert len(d1.x) == keep.sum() == (r >= 1.0).sum()
+    x0 = np.asarray(d0.normalizer.denormalize(jnp.asarray(d0.x)))[keep]
+    np.testing.assert_allclose(np.asarray(d1.normalizer.denormalize(jnp.asarray(d1.x))), x0, atol=1e-4)
+    assert mod.training_summary(cfg1)["min_robustness"] == 1.0
+    cfg2 = experiments.load_config("grasp_multidex", "demo", {**base, "data.min_robustness": 0.5,
+                                                              "data.robustness": str(path)})
+    assert len(mod.train_data(cfg2).x) == len(labeled)
+    with pytest.raises(FileNotFoundError, match="grasp_robustness_labels"):
+        mod.train_data(experiments.load_config("grasp_multidex", "demo", {
+            **base, "data.min_robustness": 0.5, "data.robustness": str(tmp_path / "none.npz")}))
