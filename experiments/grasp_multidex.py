@@ -253,13 +253,9 @@ def training_robustness(d: GraspData, ds) -> np.ndarray:
     return gd.match_robustness(ds, gd.load_robustness(robustness_path(d)))
 
 
-def train_data(cfg: ExperimentConfig) -> GraspTrainData:
-    from sdjax.data import objects
-
-    from sdjax.data import grasp_dataset as gd
-
-    d = cfg.data
-    ds = load_grasps(d)
+def training_rows(d: GraspData, ds) -> np.ndarray:
+    """(G,) bool: the grasps of ``ds`` that training on ``d`` keeps (objects, validated, depth and robustness
+    filters); raises when none is left."""
     seen, _ = _split_objects(d.split)
     keep_names = set(d.objects) if d.objects else set(seen)
     keep = np.isin(ds.object_name, list(keep_names))
@@ -273,6 +269,38 @@ def train_data(cfg: ExperimentConfig) -> GraspTrainData:
         raise ValueError(f"no training grasps left after filtering (objects={sorted(keep_names)[:5]}..., "
                          f"only_success={d.only_success}, max_penetration_mm={d.max_penetration_mm}, "
                          f"penetration_rule={d.penetration_rule!r}, min_robustness={d.min_robustness})")
+    return keep
+
+
+def export_training_set(cfg: ExperimentConfig, out_dir) -> Path:
+    """Write the grasps training on ``cfg`` keeps as a self-contained dataset: ``out_dir/grasps.npz`` (those rows,
+    object frame) and ``out_dir/object_pcds_nors.pkl`` ((4096, 3) training clouds of their objects), so that a
+    machine without the object library, or without the full dataset and its label files, trains on the same grasps
+    with ``--data.dataset out_dir/grasps.npz`` and no filters. Returns the dataset path."""
+    from sdjax.data import grasp_dataset as gd
+    from sdjax.data import multidex
+
+    d = cfg.data
+    ds = load_grasps(d)
+    keep = training_rows(d, ds)
+    sub = gd.make_grasp_dataset(ds.qpos[keep], ds.object_name[keep], ds.object_rot_mat[keep],
+                                success_scenediffuser=np.ones(int(keep.sum()), bool),
+                                metadata={"exported_from": str(resolve_dataset(d.dataset)),
+                                          "training_summary": training_summary(cfg)})
+    out = Path(out_dir)
+    path = gd.save_grasp_dataset(out / "grasps.npz", sub)
+    names = sorted(set(sub.object_name.tolist()))
+    multidex.write_object_pcds(out / "object_pcds_nors.pkl",
+                               {n: training_cloud(d, n).astype(np.float32) for n in names})
+    return path
+
+
+def train_data(cfg: ExperimentConfig) -> GraspTrainData:
+    from sdjax.data import grasp_dataset as gd
+
+    d = cfg.data
+    ds = load_grasps(d)
+    keep = training_rows(d, ds)
     view = gd.ur_training_view(ds)
     x27, rot, obj_names = view["x"][keep], view["object_rot_mat"][keep], view["object_name"][keep]
     names = sorted(set(obj_names))

@@ -175,6 +175,13 @@ def test_min_robustness_trains_on_the_labeled_robust_grasps_only(tmp_path):
     x0 = np.asarray(d0.normalizer.denormalize(jnp.asarray(d0.x)))[keep]
     np.testing.assert_allclose(np.asarray(d1.normalizer.denormalize(jnp.asarray(d1.x))), x0, atol=1e-4)
     assert mod.training_summary(cfg1)["min_robustness"] == 1.0
+    # the exported training set trains on the same grasps and clouds with no filter and no label file
+    exp = mod.export_training_set(cfg1, tmp_path / "subset")
+    d2 = mod.train_data(experiments.load_config("grasp_multidex", "demo", {**base, "data.dataset": str(exp)}))
+    assert d2.object_names == d1.object_names
+    np.testing.assert_allclose(np.asarray(d2.normalizer.denormalize(jnp.asarray(d2.x))),
+                               np.asarray(d1.normalizer.denormalize(jnp.asarray(d1.x))), atol=1e-4)
+    np.testing.assert_array_equal(d2.clouds, d1.clouds)
     cfg2 = experiments.load_config("grasp_multidex", "demo", {**base, "data.min_robustness": 0.5,
                                                               "data.robustness": str(path)})
     assert len(mod.train_data(cfg2).x) == len(labeled)

@@ -171,6 +171,26 @@ def eval_carry(run_dir: Path) -> int:
     return 0
 
 
+def training_set_carry(out_dir: Path, overrides: list[str]) -> int:
+    """The ``--training-set`` folder (see its help); prints its size."""
+    import experiments
+
+    kv = {}
+    for o in overrides:
+        k, sep, v = o.partition("=")
+        if not sep or not k.startswith("data."):
+            raise SystemExit(f"--set: expected data.FIELD=VALUE, got {o!r}")
+        kv[k] = v
+    cfg = experiments.load_config("grasp_multidex", None, kv)
+    path = experiments.get("grasp_multidex").export_training_set(cfg, out_dir)
+    size = sum(p.stat().st_size for p in out_dir.iterdir() if p.is_file())
+    from sdjax.data.grasp_dataset import load_grasp_dataset
+
+    ds = load_grasp_dataset(path)
+    print(f"{out_dir}: {len(ds)} grasps of {len(set(ds.object_name.tolist()))} objects, {size / 2**20:.2f} MiB")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--arm", action="store_true", help="also build .whl_arm/ (ompl 2.0.1)")
@@ -186,7 +206,16 @@ def main(argv=None) -> int:
     ap.add_argument("--site", action="store_true",
                     help="build only .whlxz/site.tar.xz: .whl/ installed and packed as one tar.xz (about half the "
                          "size of the wheels; carry it instead of .whl)")
+    ap.add_argument("--training-set", metavar="OUT_DIR", default=None,
+                    help="build only OUT_DIR/grasps.npz + object_pcds_nors.pkl: the grasps grasp_multidex training "
+                         "keeps under the --set data filters, with their objects' training clouds, so that a call "
+                         "trains on them (--data.dataset OUT_DIR/grasps.npz) without the full dataset, its label "
+                         "files or the seen objects' bundle entries (experiments.grasp_multidex.export_training_set)")
+    ap.add_argument("--set", action="append", default=[], metavar="data.FIELD=VALUE",
+                    help="a data filter for --training-set, e.g. --set data.min_robustness=1 (repeatable)")
     a = ap.parse_args(argv)
+    if a.training_set:
+        return training_set_carry(Path(a.training_set), a.set)
     if a.site:
         out = site_xz(ROOT)
         print(f"{out.relative_to(ROOT)}: {out.stat().st_size / 2**20:.1f} MiB")
