@@ -119,8 +119,7 @@ def main(argv=None) -> int:
         sim_s += secs
         n_pass[rows] = np.asarray(success, bool).reshape(len(rows), a.perturbations).sum(1)
         done = np.flatnonzero(n_pass >= 0)
-        gd.save_robustness(out, gd.RobustnessLabels(ds.qpos[done], ds.object_name[done],
-                                                    n_pass[done] / a.perturbations, settings))
+        gd.save_robustness(out, gd.RobustnessLabels.of(ds, done, n_pass[done] / a.perturbations, settings))
         print(f"chunk {c0 // a.chunk + 1}: {len(rows)} grasps, {len(q)} tests in {secs:.1f} s "
               f"({len(q) / max(secs, 1e-9):.1f} tests/s), perturbed pass rate {np.mean(success):.3f}; "
               f"{len(done)} labeled")

@@ -161,12 +161,14 @@ def test_min_robustness_trains_on_the_labeled_robust_grasps_only(tmp_path):
     labeled = rows[: 2 * len(rows) // 3]  # the last third has no label
     r = np.where(np.arange(len(labeled)) % 2 == 0, 1.0, 0.5)
     path = tmp_path / "rob.npz"
-    gd.save_robustness(path, gd.RobustnessLabels(ds.qpos[labeled], ds.object_name[labeled], r, {"perturbations": 2}))
+    gd.save_robustness(path, gd.RobustnessLabels.of(ds, labeled, r, {"perturbations": 2}))
     back = gd.load_robustness(path)
     assert back.settings == {"perturbations": 2}
     m = gd.match_robustness(ds, back)
     np.testing.assert_array_equal(m[labeled], r)
     assert (np.delete(m, labeled) == -1).all()
+    nudged = gd.make_grasp_dataset(ds.qpos + np.eye(33)[0] * 1e-12, ds.object_name, ds.object_rot_mat)
+    assert (gd.match_robustness(nudged, back) == -1).all()  # a key is the exact pose: any change is another grasp
     cfg1 = experiments.load_config("grasp_multidex", "demo", {**base, "data.min_robustness": 1.0,
                                                               "data.robustness": str(path)})
     d1 = mod.train_data(cfg1)

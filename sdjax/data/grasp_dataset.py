@@ -35,7 +35,7 @@ import numpy as np
 
 __all__ = ["GraspDataset", "make_grasp_dataset", "save_grasp_dataset", "load_grasp_dataset", "to_object_frame",
            "to_ur", "from_ur", "ur_training_view", "rot6d_to_matrix_np", "matrix_to_rot6d_np", "QPOS_DIM",
-           "RobustnessLabels", "save_robustness", "load_robustness", "match_robustness"]
+           "RobustnessLabels", "grasp_keys", "save_robustness", "load_robustness", "match_robustness"]
 
 QPOS_DIM = 33
 
@@ -165,35 +165,52 @@ def load_grasp_dataset(path: str | os.PathLike) -> GraspDataset:
             metadata=json.loads(str(z["metadata_json"])) if "metadata_json" in z else {})
 
 
+def grasp_keys(object_name, qpos) -> np.ndarray:
+    """(G,) 16-hex-digit key of each grasp: BLAKE2b-64 of its object name and its qpos as float64 bytes, so two rows
+    share a key only when the object and every bit of the pose agree."""
+    import hashlib
+
+    q = np.asarray(qpos, np.float64)
+    return np.array([hashlib.blake2b(str(n).encode() + b"\0" + q[i].tobytes(), digest_size=8).hexdigest()
+                     for i, n in enumerate(object_name)], dtype="<U16")
+
+
 @dataclasses.dataclass(frozen=True)
 class RobustnessLabels:
     """Per-grasp robustness of some grasps of a dataset (``evals/grasp_robustness_labels.py``).
 
     Attributes:
-      qpos: (M, 33) the labeled grasps exactly as the dataset holds them (how labels find their rows again).
+      key: (M,) ``grasp_keys`` of the labeled grasps in the object frame (``to_object_frame``, the view training
+        reads), how labels find their rows again in any dataset holding them.
       object_name: (M,) their objects.
       robustness: (M,) fraction in [0, 1] of the grasp's noisy re-tests that passed.
       settings: how the labels were made (noise, geometry, number of re-tests, seed), JSON-serialisable.
     """
 
-    qpos: np.ndarray
+    key: np.ndarray
     object_name: np.ndarray
     robustness: np.ndarray
     settings: dict
+
+    @classmethod
+    def of(cls, ds: "GraspDataset", rows, robustness, settings: dict) -> "RobustnessLabels":
+        """Labels ``robustness`` (M,) for rows ``rows`` (M,) of ``ds``."""
+        rows = np.asarray(rows)
+        return cls(grasp_keys(ds.object_name[rows], ds.qpos[rows]), np.asarray(ds.object_name)[rows],
+                   np.asarray(robustness, np.float64), dict(settings))
 
 
 def save_robustness(path: str | os.PathLike, labels: RobustnessLabels) -> Path:
     """Write ``labels`` to ``path`` (.npz, atomically). Returns the path."""
     path = Path(path)
-    q = np.asarray(labels.qpos, np.float64)
     r = np.asarray(labels.robustness, np.float64)
-    if q.ndim != 2 or q.shape[1] != QPOS_DIM or len(r) != len(q) or len(labels.object_name) != len(q):
-        raise ValueError(f"robustness labels: qpos (M, 33), object_name (M,), robustness (M,) expected, got "
-                         f"{q.shape}, {np.shape(labels.object_name)}, {r.shape}")
+    if r.ndim != 1 or len(labels.key) != len(r) or len(labels.object_name) != len(r):
+        raise ValueError(f"robustness labels: key, object_name and robustness must be (M,) alike, got "
+                         f"{np.shape(labels.key)}, {np.shape(labels.object_name)}, {r.shape}")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez_compressed(tmp, qpos=q, object_name=np.asarray(labels.object_name, str), robustness=r,
-                        settings_json=np.asarray(json.dumps(labels.settings, sort_keys=True)))
+    np.savez_compressed(tmp, key=np.asarray(labels.key, "<U16"), object_name=np.asarray(labels.object_name, str),
+                        robustness=r, settings_json=np.asarray(json.dumps(labels.settings, sort_keys=True)))
     os.replace(tmp, path)
     return path
 
@@ -205,18 +222,17 @@ def load_robustness(path: str | os.PathLike) -> RobustnessLabels:
         raise FileNotFoundError(f"robustness labels {path} not found (make them with "
                                 "`python evals/grasp_robustness_labels.py --dataset DATASET`)")
     with np.load(path, allow_pickle=False) as z:
-        missing = [k for k in ("qpos", "object_name", "robustness", "settings_json") if k not in z]
+        missing = [k for k in ("key", "object_name", "robustness", "settings_json") if k not in z]
         if missing:
             raise ValueError(f"{path}: not a robustness label file, missing {missing} (has {sorted(z.files)})")
-        return RobustnessLabels(z["qpos"], z["object_name"], z["robustness"], json.loads(str(z["settings_json"])))
+        return RobustnessLabels(z["key"], z["object_name"], z["robustness"], json.loads(str(z["settings_json"])))
 
 
 def match_robustness(ds: GraspDataset, labels: RobustnessLabels) -> np.ndarray:
-    """(G,) the label of each row of ``ds`` (same object and bit-identical qpos), -1 where the row has none."""
-    lut = {(str(n), q.tobytes()): float(r) for n, q, r in
-           zip(labels.object_name, np.asarray(labels.qpos, np.float64), labels.robustness)}
-    q = np.asarray(ds.qpos, np.float64)
-    return np.array([lut.get((str(n), q[i].tobytes()), -1.0) for i, n in enumerate(ds.object_name)])
+    """(G,) the label of each row of ``ds`` (same object and bit-identical qpos), -1 where the row has none; pass the
+    object-frame view (``to_object_frame``) the labels were made on."""
+    lut = dict(zip(np.asarray(labels.key).tolist(), np.asarray(labels.robustness, np.float64).tolist()))
+    return np.array([lut.get(k, -1.0) for k in grasp_keys(ds.object_name, ds.qpos).tolist()])
 
 
 def _split(qpos):
