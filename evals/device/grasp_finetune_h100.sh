@@ -8,7 +8,7 @@
 # Carry [".whl", ".objbundle", "INIT"] on a fresh machine; on a warm one that ran synth_h100.sh, INIT alone (the
 # wheels in /tmp/site, .objbundle and runs/ stay). Returns in $OUT: ft_metrics.jsonl, ft_ema.tgz (a sampling-only
 # copy of the fine-tuned model, under 16 MiB), the eval's grasp_multidex.json + results_grasp.md + grasps_eval.npz,
-# grasp_physics_timing.json.
+# grasp_physics_timing.json (TIMING=0: skip that stage).
 set -x
 source evals/device/setup.sh || exit 1
 INIT=${INIT:-runs/grasp_h100_ema99210}; DATA=${DATA:-runs/data/multidex_like/grasps.npz}; OUTDIR=${OUTDIR:-runs/grasp_ft}
@@ -21,6 +21,6 @@ cp $OUTDIR/metrics.jsonl $OUT/ft_metrics.jsonl
 python3 -c "from sdjax.train import export_sampling_checkpoint as e; e('$OUTDIR', '${OUTDIR}_ema')" 2>&1 | grep -v -i warn
 tar czf $OUT/ft_ema.tgz -C $(dirname $OUTDIR) $(basename ${OUTDIR})_ema
 CKPT=${OUTDIR}_ema TRAIN_S=0 EVAL_ARGS="$EVAL_ARGS --save-grasps $OUT/grasps_eval.npz" bash evals/device/grasp_multidex_h100.sh
-[ -f $OUT/grasps_eval.npz ] && python3 evals/time_grasp_physics.py $OUT/grasps_eval.npz --workers ${WORKERS:-16} \
+[ "${TIMING:-1}" = 1 ] && [ -f $OUT/grasps_eval.npz ] && python3 evals/time_grasp_physics.py $OUT/grasps_eval.npz --workers ${WORKERS:-16} \
   --out $OUT/grasp_physics_timing.json 2>&1 | grep -v -i warn
 true
