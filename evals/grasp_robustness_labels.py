@@ -67,6 +67,10 @@ def main(argv=None) -> int:
     p.add_argument("--time-budget", type=float, default=0.0,
                    help="seconds; start no chunk after this (0: no limit); a rerun continues")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--save-tests", default="", metavar="NPZ",
+                   help="with --perturbations 1: also write every labeled grasp's noisy copy with its verdict (the "
+                        "label) as an sdjax-eval --save-grasps file, training data for evals/grasp_scorer.py "
+                        "--evaluated; the copies are regenerated from the seeds, no physics is rerun")
     p.add_argument("--out", default="", help="label file (default: robustness.npz beside the dataset)")
     p.add_argument("--results", default=str(RESULTS_DIR / "grasp_robustness_labels.json"), help="summary JSON")
     a = p.parse_args(argv)
@@ -128,6 +132,17 @@ def main(argv=None) -> int:
     if not len(done):
         print("no labels yet")
         return 0
+    if a.save_tests:
+        if a.perturbations != 1:
+            raise SystemExit("grasp_robustness_labels: --save-tests needs --perturbations 1 (the label is then the "
+                             "verdict of the one noisy copy)")
+        q = perturbed_copies(ds.qpos, ds.object_name, done, 1, a.seed, a.trans_mm / 1000.0, a.joint_rad)
+        n = len(done)
+        np.savez_compressed(a.save_tests, kind=np.asarray("evaluated_grasps"), protocol=np.asarray("scenediffuser"),
+                            qpos=q, object_name=np.asarray(ds.object_name[done], str),
+                            setting=np.full(n, "perturbed"), success=n_pass[done] >= 1,
+                            qpos_sampled=ds.qpos[done], **{"lambda": np.zeros(n, np.float32)})
+        print(f"wrote {n} noisy copies with their verdicts to {a.save_tests}")
     frac = n_pass[done] / a.perturbations
     per_object = {}
     for n in sorted(set(ds.object_name[done].tolist())):
