@@ -758,50 +758,54 @@ def limits_markdown(results: Path) -> list[str]:
     return L
 
 
-SEEN_DATA_BINS = ((0, 9), (10, 49), (50, 99), (100, 149), (150, None))  # training grasps per object
+SEEN_DATA_BINS = ((0.0, 0.05), (0.05, 0.15), (0.15, 0.3), (0.3, None))  # candidate pass rate of the object
 
 
 def seen_objects_data_markdown(results: Path) -> list[str]:
     """Per seen (training) object: success without guidance in each record that evaluated all 48 seen objects,
-    against the object's training grasps (``grasp_data.json`` ``grasps_per_object``): rank correlation, success by
-    bins of grasp count, and the objects that fail most."""
+    against how hard the object is for the physics test: the pass rate of its synthesis candidates in the shipped
+    dataset (``grasp_data.json`` ``grasps_per_object`` / ``candidates_per_object``). Rank correlation, success by
+    bins of that rate, and the objects that fail most. (A pass rate, unlike the grasp count, does not change its
+    meaning as synthesis tops every object up to the preset's 200.)"""
     data = results / "grasp_data.json"
     if not data.exists():
         return []
-    counts = json.loads(data.read_text()).get("grasps_per_object", {})
+    rec = json.loads(data.read_text())
+    counts, cands = rec.get("grasps_per_object", {}), rec.get("candidates_per_object", {})
+    rate = {k: counts[k] / cands[k] for k in counts if cands.get(k)}
     recs = [(n, r) for n, r in _eval_records(results) if len(r.get("objects", [])) == 48
             and "without_guidance" in r.get("scenediffuser", {})]
-    if not counts or not recs:
+    if not rate or not recs:
         return []
     from scipy.stats import spearmanr
 
-    L = ["Seen (training) objects one by one: success without guidance against the object's validated training "
-         f"grasps (`docs/results/grasp_data.json`, {min(counts.values())}-{max(counts.values())} per object; the "
-         "issue asks for at least 200). Objects the "
-         "synthesizer validates few grasps for are also the ones the physics test rarely passes, so the count "
-         "measures how hard an object is as well as how much data the model saw. The counts are the shipped "
-         "dataset's, not always what a checkpoint trained on: earlier checkpoints trained on earlier rounds of it, "
-         "and the 10 mm nearest-point filter (`--data.max_penetration_mm 10 --data.penetration_rule "
-         "nearest_point`, the recipe of step 99,210) keeps no grasp of the three pyramids, which such a model "
-         "still passes often (per-object rows in the records).", "",
+    L = ["Seen (training) objects one by one: success without guidance against how often the object's synthesis "
+         "candidates pass the physics test (`docs/results/grasp_data.json`: validated over candidates per object, "
+         f"{min(rate.values()):.3f}-{max(rate.values()):.3f}). Objects whose candidates rarely pass are also the ones "
+         "the model's grasps rarely pass on: the difficulty is the object's under this test, whatever the data. The "
+         "rates are the shipped dataset's, not always those of what a checkpoint trained on: earlier checkpoints "
+         "trained on earlier rounds of it, and the 10 mm nearest-point filter (`--data.max_penetration_mm 10 "
+         "--data.penetration_rule nearest_point`, the recipe of step 99,210) keeps no grasp of the three pyramids, "
+         "which such a model still passes often (per-object rows in the records).", "",
          "| record | machine | step | rotations per object | Spearman rho | "
-         + " | ".join(f"{a}-{b} grasps" if b else f">= {a} grasps" for a, b in SEEN_DATA_BINS)
+         + " | ".join(f"pass rate {a:g}-{b:g}" if b else f"pass rate >= {a:g}" for a, b in SEEN_DATA_BINS)
          + " | lowest success |", "|---|---|---|---|---|" + "---|" * len(SEEN_DATA_BINS) + "---|"]
     for name, r in recs:
         po = r["scenediffuser"]["without_guidance"].get("per_object", {})
-        rows = sorted((v["success_rate"], counts.get(k, 0), k) for k, v in po.items())
+        rows = sorted((v["success_rate"], rate.get(k, 0.0), counts.get(k, 0), k) for k, v in po.items())
         if len(rows) < 3:
             continue
         rho = spearmanr([x[0] for x in rows], [x[1] for x in rows]).statistic
         cells = []
         for a, b in SEEN_DATA_BINS:
-            sel = [x[0] for x in rows if x[1] >= a and (b is None or x[1] <= b)]
+            sel = [x[0] for x in rows if x[1] >= a and (b is None or x[1] < b)]
             cells.append(f"{100 * sum(sel) / len(sel):.1f} % ({len(sel)})" if sel else "-")
-        low = ", ".join(f"{k.split('+')[-1]} {100 * v:.0f} % ({c})" for v, c, k in rows[:5])
+        low = ", ".join(f"{k.split('+')[-1]} {100 * v:.0f} % ({pr:.3f}, {c})" for v, pr, c, k in rows[:5])
         L.append(f"| `{name}` | {r['machine']} | {r['step']} | {r['per_object']} | {rho:.2f} | "
                  + " | ".join(cells) + f" | {low} |")
-    return L + ["", "Cells: mean success over the objects with that many training grasps (object count in "
-                "brackets); lowest: the five worst objects with their training grasps in brackets.", ""]
+    return L + ["", "Cells: mean success over the objects whose candidates pass at that rate (object count in "
+                "brackets); lowest: the five worst objects with their candidate pass rate and validated grasps in "
+                "brackets.", ""]
 
 
 def _scorer_spec(rr: dict) -> str:

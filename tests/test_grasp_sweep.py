@@ -416,15 +416,17 @@ def test_render_grasp_pairs_scorers_on_the_same_candidates_and_checks_guidance_o
     assert "measured on h200, not the H100" in goals
 
 
-def test_render_grasp_bins_seen_object_success_by_training_grasps(tmp_path):
+def test_render_grasp_bins_seen_object_success_by_candidate_pass_rate(tmp_path):
     import json
 
     import render_grasp as rg
 
     names = [f"obj{i:02d}" for i in range(48)]
-    counts = {n: 4 * i for i, n in enumerate(names)}  # 0, 4, ..., 188 grasps
-    (tmp_path / "grasp_data.json").write_text(json.dumps({"grasps_per_object": counts}))
-    # success rises with the count except one object: a rank correlation just below 1
+    counts = {n: 4 * i for i, n in enumerate(names)}  # 0, 4, ..., 188 validated of 400 candidates each
+    (tmp_path / "grasp_data.json").write_text(json.dumps({"grasps_per_object": counts,
+                                                          "candidates_per_object": {n: 400 for n in names}}))
+    rate = {n: counts[n] / 400 for n in names}  # 0.00, 0.01, ..., 0.47
+    # success rises with the pass rate except one object: a rank correlation just below 1
     succ = {n: min(1.0, i / 40) for i, n in enumerate(names)}
     succ["obj47"] = 0.0
     per = {n: {"n": 16, "success_rate": v} for n, v in succ.items()}
@@ -438,14 +440,14 @@ def test_render_grasp_bins_seen_object_success_by_training_grasps(tmp_path):
     assert len(rows) == 1 and "`grasp_variants_cpu_seen.json` | cpu | 5 | 16 |" in rows[0]
     from scipy.stats import spearmanr
 
-    rho = spearmanr([succ[n] for n in names], [counts[n] for n in names]).statistic
+    rho = spearmanr([succ[n] for n in names], [rate[n] for n in names]).statistic
     assert f"| {rho:.2f} |" in rows[0] and 0.5 < rho < 1
-    # 0-9 grasps: obj00-obj02 (0, 4, 8 grasps) at 0, 2.5, 5 % -> mean 2.5 %; >= 150: obj38-obj47, nine at 95-100 %
-    # (capped at 1) and obj47 at 0
-    assert "| 2.5 % (3) |" in rows[0]
-    top = [succ[n] for n in names if counts[n] >= 150]
-    assert f"| {100 * sum(top) / len(top):.1f} % ({len(top)}) |" in rows[0]
-    assert rows[0].endswith("| obj00 0 % (0), obj47 0 % (188), obj01 2 % (4), obj02 5 % (8), obj03 8 % (12) |")
+    # pass rate below 0.05: obj00-obj04 at 0, 2.5, 5, 7.5, 10 % -> mean 5.0 %; >= 0.3: obj30-obj47
+    assert "| 5.0 % (5) |" in rows[0]
+    top = [succ[n] for n in names if rate[n] >= 0.3]
+    assert len(top) == 18 and f"| {100 * sum(top) / len(top):.1f} % (18) |" in rows[0]
+    assert rows[0].endswith("| obj00 0 % (0.000, 0), obj47 0 % (0.470, 188), obj01 2 % (0.010, 4), "
+                            "obj02 5 % (0.020, 8), obj03 8 % (0.030, 12) |")
     (tmp_path / "grasp_data.json").unlink()
     assert rg.seen_objects_data_markdown(tmp_path) == []
 
