@@ -76,16 +76,18 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.perturbations < 1 or a.chunk < 1:
         raise SystemExit("grasp_robustness_labels: --perturbations and --chunk must be >= 1")
+    if a.save_tests and a.perturbations != 1:
+        raise SystemExit("grasp_robustness_labels: --save-tests needs --perturbations 1 (the label is then the "
+                         "verdict of the one noisy copy)")
     t_start = time.perf_counter()
 
     mod = experiments.get("grasp_multidex")
     cfg = experiments.load_config("grasp_multidex", None, {"data.dataset": a.dataset})
     dataset_path = Path(mod.resolve_dataset(cfg.data.dataset))
     ds = mod.load_grasps(cfg.data)
-    from sdjax.data.objects import list_objects
+    from sdjax.cli.synth import expand_objects
 
-    names_wanted = (list_objects(a.objects) if a.objects in ("seen", "unseen", "all")
-                    else [s.strip() for s in a.objects.split(",") if s.strip()])
+    names_wanted = list(expand_objects([s.strip() for s in a.objects.split(",") if s.strip()]))
     ok = np.ones(len(ds.qpos), bool) if ds.success_scenediffuser is None else ds.success_scenediffuser.astype(bool)
     sel = np.flatnonzero(ok & np.isin(ds.object_name, names_wanted))
     if not len(sel):
@@ -133,9 +135,6 @@ def main(argv=None) -> int:
         print("no labels yet")
         return 0
     if a.save_tests:
-        if a.perturbations != 1:
-            raise SystemExit("grasp_robustness_labels: --save-tests needs --perturbations 1 (the label is then the "
-                             "verdict of the one noisy copy)")
         q = perturbed_copies(ds.qpos, ds.object_name, done, 1, a.seed, a.trans_mm / 1000.0, a.joint_rad)
         n = len(done)
         np.savez_compressed(a.save_tests, kind=np.asarray("evaluated_grasps"), protocol=np.asarray("scenediffuser"),
