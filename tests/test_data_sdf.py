@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from sdjax.data.sdf import build_sdf_grid, closest_points_on_triangles, sdf_query, sdf_value, stack_sdf_grids
+from sdjax.data.sdf import build_sdf_grid, closest_points_on_triangles, convex_union_sdf_grid, sdf_query, sdf_value, stack_sdf_grids
 
 HALF = np.array([0.03, 0.02, 0.05])
 RADIUS = 0.04
@@ -125,3 +125,25 @@ def test_stacked_grids_vmap_equals_single(box_grid, sphere_grid):
 def test_bad_input_raises():
     with pytest.raises(ValueError, match="vertices"):
         build_sdf_grid(np.zeros((3, 2)), np.zeros((4, 3), int))
+
+
+def test_convex_union_grid_is_the_min_of_the_pieces_closed_forms(box_grid):
+    """Two overlapping boxes (one shifted, as a decomposition's pieces): every node equals the minimum of the two
+    boxes' closed-form SDFs (exact outside; inside, the deeper piece), on the given grid's layout."""
+    shift = np.array([0.02, 0.0, 0.01])
+    small = np.array([0.02, 0.02, 0.02])
+    a = trimesh.creation.box(extents=2 * HALF)
+    b = trimesh.creation.box(extents=2 * small)
+    b.apply_translation(shift)
+    g = convex_union_sdf_grid([(a.vertices, a.faces), (b.vertices, b.faces)], box_grid)
+    assert g.values.shape == box_grid.values.shape and np.allclose(g.origin, box_grid.origin)
+    x = _nodes(g)
+    ref = np.minimum(box_sdf(x), box_sdf(x - shift, small))
+    near = ref <= 0.01  # the band: exact there; beyond it the mesh grid's value (here the first box's) or more
+    assert np.abs(g.values.reshape(-1)[near] - ref[near]).max() < 1e-5
+    assert np.all(g.values.reshape(-1)[~near] >= 0.01)
+    # the second box sticks out of the first along +x: there the union is inside where the first box alone is not
+    p = np.array([[0.035, 0.0, 0.01]])
+    assert box_sdf(p)[0] > 0 and float(sdf_value(jax.tree.map(jnp.asarray, g), jnp.asarray(p[0]))) < 0
+    with pytest.raises(ValueError, match="at least one"):
+        convex_union_sdf_grid([], box_grid)

@@ -33,7 +33,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-__all__ = ["SDFGrid", "build_sdf_grid", "sdf_query", "sdf_value", "stack_sdf_grids", "closest_points_on_triangles"]
+__all__ = ["SDFGrid", "build_sdf_grid", "convex_union_sdf_grid", "sdf_query", "sdf_value", "stack_sdf_grids", "closest_points_on_triangles"]
 
 
 @jax.tree_util.register_dataclass
@@ -228,6 +228,58 @@ def build_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, n: int = 64, pad:
     sign = np.where(near, sign_face, np.where(outside, 1.0, -1.0))
     values = (sign * dist).astype(np.float32)
     return SDFGrid(origin=origin, spacing=np.asarray(spacing, np.float64), values=values)
+
+
+def convex_union_sdf_grid(hulls, like: SDFGrid, *, band: float = 0.01, seed: int = 0) -> SDFGrid:
+    """Signed distance grid of the union of convex pieces (an object's collision decomposition), on ``like``'s grid.
+
+    This is the geometry the physics test collides with; it fills the mesh's concavities (a can's recessed lid, a
+    ball's seams), so hand points the mesh grid puts outside can lie inside a piece. Per piece, a node inside all of
+    its face planes gets ``max_f (n_f . p + b_f)`` (exact for a convex body); a node outside but within ``band`` of
+    the piece's planes gets its distance to the piece's triangles (``mesh_distance``, exact near the surface). The
+    union is the minimum over pieces (exact outside, a lower bound on the depth inside overlapping pieces). Nodes
+    farther than ``band`` from every piece (where only the direction to the object matters) keep ``like``'s value,
+    raised to the pieces' plane bound where that is larger, so the field stays continuous and positive there.
+
+    Args:
+      hulls: sequence of (vertices (V, 3), faces (F, 3)) convex pieces, metres (faces may be unoriented).
+      like: the grid whose origin, spacing, size and far field the result takes (the mesh's own SDF grid).
+      band: metres beyond a piece's planes within which distances are exact.
+      seed: seed of ``mesh_distance``'s surface samples.
+    Returns:
+      SDFGrid with NumPy leaves, same layout as ``like``.
+    Raises:
+      ValueError: no pieces, or a piece with fewer than 4 vertices.
+    """
+    from scipy.spatial import ConvexHull
+
+    hulls = list(hulls)
+    if not hulls:
+        raise ValueError("convex_union_sdf_grid: need at least one convex piece")
+    n = int(np.asarray(like.values).shape[0])
+    spacing = float(np.asarray(like.spacing))
+    origin = np.asarray(like.origin, np.float64)
+    ax = np.arange(n) * spacing
+    grid = origin + np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+    out = np.full(len(grid), np.inf)  # exact union distance where some piece is within the band
+    bound = np.full(len(grid), np.inf)  # min over pieces of the plane bound (<= the distance to the union)
+    for v, _ in hulls:
+        v = np.asarray(v, np.float64)
+        if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4:
+            raise ValueError(f"convex_union_sdf_grid: a piece needs (V>=4, 3) vertices, got {v.shape}")
+        ch = ConvexHull(v)
+        plane = (grid @ ch.equations[:, :3].T + ch.equations[:, 3]).max(1)  # <= 0 inside; unit normals
+        bound = np.minimum(bound, plane)
+        d = np.where(plane <= 0, plane, np.inf)
+        near = np.flatnonzero((plane > 0) & (plane <= band))
+        if len(near):
+            dist, _ = mesh_distance(grid[near], v, ch.simplices, seed=seed, band=3.0 * spacing)
+            d[near] = np.maximum(dist, plane[near])
+        out = np.minimum(out, d)
+    far = ~np.isfinite(out)
+    out[far] = np.maximum(bound[far], np.asarray(like.values, np.float64).reshape(-1)[far])
+    return SDFGrid(origin=origin, spacing=np.asarray(spacing, np.float64),
+                   values=out.reshape(n, n, n).astype(np.float32))
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -362,7 +362,10 @@ def _collect_strict(pending, in_flight, states, *, wait: bool, deadline: float |
 
 def _synth_in_calls(sh, stack, oi, keys, cfg):
     """``synthesize_rows`` over all rows in calls of a fixed row count (``batch`` for the fixed allocation, else
-    ``chunk``; the last call padded): host qpos (B, 33), energy (B,)."""
+    ``chunk``; the last call padded): host qpos (B, 33), energy (B,). The call size stays fixed even for a round of
+    a few rows: XLA's vectorised code depends on it, and the annealing's accept/reject steps amplify that float
+    rounding into different grasps (calls of the next power of two moved qpos by up to 0.08), so a fixed size is
+    what makes a candidate independent of the round it falls in (``test_round_size_runs_the_same_candidates``)."""
     n = len(oi)
     c = cfg.batch if cfg.allocation == "fixed" else cfg.chunk
     qs, es = [], []
