@@ -25,6 +25,9 @@ Variants (``--variants``, comma-separated names of ``VARIANTS``):
 * ``support_collision_close_open_0.35``, ``support_collision_close_open_0.2``: ``support_collision_close`` with the
   fingers starting more open (0.35, 0.2).
 * ``support_collision_close_pen300``: ``support_collision_close`` with penetration weight 300 instead of 100.
+* ``preset_pen_sphere100``, ``preset_pen_sphere300``: the preset with the hand's sphere proxies also tested against the
+  object's SDF (``EnergyWeights.w_pen_sphere`` 100 / 300; the preset's object-into-hand term only tests them against
+  the object's 256 surface samples, which leave gaps on large objects).
 
 Writes ``docs/results/synth_probe.json`` (``--out``; variants already in the file are kept unless run again, when
 the objects and candidate count match): per variant and object, validated grasps, candidates, pass
@@ -63,6 +66,8 @@ VARIANTS = {
                                           "synth": {"init_distance": "support", "close_steps": 80, "joint_open": 0.35}},
     "support_collision_close_open_0.2": {"pipeline": {"surface_source": "collision"},
                                          "synth": {"init_distance": "support", "close_steps": 80, "joint_open": 0.2}},
+    "preset_pen_sphere100": {"weights": {"w_pen_sphere": 100.0}},
+    "preset_pen_sphere300": {"weights": {"w_pen_sphere": 300.0}},
     "support_collision_close_pen300": {"pipeline": {"surface_source": "collision"},
                                        "synth": {"init_distance": "support", "close_steps": 80},
                                        "weights": {"w_pen": 300.0}},

@@ -62,6 +62,19 @@ def test_energy_terms_hand_made(setup):
     deep = terms(sh, so, pose_to_qpos33(-sh.palm_centre, R, q), c)
     assert float(deep["pen_hand"]) > 0.1 and float(deep["pen_obj"]) > 0.1
     assert float(deep["dis"]) < float(far["dis"])
+    # The sphere proxies against the SDF: none when far; at the centre, the closed form of the cube's SDF.
+    assert float(far["pen_sphere"]) == 0
+    from sdjax.robots import fk, qpos33_to_pose
+
+    t, Rm, q24 = qpos33_to_pose(pose_to_qpos33(-sh.palm_centre, R, q))
+    pos, rot = fk(sh.kin, t, Rm, q24)
+    sw = np.asarray(pos[sh.sphere_link] + jnp.einsum("sij,sj->si", rot[sh.sphere_link], sh.sphere_local))
+    half = 0.5 * (np.asarray(so.points).max(0) - np.asarray(so.points).min(0))
+    qd = np.abs(sw - 0.5 * (np.asarray(so.points).max(0) + np.asarray(so.points).min(0))) - half
+    box = np.linalg.norm(np.maximum(qd, 0), axis=-1) + np.minimum(qd.max(-1), 0)
+    ref = np.maximum(np.asarray(sh.sphere_radius) - box, 0)
+    assert ref.sum() > 0.05
+    np.testing.assert_allclose(float(deep["pen_sphere"]), ref.sum(), atol=2e-3 * (ref > 0).sum())
     # Joint limits: only the violation counts, in rad.
     qv = q.at[3].set(sh.kin.upper[3] + 0.3)
     viol = terms(sh, so, pose_to_qpos33(jnp.array([0.5, 0, 0]), R, qv), c)

@@ -11,6 +11,9 @@ contact points among the hand's contact candidates.
   * E_dis: sum_k |sdf(p_k)|, contact distance to the object surface, m.
   * E_pen_hand: sum over hand surface points of max(-sdf, 0) (hand into object), m.
   * E_pen_obj: sum over object points and hand sphere proxies of max(r - |o - s|, 0) (object into hand), m.
+  * E_pen_sphere: sum over hand sphere proxies of max(r - sdf(s), 0), m: the same spheres against the object's SDF,
+    which unlike the object's surface samples leaves no gaps between points on a large object (weight
+    ``w_pen_sphere``, 0 by default).
   * E_spen: sum over allowed sphere pairs of different links of max(r_i + r_j - |s_i - s_j|, 0), m.
   * E_joint: sum of limit violations, rad.
 
@@ -94,6 +97,10 @@ class SynthObject:
 class EnergyWeights:
     """Term weights (DexGraspNet's defaults: w_dis 100, w_pen 100, w_spen 10, w_joint 1).
 
+    ``w_pen_sphere`` weighs E_pen_sphere, the hand's sphere proxies (the collision capsules the physics test touches
+    with) against the object's SDF. E_pen_obj tests the same spheres against the object's surface samples only,
+    whose spacing on a large object (a 10 cm can: about 15 mm between 256 samples) lets a sphere sink between them.
+
     ``fc_first_force`` is the normal-force magnitude of contact 0 in E_fc relative to the others (1: unit forces
     everywhere, as DexGraspNet). With ``SynthConfig.thumb_opposition`` contact 0 is the thumb's, and with unit forces
     a thumb pinching against K - 1 finger contacts on the opposite face leaves |sum_k n_k| = K - 2, so E_fc then
@@ -106,6 +113,7 @@ class EnergyWeights:
     w_spen: float = 10.0
     w_joint: float = 1.0
     fc_first_force: float = 1.0
+    w_pen_sphere: float = 0.0
 
 
 def synth_object(obj, n_points: int = 512) -> SynthObject:
@@ -268,17 +276,18 @@ def collision_terms(sh: SynthHand, obj: SynthObject, pos: jax.Array, rot: jax.Ar
                     tolerance: float = 0.0) -> dict[str, jax.Array]:
     """The terms that keep a grasp physical, at link poses ``pos`` (L, 3), ``rot`` (L, 3, 3) and joints ``q``:
     ``pen_hand`` (hand surface points into the object), ``pen_obj`` (object points into the hand's sphere proxies),
-    both counting only depth beyond ``tolerance`` (m); ``spen`` (self-penetration of sphere pairs) and ``joint``
+    ``pen_sphere`` (the sphere proxies into the object, by its SDF), all counting only depth beyond ``tolerance`` (m); ``spen`` (self-penetration of sphere pairs) and ``joint``
     (limit violations, rad)."""
     hp, _ = link_points(sh.kin, pos, rot)
     pen_hand = jnp.sum(jax.nn.relu(-jax.vmap(lambda p: sdf_value(obj.sdf, p))(hp) - tolerance))
     sw = pos[sh.sphere_link] + jnp.einsum("sij,sj->si", rot[sh.sphere_link], sh.sphere_local)
     do = _safe_norm(obj.points[:, None, :] - sw[None, :, :])
     pen_obj = jnp.sum(jax.nn.relu(sh.sphere_radius[None, :] - do - tolerance))
+    pen_sphere = jnp.sum(jax.nn.relu(sh.sphere_radius - jax.vmap(lambda p: sdf_value(obj.sdf, p))(sw) - tolerance))
     dss = _safe_norm(sw[:, None, :] - sw[None, :, :])
     spen = jnp.sum(sh.self_pairs * jax.nn.relu(sh.sphere_radius[:, None] + sh.sphere_radius[None, :] - dss))
     joint = jnp.sum(jax.nn.relu(q - sh.kin.upper) + jax.nn.relu(sh.kin.lower - q))
-    return dict(pen_hand=pen_hand, pen_obj=pen_obj, spen=spen, joint=joint)
+    return dict(pen_hand=pen_hand, pen_obj=pen_obj, pen_sphere=pen_sphere, spen=spen, joint=joint)
 
 
 def grasp_energy(
@@ -290,6 +299,7 @@ def grasp_energy(
         e["fc"]
         + weights.w_dis * e["dis"]
         + weights.w_pen * (e["pen_hand"] + e["pen_obj"])
+        + weights.w_pen_sphere * e["pen_sphere"]
         + weights.w_spen * e["spen"]
         + weights.w_joint * e["joint"]
     )

@@ -233,7 +233,7 @@ _NEUTRAL = {
     "": {"surface_source": "visual", "filter_protocol": "scenediffuser"},
     "synth": {"init_distance": "radius", "init_roll": "uniform", "close_steps": 0, "close_step": 0.02,
               "close_margin": 0.002},
-    "weights": {"fc_first_force": 1.0},
+    "weights": {"fc_first_force": 1.0, "w_pen_sphere": 0.0},
 }
 
 
