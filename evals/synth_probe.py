@@ -25,13 +25,15 @@ Variants (``--variants``, comma-separated names of ``VARIANTS``):
 * ``support_collision_close_open_0.35``, ``support_collision_close_open_0.2``: ``support_collision_close`` with the
   fingers starting more open (0.35, 0.2).
 * ``support_collision_close_pen300``: ``support_collision_close`` with penetration weight 300 instead of 100.
-* ``preset_pen_sphere100``, ``preset_pen_sphere300``: the preset with the hand's sphere proxies also tested against the
-  object's SDF (``EnergyWeights.w_pen_sphere`` 100 / 300; the preset's object-into-hand term only tests them against
-  the object's 256 surface samples, which leave gaps on large objects).
+* ``preset_pen_sphere100``, ``preset_pen_sphere300``, ``preset_pen_sphere1000``: the preset with the hand's sphere
+  proxies also tested against the object's SDF (``EnergyWeights.w_pen_sphere`` 100 / 300 / 1000; the preset's
+  object-into-hand term tests them only against the object's 256 surface samples, which leave gaps on large
+  objects).
 
 Writes ``docs/results/synth_probe.json`` (``--out``; variants already in the file are kept unless run again, when
 the objects and candidate count match): per variant and object, validated grasps, candidates, pass
-rate, plus the mean penetration and diversity of the validated grasps and the synthesis / physics seconds.
+rate, plus the mean penetration and diversity of the validated grasps, the median initial penetration of all
+candidates in the physics test (C MuJoCo's deepest hand-object contact, mm) and the synthesis / physics seconds.
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import tempfile
+
+import numpy as np
 
 from sdjax.results import RESULTS_DIR, command_line, machine_name, read_json, today, write_json
 
@@ -68,6 +72,7 @@ VARIANTS = {
                                          "synth": {"init_distance": "support", "close_steps": 80, "joint_open": 0.2}},
     "preset_pen_sphere100": {"weights": {"w_pen_sphere": 100.0}},
     "preset_pen_sphere300": {"weights": {"w_pen_sphere": 300.0}},
+    "preset_pen_sphere1000": {"weights": {"w_pen_sphere": 1000.0}},
     "support_collision_close_pen300": {"pipeline": {"surface_source": "collision"},
                                        "synth": {"init_distance": "support", "close_steps": 80},
                                        "weights": {"w_pen": 300.0}},
@@ -91,6 +96,7 @@ def variant_config(name: str, objects, n: int, workers: int | None):
 
 def main(argv=None) -> int:
     from sdjax.cli.synth import run
+    from sdjax.synth import load_shard, shard_path
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -107,12 +113,16 @@ def main(argv=None) -> int:
     for v in names:
         with tempfile.TemporaryDirectory() as d:
             st = run(cfgs[v], d, progress=False)
+            pen = {o: np.asarray(load_shard(shard_path(d, o)).init_penetration) for o in args.objects}
         row = {"variant": v, "settings": VARIANTS[v], "command": command_line(), "date": today(),
                "candidate_pass_rate": st["candidate_pass_rate"],
                "validated": st["grasps_total"], "penetration_mm": st["penetration_mm"],
                "diversity_rad": st["diversity_rad"], "synth_s": st["synth_s"], "sim_s": st["sim_s"],
+               "candidate_init_penetration_mm_median": float(np.median(np.concatenate(list(pen.values()))) * 1e3),
                "per_object": {o: {"validated": st["grasps_per_object"].get(o, 0),
-                                  "candidates": st["candidates_per_object"][o]} for o in args.objects}}
+                                  "candidates": st["candidates_per_object"][o],
+                                  "init_penetration_mm_median": float(np.median(pen[o]) * 1e3)}
+                              for o in args.objects}}
         rows.append(row)
         counts = ", ".join(f"{o.split('+')[-1]} {c['validated']}/{c['candidates']}"
                            for o, c in row["per_object"].items())
