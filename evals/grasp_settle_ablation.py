@@ -67,11 +67,12 @@ def main(argv=None) -> int:
         pr = get_protocol(spec)
         v = evaluate_grasps_multi(hand, objs, q, idx, protocol=pr, backend="mujoco", workers=a.workers,
                                   padded=False, early_exit=True)
-        res[label] = (np.asarray(v.settle_displacement) >= pr.max_displacement, np.asarray(v.init_penetration),
-                      np.asarray(v.success, bool))
-        print(f"{label}: {res[label][2].mean():.3f} of {len(q)} candidates pass, {res[label][0].mean():.3f} move "
-              f">= 2 cm in the settle", flush=True)
-    pen_mm = res["squeeze"][1] * 1e3
+        res[label] = {"pass": np.asarray(v.success, bool),
+                      "moved": np.asarray(v.settle_displacement) >= pr.max_displacement,
+                      "pen_mm": np.asarray(v.init_penetration) * 1e3}
+        print(f"{label}: {res[label]['pass'].mean():.3f} of {len(q)} candidates pass, {res[label]['moved'].mean():.3f} "
+              f"move >= 2 cm in the settle", flush=True)
+    pen_mm = res["squeeze"]["pen_mm"]
     per_object = {}
     for i, name in enumerate(a.objects):
         r = idx == i
@@ -79,15 +80,15 @@ def main(argv=None) -> int:
         for lo, hi in zip(BINS_MM[:-1], BINS_MM[1:]):
             b = r & (pen_mm >= lo) & (pen_mm < hi)
             bins[f"{lo:g}-{hi:g}"] = {"candidates": int(b.sum()),
-                                      **{f"{m}_{k}": (float(res[k][j][b].mean()) if b.any() else None)
-                                         for k in variants for m, j in (("pass", 2), ("moved", 0))}}
+                                      **{f"{m}_{k}": (float(res[k][m][b].mean()) if b.any() else None)
+                                         for k in variants for m in ("pass", "moved")}}
         per_object[name] = {"candidates": int(r.sum()), "init_penetration_mm_median": float(np.median(pen_mm[r])),
-                            **{f"{m}_{k}": float(res[k][j][r].mean()) for k in variants
-                               for m, j in (("pass", 2), ("moved", 0))},
+                            **{f"{m}_{k}": float(res[k][m][r].mean()) for k in variants for m in ("pass", "moved")},
                             "by_init_penetration_mm": bins}
-        print(f"{name}: pen median {np.median(pen_mm[r]):.1f} mm; pass with squeeze {res['squeeze'][2][r].mean():.2f}, "
-              f"without {res['no_squeeze'][2][r].mean():.2f}; moved >= 2 cm in the settle with squeeze "
-              f"{res['squeeze'][0][r].mean():.2f}, without {res['no_squeeze'][0][r].mean():.2f}")
+        sq, no = res["squeeze"], res["no_squeeze"]
+        print(f"{name}: pen median {np.median(pen_mm[r]):.1f} mm; pass with squeeze {sq['pass'][r].mean():.2f}, "
+              f"without {no['pass'][r].mean():.2f}; moved >= 2 cm in the settle with squeeze "
+              f"{sq['moved'][r].mean():.2f}, without {no['moved'][r].mean():.2f}")
     write_json(a.out, {"objects": list(a.objects), "candidates_per_object": a.n, "variants": variants,
                        "moved_threshold_m": float(get_protocol("scenediffuser").max_displacement),
                        "per_object": per_object, "machine": machine_name(), "command": command_line(),

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from sdjax.data.sdf import build_sdf_grid, closest_points_on_triangles, convex_union_sdf_grid, sdf_query, sdf_value, stack_sdf_grids
+from sdjax.data.sdf import (build_sdf_grid, closest_points_on_triangles, convex_union_sdf_grid, sdf_query, sdf_value,
+                             stack_sdf_grids)
 
 HALF = np.array([0.03, 0.02, 0.05])
 RADIUS = 0.04

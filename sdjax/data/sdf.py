@@ -33,7 +33,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-__all__ = ["SDFGrid", "build_sdf_grid", "convex_union_sdf_grid", "sdf_query", "sdf_value", "stack_sdf_grids", "closest_points_on_triangles"]
+__all__ = ["SDFGrid", "build_sdf_grid", "convex_union_sdf_grid", "sdf_query", "sdf_value", "stack_sdf_grids",
+           "closest_points_on_triangles"]
 
 
 @jax.tree_util.register_dataclass
@@ -190,6 +191,12 @@ def mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, *
     return dist, sign
 
 
+def _grid_nodes(origin: np.ndarray, spacing: float, n: int) -> np.ndarray:
+    """(n^3, 3) node positions ``origin + spacing * (i, j, k)``, in ``values[i, j, k]`` order (C order)."""
+    ax = np.arange(n) * spacing
+    return origin + np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+
+
 def build_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, n: int = 64, pad: float = 0.02,
                    seed: int = 0) -> SDFGrid:
     """Signed distance grid of a closed, outward-oriented triangle mesh (see the module docstring).
@@ -215,8 +222,7 @@ def build_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, n: int = 64, pad:
     length = float((hi - lo).max()) + 2 * pad
     spacing = length / (n - 1)
     origin = 0.5 * (lo + hi) - 0.5 * length
-    ax = np.arange(n) * spacing
-    grid = origin + np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+    grid = _grid_nodes(origin, spacing, n)
     dist, sign_face = mesh_distance(grid, vertices, faces, seed=seed, band=3.0 * spacing)
     dist = dist.reshape(n, n, n)
     sign_face = sign_face.reshape(n, n, n)
@@ -259,8 +265,7 @@ def convex_union_sdf_grid(hulls, like: SDFGrid, *, band: float = 0.01, seed: int
     n = int(np.asarray(like.values).shape[0])
     spacing = float(np.asarray(like.spacing))
     origin = np.asarray(like.origin, np.float64)
-    ax = np.arange(n) * spacing
-    grid = origin + np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+    grid = _grid_nodes(origin, spacing, n)
     out = np.full(len(grid), np.inf)  # exact union distance where some piece is within the band
     bound = np.full(len(grid), np.inf)  # min over pieces of the plane bound (<= the distance to the union)
     for v, _ in hulls:

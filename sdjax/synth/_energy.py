@@ -276,8 +276,8 @@ def collision_terms(sh: SynthHand, obj: SynthObject, pos: jax.Array, rot: jax.Ar
                     tolerance: float = 0.0) -> dict[str, jax.Array]:
     """The terms that keep a grasp physical, at link poses ``pos`` (L, 3), ``rot`` (L, 3, 3) and joints ``q``:
     ``pen_hand`` (hand surface points into the object), ``pen_obj`` (object points into the hand's sphere proxies),
-    ``pen_sphere`` (the sphere proxies into the object, by its SDF), all counting only depth beyond ``tolerance`` (m); ``spen`` (self-penetration of sphere pairs) and ``joint``
-    (limit violations, rad)."""
+    ``pen_sphere`` (the sphere proxies into the object, by its SDF), all counting only depth beyond ``tolerance``
+    (m); ``spen`` (self-penetration of sphere pairs) and ``joint`` (limit violations, rad)."""
     hp, _ = link_points(sh.kin, pos, rot)
     pen_hand = jnp.sum(jax.nn.relu(-jax.vmap(lambda p: sdf_value(obj.sdf, p))(hp) - tolerance))
     sw = pos[sh.sphere_link] + jnp.einsum("sij,sj->si", rot[sh.sphere_link], sh.sphere_local)
