@@ -75,6 +75,13 @@ def test_energy_terms_hand_made(setup):
     ref = np.maximum(np.asarray(sh.sphere_radius) - box, 0)
     assert ref.sum() > 0.05
     np.testing.assert_allclose(float(deep["pen_sphere"]), ref.sum(), atol=2e-3 * (ref > 0).sum())
+    # w_pen_sphere (static, 0 by default) adds exactly its weight times the term to the total energy
+    from sdjax.synth import EnergyWeights
+
+    x = pose_to_qpos33(-sh.palm_centre, R, q)
+    e0 = float(jax.jit(grasp_energy)(sh, so, x, c))
+    e1 = float(jax.jit(grasp_energy)(sh, so, x, c, EnergyWeights(w_pen_sphere=100.0)))
+    np.testing.assert_allclose(e1 - e0, 100.0 * float(deep["pen_sphere"]), rtol=1e-4)
     # Joint limits: only the violation counts, in rad.
     qv = q.at[3].set(sh.kin.upper[3] + 0.3)
     viol = terms(sh, so, pose_to_qpos33(jnp.array([0.5, 0, 0]), R, qv), c)

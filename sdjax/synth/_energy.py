@@ -100,6 +100,8 @@ class EnergyWeights:
     ``w_pen_sphere`` weighs E_pen_sphere, the hand's sphere proxies (the collision capsules the physics test touches
     with) against the object's SDF. E_pen_obj tests the same spheres against the object's surface samples only,
     whose spacing on a large object (a 10 cm can: about 15 mm between 256 samples) lets a sphere sink between them.
+    It is static (a compile-time constant), so at its default 0 the term and its gradient are left out of the
+    optimiser's program rather than computed and multiplied by zero.
 
     ``fc_first_force`` is the normal-force magnitude of contact 0 in E_fc relative to the others (1: unit forces
     everywhere, as DexGraspNet). With ``SynthConfig.thumb_opposition`` contact 0 is the thumb's, and with unit forces
@@ -113,7 +115,7 @@ class EnergyWeights:
     w_spen: float = 10.0
     w_joint: float = 1.0
     fc_first_force: float = 1.0
-    w_pen_sphere: float = 0.0
+    w_pen_sphere: float = struct.field(pytree_node=False, default=0.0)
 
 
 def synth_object(obj, n_points: int = 512) -> SynthObject:
@@ -295,11 +297,7 @@ def grasp_energy(
 ) -> jax.Array:
     """Total energy of one grasp (scalar); differentiable in ``qpos``. See `energy_terms`."""
     e = energy_terms(sh, obj, qpos, contact_idx, weights.fc_first_force)
-    return (
-        e["fc"]
-        + weights.w_dis * e["dis"]
-        + weights.w_pen * (e["pen_hand"] + e["pen_obj"])
-        + weights.w_pen_sphere * e["pen_sphere"]
-        + weights.w_spen * e["spen"]
-        + weights.w_joint * e["joint"]
-    )
+    total = e["fc"] + weights.w_dis * e["dis"] + weights.w_pen * (e["pen_hand"] + e["pen_obj"])
+    if weights.w_pen_sphere:  # static: an unused pen_sphere is dead code to XLA
+        total = total + weights.w_pen_sphere * e["pen_sphere"]
+    return total + weights.w_spen * e["spen"] + weights.w_joint * e["joint"]
