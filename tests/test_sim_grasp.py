@@ -23,6 +23,23 @@ def setup():
     return hand, obj, scene, closed
 
 
+def test_friction_settings_reach_the_compiled_model(setup):
+    """``cone`` / ``impratio`` / ``noslip_iterations`` go into the MjModel; the presets keep MuJoCo's defaults."""
+    import mujoco
+
+    hand, obj, scene, _ = setup
+    assert scene.model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    assert scene.model.opt.impratio == 1.0 and scene.model.opt.noslip_iterations == 0
+    pr = get_protocol("scenediffuser:cone=elliptic:impratio=3:noslip_iterations=5")
+    assert (pr.cone, pr.impratio, pr.noslip_iterations) == ("elliptic", 3.0, 5)
+    m = build_grasp_scene(hand, obj, pr).model
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC and m.opt.impratio == 3.0 and m.opt.noslip_iterations == 5
+    for bad, msg in (("scenediffuser:cone=round", "cone"), ("scenediffuser:impratio=0", "impratio"),
+                     ("scenediffuser:noslip_iterations=-1", "noslip")):
+        with pytest.raises(ValueError, match=msg):
+            get_protocol(bad)
+
+
 def test_closed_open_away_verdicts(setup):
     hand, obj, scene, closed = setup
     v = evaluate_grasps(hand, obj, np.stack([closed, opened(closed), away(closed)]), protocol="scenediffuser", backend="mujoco",

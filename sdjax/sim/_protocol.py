@@ -80,6 +80,12 @@ class GraspProtocol:
       solimp: contact solimp.
       iterations: constraint-solver (Newton) iterations; kept small so MJX runs fast.
       ls_iterations: line-search iterations.
+      cone: friction cone of the contact constraints, ``"pyramidal"`` or ``"elliptic"`` (MuJoCo's ``opt.cone``).
+      impratio: ratio of frictional to normal constraint impedance (MuJoCo's ``opt.impratio``; with ``elliptic``
+        cones, values above 1 make friction stiffer, so a held object creeps less under a steady load).
+      noslip_iterations: C MuJoCo only: iterations of MuJoCo's noslip post-solver, which removes the slip that soft
+        friction constraints allow (MJX has no noslip solver and ignores this field, so a protocol that sets it gives
+        C MuJoCo and MJX different physics).
       mjx_float64: run the MJX backend in float64 (``jax.enable_x64``) instead of float32. ``strict`` needs it: with
         no object damping, float32 MJX goes non-finite on every unperturbed grasp of the ``bench_grasp_eval.py`` set
         that C MuJoCo (float64) holds, and float64 MJX holds them too (``tests/test_sim_mjx.py``).
@@ -127,6 +133,9 @@ class GraspProtocol:
     solimp: tuple[float, float, float, float, float] = (0.99, 0.9999, 0.0005, 0.5, 2.0)
     iterations: int = 20
     ls_iterations: int = 4
+    cone: str = "pyramidal"
+    impratio: float = 1.0
+    noslip_iterations: int = 0
     mjx_float64: bool = False
     mjx_max_geom_pairs: int = -1
     mjx_max_contacts: int = -1
@@ -143,6 +152,11 @@ class GraspProtocol:
         for f in ("mjx_max_geom_pairs", "mjx_max_contacts"):
             if int(getattr(self, f)) < 1 and getattr(self, f) != -1:
                 raise ValueError(f"{f}: expected a positive integer or -1 (no cap), got {getattr(self, f)!r}")
+        if self.cone not in ("pyramidal", "elliptic"):
+            raise ValueError(f"cone: expected 'pyramidal' or 'elliptic', got {self.cone!r}")
+        if self.impratio <= 0 or int(self.noslip_iterations) < 0:
+            raise ValueError(f"impratio must be > 0 and noslip_iterations >= 0, got {self.impratio!r}, "
+                             f"{self.noslip_iterations!r}")
         if self.mjx_impl not in ("jax", "warp"):
             raise ValueError(f"mjx_impl: expected 'jax' or 'warp', got {self.mjx_impl!r}")
         if int(self.mjx_warp_contacts) < 1:

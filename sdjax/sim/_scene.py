@@ -194,7 +194,9 @@ def build_grasp_scene(hand, obj, protocol: GraspProtocol | str = "scenediffuser"
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     opt.iterations = protocol.iterations
     opt.ls_iterations = protocol.ls_iterations
-    opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if protocol.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    opt.impratio = float(protocol.impratio)
+    opt.noslip_iterations = int(protocol.noslip_iterations)
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET  # let instabilities show as NaN -> verdict "not finite"
     # MJX-only contact caps (C MuJoCo ignores these numerics); see GraspProtocol.mjx_max_*.
     for name, cap in (("max_geom_pairs", protocol.mjx_max_geom_pairs), ("max_contact_points", protocol.mjx_max_contacts)):
@@ -212,7 +214,9 @@ def build_grasp_scene(hand, obj, protocol: GraspProtocol | str = "scenediffuser"
     # Match the child's global settings so attaching raises no conflict warnings (ours win where they matter).
     hspec.option.iterations = protocol.iterations
     hspec.option.ls_iterations = protocol.ls_iterations
-    hspec.option.noslip_iterations = 0
+    hspec.option.noslip_iterations = int(protocol.noslip_iterations)
+    hspec.option.impratio = float(protocol.impratio)
+    hspec.option.cone = opt.cone
     hspec.njmax = -1
     hspec.nconmax = -1
     for k in ("nuser_body", "nuser_jnt", "nuser_site", "nuser_tendon", "nuser_actuator", "nuser_sensor", "nuser_geom",
