@@ -216,6 +216,36 @@ def _solver_sweep_section(sw, title="Solver settings vs verdicts") -> str:
             + f"\n\nCommand: `{sw['command']}` ({sw['machine']}, {sw['date']})\n")
 
 
+def _friction_section(*sweeps) -> str:
+    """Success by friction model x substeps (``evals/grasp_solver_sweep.py`` runs over protocol variants)."""
+    sweeps = [sw for sw in sweeps if sw]
+    if not sweeps:
+        return ""
+    cell, order, steps = {}, [], set()
+    for sw in sweeps:
+        for r in (r for r in sw["rows"] if r["substeps"] >= 10):  # the coarser ones are in the sections above
+            if r["protocol"] not in order:
+                order.append(r["protocol"])
+            steps.add(r["substeps"])
+            cell[r["protocol"], r["substeps"]] = (r["success"], r["seconds"])
+    steps = sorted(steps)
+    head = "| protocol | " + " | ".join(f"{s} substeps" for s in steps) + " |\n|---|" + "---|" * len(steps) + "\n"
+    body = "".join(f"| `{p}` | " + " | ".join(
+        f"{cell[p, s][0]:.3f} ({cell[p, s][1]:.0f} s)" if (p, s) in cell else "" for s in steps) + " |\n"
+        for p in order)
+    n = {sw["n"] for sw in sweeps}
+    return ("### Friction model vs timestep (`evals/grasp_solver_sweep.py`)\n\n"
+            f"C MuJoCo success on the {'/'.join(map(str, sorted(n)))} candidates of `{sweeps[0]['grasps']}` "
+            "(passing and failing), by protocol variant (`sdjax.sim.get_protocol`) and substeps per 1/60 s frame "
+            "(20 Newton / 4 line-search iterations; seconds on 2 processes in brackets). MuJoCo's friction "
+            "constraints are soft: a held object can creep under a steady load, where PhysX's friction sticks. "
+            "`noslip_iterations` runs MuJoCo's noslip post-solver, which removes that slip (C MuJoCo only: MJX has "
+            "no noslip solver); `impratio` stiffens friction against the normal force (MJX supports it). The preset "
+            "`scenediffuser_rigid` (C MuJoCo only) is `scenediffuser:substeps=40:noslip_iterations=10`.\n\n"
+            + head + body + "\nCommands:\n" + "".join(f"- `{sw['command']}` ({sw['machine']}, {sw['date']})\n"
+                                                   for sw in sweeps))
+
+
 def _flip_sentence(rows) -> str:
     """How many of the changed verdicts are hold-vs-release (from the sweep's displacement columns)."""
     rows = [r for r in rows if r.get("flips_hold_vs_release") is not None and r["agree_with_reference"] < 1]
@@ -597,6 +627,8 @@ def main() -> None:
                                        "The same with the contact time constant fixed at 8.4 ms"))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep_dataset_fine.json"),
                                        "The same candidates at 20 and 40 substeps"))
+    parts.append(_friction_section(_load("grasp_solver_sweep_dataset.json"), _load("grasp_solver_sweep_dataset_fine.json"),
+                                   _load("grasp_friction_sweep.json"), _load("grasp_friction_sweep_fine.json")))
     parts.append(_step_profile_section(_load("grasp_step_profile.json")))
     parts.append(_contact_caps_section(_load("grasp_contact_caps.json")))
     parts.append(_contact_coverage_section(_load("mjx_contact_coverage.json")))

@@ -40,6 +40,19 @@ def test_friction_settings_reach_the_compiled_model(setup):
             get_protocol(bad)
 
 
+def test_rigid_preset_verdicts_and_mjx_refusal(setup):
+    """``scenediffuser_rigid`` (40 substeps + noslip) keeps the hand-made verdicts; MJX refuses it (no noslip)."""
+    hand, obj, _, closed = setup
+    pr = get_protocol("scenediffuser_rigid")
+    assert (pr.substeps, pr.noslip_iterations) == (40, 10)
+    assert dataclasses.replace(pr, name="scenediffuser", substeps=10, noslip_iterations=0) == SCENEDIFFUSER
+    v = evaluate_grasps(hand, obj, np.stack([closed, opened(closed), away(closed)]), protocol=pr, backend="mujoco",
+                        workers=2)
+    assert v.success.tolist() == [True, False, False], v.displacement
+    with pytest.raises(ValueError, match="no noslip solver"):
+        evaluate_grasps(hand, obj, closed[None], protocol=pr, backend="mjx")
+
+
 def test_closed_open_away_verdicts(setup):
     hand, obj, scene, closed = setup
     v = evaluate_grasps(hand, obj, np.stack([closed, opened(closed), away(closed)]), protocol="scenediffuser", backend="mujoco",

@@ -156,6 +156,10 @@ def _device_model(scene: GraspScene, device) -> mjx.Model:
     frame gets a shortcut), and MJX keeps it static: without this, objects of one piece bucket would not share a
     program.
     """
+    if scene.protocol.noslip_iterations > 0:
+        raise ValueError(f"protocol {scene.protocol.name!r} sets noslip_iterations={scene.protocol.noslip_iterations}, "
+                         "and MJX has no noslip solver (it would silently ignore it): test it with the C MuJoCo "
+                         "backend (backend='mujoco', --sim mujoco)")
     if scene.padding is None:
         return mjx.put_model(scene.model, device=device)
     model = copy.deepcopy(scene.model)
