@@ -51,7 +51,8 @@ rm -f docs/results/grasp_multidex.json docs/results/grasp_multidex_mujoco.json
 ( set +x; while sleep 15; do for f in docs/results/grasp_multidex.json docs/results/grasp_multidex_mujoco.json; do
   [ -f $f ] && cp $f $OUT/; done; done ) &
 SAVER=$!
-PROTOCOLS="scenediffuser strict --strict-sim $STRICT_SIM"
+# PROTOCOLS: the --protocol list (default "scenediffuser strict"; scenediffuser_rigid runs in C MuJoCo whatever SIM says)
+PROTOCOLS="${PROTOCOLS:-scenediffuser strict} --strict-sim $STRICT_SIM"
 T_EVAL0=$SECONDS  # the MJX process gets what is left of EVAL_S
 if [ "$BOTH_SIMS" = 1 ]; then
   PROTOCOLS=scenediffuser SIM=mjx
