@@ -23,6 +23,9 @@ PAPER = [  # appendix Table A3, PointNet++ / cross-attention, T = 100 (the relea
 ]
 
 
+PROTOCOLS = ("scenediffuser", "scenediffuser_rigid", "strict")  # the order of the tables
+
+
 def _pct(v):
     return "n/a (empty subset)" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.2f}"
 
@@ -88,7 +91,7 @@ def main() -> None:
         L += [f"Sampling pipeline: refinement {_refine_label(rec.get('refine'))}; reranking "
               f"{_rerank_label(rec.get('rerank'))}. The raw samples of the same checkpoint, and each step's gain, "
               "are in 'What limits the success rate' below.", ""]
-    for proto in ("scenediffuser", "strict"):
+    for proto in PROTOCOLS:
         if proto not in rec:
             continue
         L += [f"## Protocol `{proto}`", "",
@@ -106,7 +109,8 @@ def main() -> None:
               "(4096 object points with normals), mean over successful grasps. Penetration, SDF: the same max depth "
               "signed by the object's SDF, which the nearest-point rule overstates on flat-faced objects (see 'Where "
               "the penetration comes from').", ""]
-    L += goals_markdown(rec)
+    goals, rigid = goals_markdown(rec), rigid_goal_lines(ROOT / "docs/results")
+    L += (goals[:-1] if rigid and goals and goals[-1] == "" else goals) + rigid
     L += sweep_markdown(sweep_record(rec, ROOT / "docs/results"))
     links = ROOT / "docs/results/grasp_depth_links.json"
     if links.exists():
@@ -115,6 +119,9 @@ def main() -> None:
     if con.exists():
         L += contacts_markdown(json.loads(con.read_text()), rec)
     L += limits_markdown(ROOT / "docs/results")
+    cmp_ = ROOT / "docs/results/grasp_protocol_compare.json"
+    if cmp_.exists():
+        L += protocol_compare_markdown(json.loads(cmp_.read_text()))
     shared = any("grasps_in_batch" in v for v in rec["timing"].values())
     L += ["## Timing", ""] + (["Simulate: the physics call, which holds the grasps of every setting of the run (its "
                                "size is the last column) in one batch per protocol.", ""] if shared else []) + [
@@ -286,7 +293,7 @@ def earlier_records_markdown(results: Path, extras: list[tuple[str, dict]]) -> l
         tr = rec.get("training", {})
         model = (f"{tr.get('encoder', '?')} {tr.get('n_points', '?')} pts, "
                  f"d {tr.get('d_model', '?')} x {tr.get('nblocks', '?')}")
-        for proto in ("scenediffuser", "strict"):
+        for proto in PROTOCOLS:
             for row in sorted(rec.get("sweep", []), key=lambda r: r["lambda"]):
                 m = rec.get(proto, {}).get(row["label"])
                 if m is None:
@@ -306,7 +313,7 @@ def device_records_markdown(results: Path) -> list[str]:
     each physics call, and the issue's goals checked on the record of the latest checkpoint (C MuJoCo preferred,
     whose verdicts are the reference's)."""
     recs = [(f.name, json.loads(f.read_text())) for f in sorted(results.glob("grasp_multidex_h*_*.json"))]
-    recs = [(n, r) for n, r in recs if any(p in r for p in ("scenediffuser", "strict"))]
+    recs = [(n, r) for n, r in recs if any(p in r for p in PROTOCOLS)]
     if not recs:
         return []
     L = ["## GPU device records", "",
@@ -319,7 +326,7 @@ def device_records_markdown(results: Path) -> list[str]:
          "1 sigma % | 2 sigma % | 3 sigma % | all % | diversity (rad) | penetration (mm) | mean depth (mm) | grasps |",
          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in recs:
-        for proto in ("scenediffuser", "strict"):
+        for proto in PROTOCOLS:
             for label in ("without_guidance", "with_guidance"):
                 m = r.get(proto, {}).get(label)
                 if m is None:
@@ -336,7 +343,7 @@ def device_records_markdown(results: Path) -> list[str]:
           "| record | protocol | backend | sample, without / with guidance (s) | grasps in the physics call | "
           "simulate (s) | MJX compile (s) |", "|---|---|---|---|---|---|---|"]
     for name, r in recs:
-        for proto in ("scenediffuser", "strict"):
+        for proto in PROTOCOLS:
             wo, w = (r["timing"].get(f"{lab}_{proto}") for lab in ("without_guidance", "with_guidance"))
             if wo is None or w is None:
                 continue
@@ -635,7 +642,7 @@ def sweep_markdown(rec: dict) -> list[str]:
           "so its lambda = 0.1 moves a sample about as much as lambda = 0.1 / 16 = 0.00625 does on sdjax's "
           "per-sample sum over penetrating points; both clip lambda x gradient to +-0.1 per step and dimension.", "",
           f"![success against penetration]({Path(SWEEP_FIG).relative_to('docs')})", ""]
-    for proto in ("scenediffuser", "strict"):
+    for proto in PROTOCOLS:
         if proto not in rec:
             continue
         L += [f"Protocol `{proto}`:", "",
@@ -648,6 +655,57 @@ def sweep_markdown(rec: dict) -> list[str]:
             L.append(f"| {row['lambda']:g} | {_pct(m['success_all'])} | {m['penetration_mm']:.2f} | "
                      f"{m['mean_penetration_all_mm']:.2f} | {m['diversity_rad']:.4f} | {m['grasps']} |")
         L.append("")
+    return L
+
+
+def rigid_goal_lines(results: Path) -> list[str]:
+    """Bullets for the device records that also tested ``scenediffuser_rigid`` (sticking friction, C MuJoCo)."""
+    L = []
+    for f in sorted(results.glob("grasp_multidex_h*_*.json")):
+        r = json.loads(f.read_text())
+        if "scenediffuser_rigid" not in r or "scenediffuser" not in r:
+            continue
+        a, b = r["scenediffuser"], r["scenediffuser_rigid"]
+        t = r["timing"].get("with_guidance_scenediffuser_rigid", {})
+        L.append(f"- another model's 640 grasps, each tested under both protocols (`{f.name}`, {r['machine']}, step "
+                 f"{r['step']}, the same pipeline): under sticking friction (`scenediffuser_rigid`: 40 substeps and "
+                 "MuJoCo's noslip post-solver, C MuJoCo) success "
+                 f"{_pct_short(b['without_guidance']['success_all'])} / {_pct_short(b['with_guidance']['success_all'])}"
+                 f" % without / with guidance where `scenediffuser` gives "
+                 f"{_pct_short(a['without_guidance']['success_all'])} / {_pct_short(a['with_guidance']['success_all'])}"
+                 f" %; penetration {_num(b['with_guidance']['penetration_mm'])} mm, diversity "
+                 f"{_num(b['with_guidance']['diversity_rad'], digits=4)} rad with guidance; the physics call took "
+                 f"{_num(t.get('simulate_s'), digits=1)} s for {t.get('grasps_in_batch', '?')} grasps in C MuJoCo. "
+                 "The goals above stay measured on `scenediffuser`, the port whose timestep the issue fixes and "
+                 "whose verdicts MJX reproduces")
+    return L + ([""] if L else [])
+
+
+def protocol_compare_markdown(rec: dict) -> list[str]:
+    """The same model samples under several protocols (``evals/grasp_protocol_compare.py``)."""
+    L = ["## The same samples under sticking friction", "",
+         "A model's kept samples re-tested in C MuJoCo under `scenediffuser` and `scenediffuser_rigid` (40 substeps "
+         "and MuJoCo's noslip post-solver: friction that sticks as PhysX's does, see 'Friction model vs timestep' in "
+         "`docs/performance.md`). Paired columns: the share of the grasps that pass under both protocols, under the "
+         "first only, and under the second only.", "",
+         "| grasps file | protocol | grasps | success % | diversity (rad) | penetration (mm) | passes both % | "
+         "first only % | second only % | C MuJoCo s |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for f in rec["files"]:
+        paired = {p["protocol"]: p for p in f["paired"]}
+        for r in f["rows"]:
+            pr = paired.get(r["protocol"])
+            L.append(f"| `{Path(f['grasps_file']).name}` | `{r['protocol']}` | {f['grasps']} | "
+                     f"{_pct_short(r['success'])} | {_num(r['diversity_rad'], digits=3)} | {_num(r['penetration_mm'])} | "
+                     + (f"{_pct_short(pr['both'])} | {_pct_short(pr['reference_only'])} | "
+                        f"{_pct_short(pr['other_only'])}" if pr else " |  | ") + f" | {r['seconds']:.0f} |")
+    per = [(f, {o for r in f["rows"] for o in r["per_object"]}) for f in rec["files"]]
+    for f, objs in per:
+        L += ["", f"Per object (`{Path(f['grasps_file']).name}`, success %):", "",
+              "| object | " + " | ".join(f"`{r['protocol']}`" for r in f["rows"]) + " |",
+              "|---|" + "---|" * len(f["rows"])]
+        L += [f"| {o} | " + " | ".join(_pct_short(r["per_object"].get(o)) for r in f["rows"]) + " |"
+              for o in sorted(objs)]
+    L += ["", f"Command: `{rec['command']}` ({rec['machine']}, {rec['date']})", ""]
     return L
 
 
