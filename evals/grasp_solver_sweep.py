@@ -117,11 +117,12 @@ def main(argv=None) -> int:
                        flips_hold_vs_release=float(np.mean(flips & (np.minimum(disp, ref_disp) < 0.01)
                                                            & (np.maximum(disp, ref_disp) > 0.03))))
             rows.append(row)
+            if a.out:  # after every row, so a run cut off by a time limit keeps the rows it finished
+                results.write_json(a.out, results.stamp({"n": n, "reference": a.settings.split(",")[0], "rows": rows,
+                                                         "grasps": a.dataset or "bench_grasp_eval set"}))
             print(f"{name}: substeps {s:2d} iterations {it:2d} ls {ls:2d}: success {row['success']:.3f}, verdicts "
                   f"equal to the reference {row['agree_with_reference']:.3f} ({row['seconds']:.1f} s)", flush=True)
     if a.out:
-        results.write_json(a.out, results.stamp({"n": n, "reference": a.settings.split(",")[0], "rows": rows,
-                                                 "grasps": a.dataset or "bench_grasp_eval set"}))
         print(f"wrote {a.out}")
     return 0
 
