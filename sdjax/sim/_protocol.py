@@ -43,6 +43,13 @@ Coarser steps are therefore not a free speed-up (a variant such as ``"scenediffu
 ``get_protocol``, changes a quarter of these verdicts), and 10 substeps stays the preset. MJX suffers more: on the
 64-grasp bench set, 4 substeps ran MJX 2.5x faster on the CPU but passed 0.20 of the grasps against C MuJoCo's 0.67,
 agreeing with it on 0.50 (``docs/results/bench_grasp_variants_cpu.json``; 0.91 at 10 substeps in the same run).
+
+Friction. MuJoCo's friction constraints are soft, so an object squeezed between fingers driven 0.5 rad past contact
+creeps along them and is pushed out, where PhysX's friction sticks. With MuJoCo's noslip post-solver
+(``noslip_iterations=10``) the same 128 candidates pass 0.41 / 0.60 / 0.73 / 0.76 at 10 / 20 / 40 / 80 substeps
+(against 0.27 / 0.32 / 0.42 without), and elliptic cones with ``impratio=3`` reach 0.59 at 40 and 80
+(``docs/results/grasp_friction_sweep*.json``). ``SCENEDIFFUSER_RIGID`` (40 substeps + noslip) is that converged,
+sticking-friction test; it is C MuJoCo only (MJX has no noslip solver), and four times the steps.
 """
 
 from __future__ import annotations
