@@ -119,9 +119,9 @@ def main() -> None:
     if con.exists():
         L += contacts_markdown(json.loads(con.read_text()), rec)
     L += limits_markdown(ROOT / "docs/results")
-    cmp_ = ROOT / "docs/results/grasp_protocol_compare.json"
-    if cmp_.exists():
-        L += protocol_compare_markdown(json.loads(cmp_.read_text()))
+    cmps = [json.loads(f.read_text()) for f in sorted((ROOT / "docs/results").glob("grasp_protocol_compare*.json"))]
+    if cmps:
+        L += protocol_compare_markdown(cmps)
     shared = any("grasps_in_batch" in v for v in rec["timing"].values())
     L += ["## Timing", ""] + (["Simulate: the physics call, which holds the grasps of every setting of the run (its "
                                "size is the last column) in one batch per protocol.", ""] if shared else []) + [
@@ -681,16 +681,17 @@ def rigid_goal_lines(results: Path) -> list[str]:
     return L + ([""] if L else [])
 
 
-def protocol_compare_markdown(rec: dict) -> list[str]:
-    """The same model samples under several protocols (``evals/grasp_protocol_compare.py``)."""
-    L = ["## The same samples under sticking friction", "",
-         "A model's kept samples re-tested in C MuJoCo under `scenediffuser` and `scenediffuser_rigid` (40 substeps "
+def protocol_compare_markdown(recs: list[dict]) -> list[str]:
+    """The same grasps under several protocols (``evals/grasp_protocol_compare.py`` records)."""
+    L = ["## The same grasps under sticking friction", "",
+         "Grasps re-tested in C MuJoCo under `scenediffuser` and `scenediffuser_rigid` (40 substeps "
          "and MuJoCo's noslip post-solver: friction that sticks as PhysX's does, see 'Friction model vs timestep' in "
          "`docs/performance.md`). Paired columns: the share of the grasps that pass under both protocols, under the "
          "first only, and under the second only.", "",
          "| grasps file | protocol | grasps | success % | diversity (rad) | penetration (mm) | passes both % | "
          "first only % | second only % | C MuJoCo s |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for f in rec["files"]:
+    files = [f for rec in recs for f in rec["files"]]
+    for f in files:
         paired = {p["protocol"]: p for p in f["paired"]}
         for r in f["rows"]:
             pr = paired.get(r["protocol"])
@@ -698,14 +699,14 @@ def protocol_compare_markdown(rec: dict) -> list[str]:
                      f"{_pct_short(r['success'])} | {_num(r['diversity_rad'], digits=3)} | {_num(r['penetration_mm'])} | "
                      + (f"{_pct_short(pr['both'])} | {_pct_short(pr['reference_only'])} | "
                         f"{_pct_short(pr['other_only'])}" if pr else " |  | ") + f" | {r['seconds']:.0f} |")
-    per = [(f, {o for r in f["rows"] for o in r["per_object"]}) for f in rec["files"]]
+    per = [(f, {o for r in f["rows"] for o in r["per_object"]}) for f in files]
     for f, objs in per:
         L += ["", f"Per object (`{Path(f['grasps_file']).name}`, success %):", "",
               "| object | " + " | ".join(f"`{r['protocol']}`" for r in f["rows"]) + " |",
               "|---|" + "---|" * len(f["rows"])]
         L += [f"| {o} | " + " | ".join(_pct_short(r["per_object"].get(o)) for r in f["rows"]) + " |"
               for o in sorted(objs)]
-    L += ["", f"Command: `{rec['command']}` ({rec['machine']}, {rec['date']})", ""]
+    L += ["", "Commands:", ""] + [f"- `{rec['command']}` ({rec['machine']}, {rec['date']})" for rec in recs] + [""]
     return L
 
 
