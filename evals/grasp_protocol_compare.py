@@ -6,8 +6,10 @@ same way ``sdjax-eval grasp --sim mujoco`` tests it. The first protocol is the r
 record counts the grasps that pass under both, under the reference only and under the other only, and the change of
 each object's success rate.
 
-    python evals/grasp_protocol_compare.py docs/results/grasp_samples/samples_unseen_step99210_refine_rerank8_lam0.npz \\
+    python evals/grasp_protocol_compare.py docs/results/grasp_samples/samples_seen_refine_rerank4_step99210.npz \\
         --protocols scenediffuser,scenediffuser_rigid --workers 2 --out docs/results/grasp_protocol_compare.json
+    python evals/grasp_protocol_compare.py assets/grasps_multidex_like/grasps.npz --first 48 \\
+        --objects ycb+master_chef_can,ycb+mini_soccer_ball,ycb+pitcher_base  # the first 48 candidates of each
 
 Results (``--out``): {machine, command, date, protocols, files: [{grasps_file, grasps, rows: [{protocol, seconds,
 success, diversity_rad, penetration_mm, per_object: {name: success}}], paired: [{protocol, both, reference_only,
@@ -25,6 +27,23 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
+def first_per_object(path: str, objects: str | None, n: int) -> str:
+    """A temporary grasps file with the first ``n`` rows of each object (of ``objects``, default all) of ``path``."""
+    import tempfile
+
+    with np.load(path, allow_pickle=False) as z:
+        names = z["object_name"].astype(str)
+        wanted = objects.split(",") if objects else list(dict.fromkeys(names.tolist()))
+        missing = sorted(set(wanted) - set(names.tolist()))
+        if missing:
+            raise SystemExit(f"--objects: {missing} not in {path}")
+        rows = np.concatenate([np.where(names == o)[0][:n] for o in wanted])
+        keep = {k: z[k][rows] for k in ("qpos", "object_name", "object_rot_mat") if k in z.files}
+    out = Path(tempfile.mkdtemp(prefix="sdjax_compare_")) / Path(path).name
+    np.savez(out, **keep)
+    return str(out)
+
+
 def main(argv=None) -> int:
     from sdjax import results
     from sdjax.cli.eval_grasp import evaluate_file
@@ -34,6 +53,9 @@ def main(argv=None) -> int:
     p.add_argument("--protocols", default="scenediffuser,scenediffuser_rigid",
                    help="comma-separated protocol presets or variants (sdjax.sim.get_protocol); the first is the "
                         "reference of the paired counts")
+    p.add_argument("--objects", default=None, help="comma-separated objects to keep (default: all of each file)")
+    p.add_argument("--first", type=int, default=None,
+                   help="keep only the first N grasps of each object (e.g. of a synthesized dataset's candidates)")
     p.add_argument("--workers", type=int, default=2, help="C MuJoCo processes")
     p.add_argument("--out", default=None, help="optional JSON results file")
     a = p.parse_args(argv)
@@ -42,9 +64,11 @@ def main(argv=None) -> int:
         raise SystemExit(f"--protocols: give at least two (the first is the reference), got {a.protocols!r}")
     files = []
     for path in a.grasps_files:
+        if a.first is not None:
+            path = first_per_object(path, a.objects, a.first)
         recs = []
         for proto in protocols:
-            ns = argparse.Namespace(grasps_file=path, objects=None, protocol=proto, mjx_impl="jax", hand="shadowhand",
+            ns = argparse.Namespace(grasps_file=path, objects=a.objects, protocol=proto, mjx_impl="jax", hand="shadowhand",
                                     object_mesh=None, shared_programs="off", sim="mujoco", workers=a.workers,
                                     joint_stats=None)
             recs.append(evaluate_file(ns))
@@ -62,7 +86,8 @@ def main(argv=None) -> int:
             s = np.asarray(r["grasps"]["success"])
             paired.append({"protocol": proto, "both": float(np.mean(ref & s)), "reference_only": float(np.mean(ref & ~s)),
                            "other_only": float(np.mean(~ref & s)), "neither": float(np.mean(~ref & ~s))})
-        files.append({"grasps_file": path, "grasps": int(len(ref)), "rows": rows, "paired": paired})
+        files.append({"grasps_file": a.grasps_files[len(files)], "grasps": int(len(ref)), "rows": rows,
+                      "paired": paired, "objects": a.objects, "first": a.first})
     if a.out:
         results.write_json(a.out, results.stamp({"protocols": protocols, "files": files}))
         print(f"wrote {a.out}")

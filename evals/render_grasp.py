@@ -681,6 +681,14 @@ def rigid_goal_lines(results: Path) -> list[str]:
     return L + ([""] if L else [])
 
 
+def _compare_label(f: dict) -> str:
+    """A grasp_protocol_compare file entry's name, with its --first / --objects selection."""
+    label = f"`{Path(f['grasps_file']).name}`"
+    if f.get("first"):
+        label += f" (first {f['first']} of each of {f.get('objects') or 'its objects'})"
+    return label
+
+
 def protocol_compare_markdown(recs: list[dict]) -> list[str]:
     """The same grasps under several protocols (``evals/grasp_protocol_compare.py`` records)."""
     L = ["## The same grasps under sticking friction", "",
@@ -695,13 +703,13 @@ def protocol_compare_markdown(recs: list[dict]) -> list[str]:
         paired = {p["protocol"]: p for p in f["paired"]}
         for r in f["rows"]:
             pr = paired.get(r["protocol"])
-            L.append(f"| `{Path(f['grasps_file']).name}` | `{r['protocol']}` | {f['grasps']} | "
+            L.append(f"| {_compare_label(f)} | `{r['protocol']}` | {f['grasps']} | "
                      f"{_pct_short(r['success'])} | {_num(r['diversity_rad'], digits=3)} | {_num(r['penetration_mm'])} | "
                      + (f"{_pct_short(pr['both'])} | {_pct_short(pr['reference_only'])} | "
                         f"{_pct_short(pr['other_only'])}" if pr else " |  | ") + f" | {r['seconds']:.0f} |")
     per = [(f, {o for r in f["rows"] for o in r["per_object"]}) for f in files]
     for f, objs in per:
-        L += ["", f"Per object (`{Path(f['grasps_file']).name}`, success %):", "",
+        L += ["", f"Per object ({_compare_label(f)}, success %):", "",
               "| object | " + " | ".join(f"`{r['protocol']}`" for r in f["rows"]) + " |",
               "|---|" + "---|" * len(f["rows"])]
         L += [f"| {o} | " + " | ".join(_pct_short(r["per_object"].get(o)) for r in f["rows"]) + " |"

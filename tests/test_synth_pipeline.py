@@ -204,6 +204,7 @@ def test_settings_hash_is_stable_for_the_shipped_dataset_and_new_options():
         assert settings_hash(other) != settings_hash(cfg)
     assert settings_hash(cfg.replace(surface_source="collision")) != settings_hash(cfg)
     assert settings_hash(cfg.replace(filter_protocol="scenediffuser:substeps=4")) != settings_hash(cfg)
+    assert settings_hash(cfg.replace(filter_protocol="scenediffuser_rigid")) != settings_hash(cfg)
     with pytest.raises(ValueError, match="filter_protocol"):
         cfg.replace(filter_protocol="strict")
     with pytest.raises(ValueError, match="cannot read substeps"):

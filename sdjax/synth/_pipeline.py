@@ -60,7 +60,8 @@ class PipelineConfig:
       mjx_stream: run the MJX filter as the early-exit stream (``sdjax.sim._mjx_stream``) instead of full rollouts.
       mjx_impl: the MJX filter's implementation (``GraspProtocol.mjx_impl``): ``"jax"`` or ``"warp"`` (MuJoCo Warp;
         full rollouts, no early-exit stream).
-      filter_protocol: the filter's grasp-test protocol: ``"scenediffuser"`` or a variant of it,
+      filter_protocol: the filter's grasp-test protocol: ``"scenediffuser"``, ``"scenediffuser_rigid"`` (C MuJoCo
+        only) or a variant of either,
         ``"scenediffuser:FIELD=VALUE..."`` (``sdjax.sim.get_protocol``), e.g. ``"scenediffuser:substeps=4"``; part of
         the settings hash, since it changes verdicts. ``success_scenediffuser`` then holds that variant's verdicts.
       round_size: new candidates per unfinished object and round under the fixed allocation (None: ``batch``).
@@ -108,9 +109,9 @@ class PipelineConfig:
             raise ValueError(f"sim_backend: expected 'mujoco' or 'mjx', got {self.sim_backend!r}")
         if self.mjx_impl not in ("jax", "warp"):
             raise ValueError(f"mjx_impl: expected 'jax' or 'warp', got {self.mjx_impl!r}")
-        if self.filter_protocol.split(":")[0] != "scenediffuser":
-            raise ValueError(f"filter_protocol: expected 'scenediffuser' or a variant 'scenediffuser:FIELD=VALUE...', "
-                             f"got {self.filter_protocol!r}")
+        if self.filter_protocol.split(":")[0] not in ("scenediffuser", "scenediffuser_rigid"):
+            raise ValueError(f"filter_protocol: expected 'scenediffuser', 'scenediffuser_rigid' or a variant "
+                             f"'scenediffuser:FIELD=VALUE...', got {self.filter_protocol!r}")
         from sdjax.sim import get_protocol
 
         get_protocol(self.filter_protocol)  # a bad override raises here, naming it
