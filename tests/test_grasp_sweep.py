@@ -253,6 +253,34 @@ def test_render_grasp_device_records_list_every_row_and_check_goals_on_the_lates
     assert "success (all) 89.00 % with guidance: meets >= 75 %" in md and "penetration 9.00 mm: meets < 10 mm" in md
 
 
+def test_render_grasp_protocol_compare_and_rigid_goal_lines(tmp_path):
+    """The sticking-friction sections: paired shares and per-object rates as written, and the goals bullet."""
+    import json
+
+    import render_grasp as rg
+
+    row = lambda p, s, o: {"protocol": p, "seconds": 12.0, "success": s, "diversity_rad": 0.2,  # noqa: E731
+                           "penetration_mm": 8.0, "per_object": {"o1": o}}
+    rec = {"command": "cmp", "machine": "cpu", "date": "2026-12-24",
+           "files": [{"grasps_file": "a/g.npz", "grasps": 10, "first": 5, "objects": "o1",
+                      "rows": [row("scenediffuser", 0.3, 0.25), row("scenediffuser_rigid", 0.7, 0.75)],
+                      "paired": [{"protocol": "scenediffuser_rigid", "both": 0.2, "reference_only": 0.1,
+                                  "other_only": 0.5, "neither": 0.2}]}]}
+    md = "\n".join(rg.protocol_compare_markdown([rec]))
+    assert ("| `g.npz` (first 5 of each of o1) | `scenediffuser_rigid` | 10 | 70.00 | 0.200 | 8.00 | 20.00 | 10.00 | "
+            "50.00 | 12 |") in md
+    assert "| o1 | 25.00 | 75.00 |" in md and "- `cmp` (cpu, 2026-12-24)" in md
+    assert rg.rigid_goal_lines(tmp_path) == []
+    m = lambda s: {"success_all": s, "penetration_mm": 9.0, "diversity_rad": 0.25}  # noqa: E731
+    (tmp_path / "grasp_multidex_h200_x.json").write_text(json.dumps({
+        "machine": "h200", "step": 7, "scenediffuser": {"without_guidance": m(0.5), "with_guidance": m(0.4)},
+        "scenediffuser_rigid": {"without_guidance": m(0.9), "with_guidance": m(0.8)},
+        "timing": {"with_guidance_scenediffuser_rigid": {"simulate_s": 300.0, "grasps_in_batch": 1280}}}))
+    (line, _), = [rg.rigid_goal_lines(tmp_path)]
+    assert "success 90.00 / 80.00 % without / with guidance where `scenediffuser` gives 50.00 / 40.00 %" in line
+    assert "300.0 s for 1280 grasps" in line
+
+
 def test_eval_objects_expands_the_split_names():
     import experiments
     from sdjax.data import objects
