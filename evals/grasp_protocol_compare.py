@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -27,10 +28,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
-def first_per_object(path: str, objects: str | None, n: int) -> str:
-    """A temporary grasps file with the first ``n`` rows of each object (of ``objects``, default all) of ``path``."""
-    import tempfile
-
+def first_per_object(path: str, objects: str | None, n: int, out_dir: str) -> str:
+    """A grasps file in ``out_dir`` with the first ``n`` rows of each object (of ``objects``, default all) of
+    ``path``."""
     with np.load(path, allow_pickle=False) as z:
         names = z["object_name"].astype(str)
         wanted = objects.split(",") if objects else list(dict.fromkeys(names.tolist()))
@@ -39,14 +39,13 @@ def first_per_object(path: str, objects: str | None, n: int) -> str:
             raise SystemExit(f"--objects: {missing} not in {path}")
         rows = np.concatenate([np.where(names == o)[0][:n] for o in wanted])
         keep = {k: z[k][rows] for k in ("qpos", "object_name", "object_rot_mat") if k in z.files}
-    out = Path(tempfile.mkdtemp(prefix="sdjax_compare_")) / Path(path).name
+    out = Path(out_dir) / Path(path).name
     np.savez(out, **keep)
     return str(out)
 
 
 def main(argv=None) -> int:
     from sdjax import results
-    from sdjax.cli.eval_grasp import evaluate_file
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("grasps_files", nargs="+", metavar="GRASPS_FILE", help="grasps files (npz or res_diffuser.pkl)")
@@ -63,35 +62,43 @@ def main(argv=None) -> int:
     if len(protocols) < 2:
         raise SystemExit(f"--protocols: give at least two (the first is the reference), got {a.protocols!r}")
     files = []
-    for path in a.grasps_files:
-        if a.first is not None:
-            path = first_per_object(path, a.objects, a.first)
-        recs = []
-        for proto in protocols:
-            ns = argparse.Namespace(grasps_file=path, objects=a.objects, protocol=proto, mjx_impl="jax", hand="shadowhand",
-                                    object_mesh=None, shared_programs="off", sim="mujoco", workers=a.workers,
-                                    joint_stats=None)
-            recs.append(evaluate_file(ns))
-            m = recs[-1]["metrics"]
-            print(f"{Path(path).name}: {proto}: success {m['success_rate']:.3f} of {m['n']}, diversity "
-                  f"{m['diversity_rad']:.3f} rad, penetration {m['penetration_mm']:.2f} mm "
-                  f"({recs[-1]['seconds']:.0f} s)", flush=True)
-        ref = np.asarray(recs[0]["grasps"]["success"])
-        rows = [{"protocol": proto, "seconds": r["seconds"], "success": r["metrics"]["success_rate"],
-                 "diversity_rad": r["metrics"]["diversity_rad"], "penetration_mm": r["metrics"]["penetration_mm"],
-                 "per_object": {k: v["success_rate"] for k, v in r["metrics"]["per_object"].items()}}
-                for proto, r in zip(protocols, recs)]
-        paired = []
-        for proto, r in zip(protocols[1:], recs[1:]):
-            s = np.asarray(r["grasps"]["success"])
-            paired.append({"protocol": proto, "both": float(np.mean(ref & s)), "reference_only": float(np.mean(ref & ~s)),
-                           "other_only": float(np.mean(~ref & s)), "neither": float(np.mean(~ref & ~s))})
-        files.append({"grasps_file": a.grasps_files[len(files)], "grasps": int(len(ref)), "rows": rows,
-                      "paired": paired, "objects": a.objects, "first": a.first})
+    for src in a.grasps_files:
+        with tempfile.TemporaryDirectory(prefix="sdjax_compare_") as tmp:
+            path = src if a.first is None else first_per_object(src, a.objects, a.first, tmp)
+            files.append(compare_file(src, path, protocols, a))
     if a.out:
         results.write_json(a.out, results.stamp({"protocols": protocols, "files": files}))
         print(f"wrote {a.out}")
     return 0
+
+
+def compare_file(src: str, path: str, protocols: list[str], a) -> dict:
+    """One grasps file (``src``, read from ``path``) under every protocol: its ``files`` entry of the record."""
+    from sdjax.cli.eval_grasp import evaluate_file
+
+    recs = []
+    for proto in protocols:
+        ns = argparse.Namespace(grasps_file=path, objects=a.objects, protocol=proto, mjx_impl="jax",
+                                hand="shadowhand", object_mesh=None, shared_programs="off", sim="mujoco",
+                                workers=a.workers, joint_stats=None)
+        recs.append(evaluate_file(ns))
+        m = recs[-1]["metrics"]
+        print(f"{Path(path).name}: {proto}: success {m['success_rate']:.3f} of {m['n']}, diversity "
+              f"{m['diversity_rad']:.3f} rad, penetration {m['penetration_mm']:.2f} mm "
+              f"({recs[-1]['seconds']:.0f} s)", flush=True)
+    ref = np.asarray(recs[0]["grasps"]["success"])
+    rows = [{"protocol": proto, "seconds": r["seconds"], "success": r["metrics"]["success_rate"],
+             "diversity_rad": r["metrics"]["diversity_rad"], "penetration_mm": r["metrics"]["penetration_mm"],
+             "per_object": {k: v["success_rate"] for k, v in r["metrics"]["per_object"].items()}}
+            for proto, r in zip(protocols, recs)]
+    paired = []
+    for proto, r in zip(protocols[1:], recs[1:]):
+        s = np.asarray(r["grasps"]["success"])
+        paired.append({"protocol": proto, "both": float(np.mean(ref & s)),
+                       "reference_only": float(np.mean(ref & ~s)), "other_only": float(np.mean(~ref & s)),
+                       "neither": float(np.mean(~ref & ~s))})
+    return {"grasps_file": src, "grasps": int(len(ref)), "rows": rows, "paired": paired, "objects": a.objects,
+            "first": a.first}
 
 
 if __name__ == "__main__":

@@ -784,10 +784,12 @@ def sample(cfg: ExperimentConfig, loaded, args) -> Path:
 
 
 def add_eval_arguments(parser) -> None:
+    from sdjax.sim._protocol import PRESETS as PROTOCOL_PRESETS
+
     add_sample_arguments(parser)
     parser.add_argument("--sim", choices=("mjx", "mujoco"), default="mjx", help="physics backend")
     parser.add_argument("--protocol", nargs="+", default=["scenediffuser"],
-                        choices=("scenediffuser", "strict", "scenediffuser_rigid"),
+                        choices=tuple(PROTOCOL_PRESETS),
                         help="grasp test protocol(s); scenediffuser_rigid (PhysX-like sticking friction, 4x the "
                              "steps) always runs in C MuJoCo, as MJX has no noslip solver")
     parser.add_argument("--strict-sim", choices=("mjx", "mujoco"), default=None,
