@@ -323,7 +323,7 @@ def _eval_physics_section(results: Path) -> str:
     rows = []
     for f in sorted(results.glob("grasp_multidex_h*_*.json")):
         r = json.loads(f.read_text())
-        for proto in ("scenediffuser", "strict"):
+        for proto in ("scenediffuser", "scenediffuser_rigid", "strict"):
             t = r.get("timing", {}).get(f"with_guidance_{proto}")
             if t is None:
                 continue
