@@ -6,7 +6,10 @@ Settles the ``bench_grasp_eval.py`` grasp set in C MuJoCo for 30 frames (so cont
 * ``protocol``: the preset's settings (Newton, ``iterations`` / ``ls_iterations`` from the protocol);
 * ``newton_1``: one Newton iteration (what an MJX-tuned model uses);
 * ``line_search_10``: 10 line-search iterations (the setting before the solver sweep);
-* ``no_contacts``: contacts disabled (kinematics, actuation, joint limits only).
+* ``no_contacts``: contacts disabled (kinematics, actuation, joint limits only);
+* ``noslip``: the protocol's step plus the MJX noslip post-solver (``sdjax.sim._mjx_noslip``, the protocol's
+  ``noslip_iterations`` or 10), its pair loop compiled one update per loop iteration;
+* ``noslip_unrolled``: the same with one whole sweep (2 x ``mjx_noslip_contacts`` updates) per loop iteration.
 
 The differences bound the cost of collision + contact constraints and of the solver iterations. Writes
 ``--out`` (default docs/results/grasp_step_profile.json, merged by machine): {runs: [{machine, batch, steps,
@@ -28,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-VARIANTS = ("protocol", "newton_1", "line_search_10", "no_contacts")
+VARIANTS = ("protocol", "newton_1", "line_search_10", "no_contacts", "noslip", "noslip_unrolled")
 
 
 def main(argv=None) -> int:
@@ -40,7 +43,7 @@ def main(argv=None) -> int:
 
     from sdjax import results
     from sdjax.robots import load_hand
-    from sdjax.sim import build_grasp_scene, get_protocol
+    from sdjax.sim import _mjx_noslip, build_grasp_scene, get_protocol
     from sdjax.sim import _mujoco_backend as mb
     from sdjax.sim._common import qpos33_to_sim, squeeze_step
 
@@ -61,6 +64,10 @@ def main(argv=None) -> int:
             raise SystemExit(f"--variants: unknown {name!r}; expected some of {VARIANTS}")
         pr = {"newton_1": dataclasses.replace(base, iterations=1),
               "line_search_10": dataclasses.replace(base, ls_iterations=10)}.get(name, base)
+        ns_its, ns_k = (base.noslip_iterations or 10), base.mjx_noslip_contacts
+        step = {"noslip": lambda m, d: _mjx_noslip.step(m, d, ns_its, ns_k),
+                "noslip_unrolled": lambda m, d: _mjx_noslip.step(m, d, ns_its, ns_k, unroll=2 * ns_k)}.get(
+                    name, mjx.step)
         sc = build_grasp_scene(hand, obj, pr)
         if name == "no_contacts":
             sc.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
@@ -77,9 +84,9 @@ def main(argv=None) -> int:
         mx = mjx.put_model(sc.model)
 
         @jax.jit
-        def roll(qp, ct, mx=mx):
+        def roll(qp, ct, mx=mx, step=step):
             d0 = mjx.make_data(mx)
-            return jax.vmap(lambda q, u: jax.lax.fori_loop(0, a.steps, lambda i, d: mjx.step(mx, d),
+            return jax.vmap(lambda q, u: jax.lax.fori_loop(0, a.steps, lambda i, d: step(mx, d),
                                                            d0.replace(qpos=q, ctrl=u)).qpos)(qp, ct)
 
         t0 = time.perf_counter()
@@ -95,7 +102,8 @@ def main(argv=None) -> int:
         print(f"{name:15s} {row['ms_per_step']:8.2f} ms per batch-{a.batch} step  "
               f"({row['env_steps_per_s']:,.0f} env steps/s)", flush=True)
     old = results.read_json(a.out, default={}) or {}
-    keep = [r for r in old.get("runs", []) if (r.get("machine"), r.get("batch")) != (rows[0]["machine"], a.batch)]
+    key = lambda r: (r.get("machine"), r.get("batch"), r.get("variant"))  # noqa: E731
+    keep = [r for r in old.get("runs", []) if key(r) not in {key(x) for x in rows}]
     results.write_json(a.out, {"runs": keep + rows})
     print(f"wrote {a.out}")
     return 0

@@ -41,7 +41,8 @@ def test_friction_settings_reach_the_compiled_model(setup):
 
 
 def test_rigid_preset_verdicts_and_mjx_refusal(setup):
-    """``scenediffuser_rigid`` (40 substeps + noslip) keeps the hand-made verdicts; MJX refuses it (no noslip)."""
+    """``scenediffuser_rigid`` (40 substeps + noslip) keeps the hand-made verdicts; MJX refuses noslip with elliptic
+    cones (its noslip, ``sdjax.sim._mjx_noslip``, is pyramidal only) and the MuJoCo Warp route refuses noslip."""
     hand, obj, _, closed = setup
     pr = get_protocol("scenediffuser_rigid")
     assert (pr.substeps, pr.noslip_iterations) == (40, 10)
@@ -49,8 +50,12 @@ def test_rigid_preset_verdicts_and_mjx_refusal(setup):
     v = evaluate_grasps(hand, obj, np.stack([closed, opened(closed), away(closed)]), protocol=pr, backend="mujoco",
                         workers=2)
     assert v.success.tolist() == [True, False, False], v.displacement
-    with pytest.raises(ValueError, match="no noslip solver"):
-        evaluate_grasps(hand, obj, closed[None], protocol=pr, backend="mjx")
+    with pytest.raises(ValueError, match="pyramidal cones only"):
+        evaluate_grasps(hand, obj, closed[None], protocol=dataclasses.replace(pr, cone="elliptic"), backend="mjx")
+    from sdjax.sim import _mjx_warp
+
+    with pytest.raises(ValueError, match="no noslip"):
+        _mjx_warp._warp_model(build_grasp_scene(hand, obj, dataclasses.replace(pr, mjx_impl="warp")))
 
 
 def test_closed_open_away_verdicts(setup):

@@ -49,6 +49,7 @@ import trimesh
 from mujoco import mjx
 from mujoco.mjx._src.types import ConvexMesh
 
+from sdjax.sim import _mjx_noslip
 from sdjax.sim._common import object_xfrc, phase_of_frame, squeeze_step
 from sdjax.sim._scene import GraspScene
 
@@ -156,10 +157,10 @@ def _device_model(scene: GraspScene, device) -> mjx.Model:
     frame gets a shortcut), and MJX keeps it static: without this, objects of one piece bucket would not share a
     program.
     """
-    if scene.protocol.noslip_iterations > 0:
-        raise ValueError(f"protocol {scene.protocol.name!r} sets noslip_iterations={scene.protocol.noslip_iterations}, "
-                         "and MJX has no noslip solver (it would silently ignore it): test it with the C MuJoCo "
-                         "backend (backend='mujoco', --sim mujoco)")
+    if scene.protocol.noslip_iterations > 0 and scene.protocol.cone != "pyramidal":
+        raise ValueError(f"protocol {scene.protocol.name!r} sets noslip_iterations={scene.protocol.noslip_iterations} "
+                         f"with {scene.protocol.cone} cones; the MJX backend's noslip (sdjax.sim._mjx_noslip) handles "
+                         "pyramidal cones only: test it with the C MuJoCo backend (backend='mujoco', --sim mujoco)")
     if scene.padding is None:
         return mjx.put_model(scene.model, device=device)
     model = copy.deepcopy(scene.model)
@@ -232,11 +233,15 @@ def grasp_test_init(m, o: ObjectArrays, d0, hand: HandArrays, q, static: _Static
 
 
 def protocol_substep(m, o: ObjectArrays, d, phase, static: _Static):
-    """One MuJoCo step of the protocol: the phase's object wrench into ``xfrc_applied``, then ``mjx.step``."""
+    """One MuJoCo step of the protocol: the phase's object wrench into ``xfrc_applied``, then ``mjx.step`` (with the
+    noslip post-solver of ``sdjax.sim._mjx_noslip`` between forward dynamics and integration when the protocol sets
+    ``noslip_iterations``)."""
     pr = static.protocol
     qa, va, ob = static.obj_qpos_adr, static.obj_dof_adr, static.obj_body
     xf = object_xfrc(jnp, pr, d.qpos[qa:qa + 7], d.qvel[va:va + 6], phase, o.mass, o.com, o.inertia, o.volume)
     d = d.replace(xfrc_applied=d.xfrc_applied.at[ob].set(xf.astype(d.xfrc_applied.dtype)))
+    if pr.noslip_iterations > 0:
+        return _mjx_noslip.step(m, d, pr.noslip_iterations, pr.mjx_noslip_contacts)
     return mjx.step(m, d)
 
 

@@ -60,6 +60,9 @@ stops at the same limits."""
 
 @functools.lru_cache(maxsize=64)
 def _warp_model(scene):
+    if scene.protocol.noslip_iterations > 0:
+        raise ValueError(f"protocol {scene.protocol.name!r} sets noslip_iterations; the MuJoCo Warp route "
+                         "(mjx_impl='warp') has no noslip here: use mjx_impl='jax' or the C MuJoCo backend")
     check_available()
     mw = warp_mjmodel(scene.model)
     mx = mjx.put_model(mw, impl="warp")

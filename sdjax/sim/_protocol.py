@@ -49,7 +49,8 @@ creeps along them and is pushed out, where PhysX's friction sticks. With MuJoCo'
 (``noslip_iterations=10``) the same 128 candidates pass 0.41 / 0.60 / 0.73 / 0.76 at 10 / 20 / 40 / 80 substeps
 (against 0.27 / 0.32 / 0.42 without), and elliptic cones with ``impratio=3`` reach 0.59 at 40 and 80
 (``docs/results/grasp_friction_sweep*.json``). ``SCENEDIFFUSER_RIGID`` (40 substeps + noslip) is that converged,
-sticking-friction test; it is C MuJoCo only (MJX has no noslip solver), and four times the steps.
+sticking-friction test, four times the steps. MJX has no noslip solver of its own; its backend runs
+``sdjax.sim._mjx_noslip``, the same rule on the contacts that carry force.
 """
 
 from __future__ import annotations
@@ -90,9 +91,10 @@ class GraspProtocol:
       cone: friction cone of the contact constraints, ``"pyramidal"`` or ``"elliptic"`` (MuJoCo's ``opt.cone``).
       impratio: ratio of frictional to normal constraint impedance (MuJoCo's ``opt.impratio``; with ``elliptic``
         cones, values above 1 make friction stiffer, so a held object creeps less under a steady load).
-      noslip_iterations: C MuJoCo only: iterations of MuJoCo's noslip post-solver, which removes the slip that soft
-        friction constraints allow (MJX has no noslip solver and ignores this field, so a protocol that sets it gives
-        C MuJoCo and MJX different physics).
+      noslip_iterations: iterations of MuJoCo's noslip post-solver, which removes the slip that soft friction
+        constraints allow. C MuJoCo runs its own; MJX has none, so the MJX backend runs ``sdjax.sim._mjx_noslip``
+        (the same Gauss-Seidel rule, pyramidal cones only, over the ``mjx_noslip_contacts`` contacts with the
+        largest normal force); MuJoCo Warp (``mjx_impl="warp"``) refuses it.
       mjx_float64: run the MJX backend in float64 (``jax.enable_x64``) instead of float32. ``strict`` needs it: with
         no object damping, float32 MJX goes non-finite on every unperturbed grasp of the ``bench_grasp_eval.py`` set
         that C MuJoCo (float64) holds, and float64 MJX holds them too (``tests/test_sim_mjx.py``).
@@ -116,6 +118,9 @@ class GraspProtocol:
         the initial stage only).
       mjx_warp_contacts: contact slots per grasp for ``mjx_impl="warp"`` (constraint rows: 4 per slot plus the
         joint limits); a grasp that needs more raises an error naming this field.
+      mjx_noslip_contacts: MJX only, with ``noslip_iterations``: the contacts per grasp (largest normal force
+        first) the noslip sweeps visit; a contact that carries no force cannot change, so this is exact while fewer
+        contacts than this touch.
     """
 
     name: str = "scenediffuser"
@@ -149,6 +154,7 @@ class GraspProtocol:
     mjx_capsule_fallback: bool = False
     mjx_impl: str = "jax"
     mjx_warp_contacts: int = 128
+    mjx_noslip_contacts: int = 32
 
     def __post_init__(self):
         if self.load not in ("push", "gravity"):
@@ -166,8 +172,9 @@ class GraspProtocol:
                              f"{self.noslip_iterations!r}")
         if self.mjx_impl not in ("jax", "warp"):
             raise ValueError(f"mjx_impl: expected 'jax' or 'warp', got {self.mjx_impl!r}")
-        if int(self.mjx_warp_contacts) < 1:
-            raise ValueError(f"mjx_warp_contacts: expected a positive integer, got {self.mjx_warp_contacts!r}")
+        for f in ("mjx_warp_contacts", "mjx_noslip_contacts"):
+            if int(getattr(self, f)) < 1:
+                raise ValueError(f"{f}: expected a positive integer, got {getattr(self, f)!r}")
         if self.frame_dt <= 0 or self.max_displacement <= 0 or self.friction < 0:
             raise ValueError(f"frame_dt, max_displacement must be > 0 and friction >= 0, got {self}")
 
