@@ -659,7 +659,7 @@ def sweep_markdown(rec: dict) -> list[str]:
 
 
 def rigid_goal_lines(results: Path) -> list[str]:
-    """Bullets for the device records that also tested ``scenediffuser_rigid`` (sticking friction, C MuJoCo)."""
+    """Bullets for the device records that also tested ``scenediffuser_rigid`` (sticking friction)."""
     L = []
     for f in sorted(results.glob("grasp_multidex_h*_*.json")):
         r = json.loads(f.read_text())
@@ -667,17 +667,18 @@ def rigid_goal_lines(results: Path) -> list[str]:
             continue
         a, b = r["scenediffuser"], r["scenediffuser_rigid"]
         t = r["timing"].get("with_guidance_scenediffuser_rigid", {})
+        backend = {"mujoco": "C MuJoCo", "mjx": "MJX"}.get(
+            t.get("backend") or (r.get("backend_by_protocol") or {}).get("scenediffuser_rigid"), "C MuJoCo")
         L.append(f"- another model's 640 grasps, each tested under both protocols (`{f.name}`, {r['machine']}, step "
                  f"{r['step']}, the same pipeline): under sticking friction (`scenediffuser_rigid`: 40 substeps and "
-                 "MuJoCo's noslip post-solver, C MuJoCo) success "
+                 f"MuJoCo's noslip post-solver, {backend}) success "
                  f"{_pct_short(b['without_guidance']['success_all'])} / {_pct_short(b['with_guidance']['success_all'])}"
                  f" % without / with guidance where `scenediffuser` gives "
                  f"{_pct_short(a['without_guidance']['success_all'])} / {_pct_short(a['with_guidance']['success_all'])}"
                  f" %; penetration {_num(b['with_guidance']['penetration_mm'])} mm, diversity "
                  f"{_num(b['with_guidance']['diversity_rad'], digits=4)} rad with guidance; the physics call took "
-                 f"{_num(t.get('simulate_s'), digits=1)} s for {t.get('grasps_in_batch', '?')} grasps in C MuJoCo. "
-                 "The goals above stay measured on `scenediffuser`, the port whose timestep the issue fixes and "
-                 "whose verdicts MJX reproduces")
+                 f"{_num(t.get('simulate_s'), digits=1)} s for {t.get('grasps_in_batch', '?')} grasps in {backend}. "
+                 "The goals above stay measured on `scenediffuser`, the protocol the issue names")
     return L + ([""] if L else [])
 
 

@@ -198,6 +198,44 @@ def _variants_section(*files) -> str:
             + "\n\nCommands:\n" + _commands(runs) + "\n")
 
 
+def _noslip_section(preset, *files) -> str:
+    """The noslip protocols (``noslip_iterations`` > 0) in MJX (``sdjax.sim._mjx_noslip``) and C MuJoCo: grasp
+    tests/s and verdict agreement, from ``bench_grasp_noslip*.json``, beside the preset's MJX row of the same machine
+    and batch from ``bench_grasp_eval.json`` (``preset``)."""
+    runs, agree = [], {}
+    for f in files:
+        if isinstance(f, dict):
+            runs += f.get("runs", [])
+            for tag, v in (f.get("backend_agreement_by_protocol") or {}).items():
+                agree[(v.get("machine"), tag)] = v
+    mjx_rows = [r for r in runs if r.get("backend") == "mjx"]
+    if not mjx_rows:
+        return ""
+    base = {(r["machine"], r["batch"]): r["grasp_tests_per_s"] for r in (preset or {}).get("runs", [])
+            if r.get("backend") == "mjx" and r.get("protocol") == "scenediffuser" and r.get("mjx_impl", "jax") == "jax"}
+    c_rate = {(r["machine"], r["protocol"]): (r["grasp_tests_per_s"], r.get("workers")) for r in runs
+              if r.get("backend") == "mujoco"}
+    rows = []
+    for r in sorted(mjx_rows, key=lambda r: (r["machine"], r["protocol"], r["batch"])):
+        a = agree.get((r["machine"], r["protocol"]), {})
+        c, w = c_rate.get((r["machine"], r["protocol"]), (None, None))
+        rows.append(dict(r, protocol=f"`{r['protocol']}`", preset_rate=base.get((r["machine"], r["batch"])),
+                         c_rate=c, workers=w, **{k: a.get(k) for k in ("agreement", "success_mujoco", "success_mjx")}))
+    return ("### Sticking friction in MJX (`sdjax.sim._mjx_noslip`)\n\n"
+            "MJX has no noslip solver of its own; with `noslip_iterations` set, the MJX backend runs "
+            "`sdjax.sim._mjx_noslip` between the forward dynamics and the Euler step: C MuJoCo's pyramidal noslip rule "
+            "(Gauss-Seidel over each contact's pairs of opposing pyramid edges, normal force kept, no regularisation) "
+            "over the 32 contacts of a grasp with the largest normal force (`GraspProtocol.mjx_noslip_contacts`; a "
+            "contact that carries no force cannot change). `tests/test_sim_mjx_noslip.py` checks it against C MuJoCo's accelerations on a pinch. "
+            "MJX tests/s against the `scenediffuser` preset's MJX row of the same machine and batch; C MuJoCo: the "
+            "64-grasp agreement set on the host's processes; verdicts: MJX vs C MuJoCo under the same protocol.\n\n"
+            + _table(rows, ["machine", "protocol", "batch", "grasp_tests_per_s", "preset_rate", "compile_s", "c_rate",
+                            "workers", "success_mjx", "success_mujoco", "agreement"],
+                     ["machine", "protocol", "batch", "MJX grasp tests/s", "preset MJX tests/s", "MJX compile (s)",
+                      "C MuJoCo tests/s", "C processes", "MJX success", "C MuJoCo success", "MJX = C MuJoCo"])
+            + "\n\nCommands:\n" + _commands(runs) + "\n")
+
+
 def _solver_sweep_section(sw, title="Solver settings vs verdicts") -> str:
     """Which solver settings keep the grasp verdicts (``evals/grasp_solver_sweep.py``)."""
     if not sw:
@@ -620,6 +658,7 @@ def main() -> None:
     parts.append(_eval_physics_section(ROOT / "docs" / "results"))
     parts.append(_physics_timing_section(_load("grasp_physics_timing.json")))
     parts.append(_variants_section(g, _load("bench_grasp_variants_cpu.json")))
+    parts.append(_noslip_section(g, _load("bench_grasp_noslip_cpu.json"), _load("bench_grasp_noslip.json")))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep_dataset.json"),
                                        "Solver settings vs verdicts on synthesized candidates"))

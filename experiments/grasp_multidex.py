@@ -790,8 +790,8 @@ def add_eval_arguments(parser) -> None:
     parser.add_argument("--sim", choices=("mjx", "mujoco"), default="mjx", help="physics backend")
     parser.add_argument("--protocol", nargs="+", default=["scenediffuser"],
                         choices=tuple(PROTOCOL_PRESETS),
-                        help="grasp test protocol(s); scenediffuser_rigid (PhysX-like sticking friction, 4x the "
-                             "steps) always runs in C MuJoCo, as MJX has no noslip solver")
+                        help="grasp test protocol(s); scenediffuser_rigid: PhysX-like sticking friction (MuJoCo's "
+                             "noslip post-solver; in MJX sdjax.sim._mjx_noslip), 4x the steps")
     parser.add_argument("--strict-sim", choices=("mjx", "mujoco"), default=None,
                         help="backend of the strict protocol alone (default: --sim). On a GPU host, `mujoco` runs it "
                              "in a C MuJoCo process pool on the CPU cores: MJX runs strict in float64, which is the "
@@ -999,7 +999,8 @@ def evaluate(cfg: ExperimentConfig, loaded, args) -> dict:
     sd = np.asarray(loaded.meta.get("joint_std", np.ones(24)))
     mjx_impl = getattr(args, "mjx_impl", "jax")
     sim_of = {p: (getattr(args, "strict_sim", None) or args.sim) if p == "strict" else args.sim for p in args.protocol}
-    sim_of.update({p: "mujoco" for p in args.protocol if get_protocol(p).noslip_iterations > 0})  # MJX has no noslip
+    if mjx_impl == "warp":  # the MuJoCo Warp route has no noslip: such protocols run in C MuJoCo
+        sim_of.update({p: "mujoco" for p in args.protocol if get_protocol(p).noslip_iterations > 0})
     rcfg = refine_config(args)
     scorer, rerank_k = rerank_options(args)
     max_depth = rerank_max_depth(args)

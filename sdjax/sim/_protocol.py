@@ -205,10 +205,10 @@ STRICT = GraspProtocol(
 """Gravity 9.81 m/s^2 along each of the 6 directions in turn, friction 1, no artificial damping, <= 5 mm penetration."""
 
 SCENEDIFFUSER_RIGID = dataclasses.replace(SCENEDIFFUSER, name="scenediffuser_rigid", substeps=40, noslip_iterations=10)
-"""``scenediffuser`` with PhysX-like sticking friction, for C MuJoCo only: 40 substeps (1/2400 s) and MuJoCo's noslip
-post-solver (10 iterations). The preset's verdicts are not converged in the timestep, and MuJoCo's soft friction lets a
-squeezed object creep out where PhysX's holds it; see "Friction model vs timestep" in ``docs/performance.md``. MJX has
-no noslip solver, so the MJX backend refuses this preset."""
+"""``scenediffuser`` with PhysX-like sticking friction: 40 substeps (1/2400 s) and MuJoCo's noslip post-solver (10
+iterations). The preset's verdicts are not converged in the timestep, and MuJoCo's soft friction lets a squeezed object
+creep out where PhysX's holds it; see "Friction model vs timestep" in ``docs/performance.md``. C MuJoCo runs its own
+noslip; the MJX backend runs ``sdjax.sim._mjx_noslip`` (MJX has none), measured in "Sticking friction in MJX"."""
 
 PRESETS = {"scenediffuser": SCENEDIFFUSER, "strict": STRICT, "scenediffuser_rigid": SCENEDIFFUSER_RIGID}
 

@@ -60,8 +60,8 @@ class PipelineConfig:
       mjx_stream: run the MJX filter as the early-exit stream (``sdjax.sim._mjx_stream``) instead of full rollouts.
       mjx_impl: the MJX filter's implementation (``GraspProtocol.mjx_impl``): ``"jax"`` or ``"warp"`` (MuJoCo Warp;
         full rollouts, no early-exit stream).
-      filter_protocol: the filter's grasp-test protocol: ``"scenediffuser"``, ``"scenediffuser_rigid"`` (C MuJoCo
-        only) or a variant of either,
+      filter_protocol: the filter's grasp-test protocol: ``"scenediffuser"``, ``"scenediffuser_rigid"`` (four times
+        the steps; MJX runs its noslip through ``sdjax.sim._mjx_noslip``) or a variant of either,
         ``"scenediffuser:FIELD=VALUE..."`` (``sdjax.sim.get_protocol``), e.g. ``"scenediffuser:substeps=4"``; part of
         the settings hash, since it changes verdicts. ``success_scenediffuser`` then holds that variant's verdicts.
       round_size: new candidates per unfinished object and round under the fixed allocation (None: ``batch``).
