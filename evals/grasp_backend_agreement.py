@@ -9,7 +9,7 @@ success rates, and the two kinds of disagreement, then merges a row into ``--out
 
 Results (``--out``): {rows: [{a, b, sim_a, sim_b, machine_a, machine_b, protocol, grasps, agreement, success_a,
 success_b, a_only, b_only, seconds_a, seconds_b, per_object: {name: {grasps, agreement, success_a, success_b}},
-command, date}]}, merged by (a, b).
+command_a, command_b (the records' commands), command, date}]}, merged by (a, b).
 """
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ def compare(a: dict, b: dict) -> dict:
     return dict(sim_a=a["sim"], sim_b=b["sim"], machine_a=a.get("machine"), machine_b=b.get("machine"),
                 protocol=a["protocol"], grasps=int(sa.size), agreement=float((sa == sb).mean()),
                 success_a=float(sa.mean()), success_b=float(sb.mean()), a_only=float((sa & ~sb).mean()),
-                b_only=float((~sa & sb).mean()), seconds_a=a.get("seconds"), seconds_b=b.get("seconds"), per_object=per)
+                b_only=float((~sa & sb).mean()), seconds_a=a.get("seconds"), seconds_b=b.get("seconds"), per_object=per,
+                command_a=a.get("command"), command_b=b.get("command"))
 
 
 def main(argv=None) -> int:

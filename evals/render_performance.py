@@ -236,6 +236,30 @@ def _noslip_section(preset, *files) -> str:
             + "\n\nCommands:\n" + _commands(runs) + "\n")
 
 
+def _backend_agreement_section(ag) -> str:
+    """MJX vs C MuJoCo verdicts on a model's grasps, from ``grasp_backend_agreement.json``
+    (``evals/grasp_backend_agreement.py`` over two ``sdjax-eval grasp`` records of the same grasps file)."""
+    rows = (ag or {}).get("rows") or []
+    if not rows:
+        return ""
+    out = []
+    for r in rows:
+        per = ", ".join(f"{n.split('+')[-1]} {v['agreement']:.3f}" for n, v in r["per_object"].items())
+        out.append(dict(r, pair=f"{r['sim_a']} ({r['machine_a']}) vs {r['sim_b']} ({r['machine_b']})",
+                        protocol=f"`{r['protocol']}`", records=f"`{r['a']}`, `{r['b']}`", per=per))
+    return ("#### The same on a model's grasps (`evals/grasp_backend_agreement.py`)\n\n"
+            "Two `sdjax-eval grasp` records of the same grasps file, one per backend: the share of identical "
+            "verdicts, each backend's success, the grasps only the first / only the second passes, and the agreement "
+            "per object (the records' seconds are not timings: the runs shared their machines with other jobs).\n\n"
+            + _table(out, ["protocol", "pair", "grasps", "agreement", "success_a", "success_b", "a_only", "b_only",
+                           "per", "records"],
+                     ["protocol", "backends", "grasps", "same verdict", "success (first)", "success (second)",
+                      "first only", "second only", "per object", "records"])
+            + "\n\nCommands:\n" + _commands(rows + [dict(r, command=r[k], machine=r[m]) for r in rows
+                                                   for k, m in (("command_a", "machine_a"), ("command_b", "machine_b"))
+                                                   if r.get(k)]) + "\n")
+
+
 def _solver_sweep_section(sw, title="Solver settings vs verdicts") -> str:
     """Which solver settings keep the grasp verdicts (``evals/grasp_solver_sweep.py``)."""
     if not sw:
@@ -659,6 +683,7 @@ def main() -> None:
     parts.append(_physics_timing_section(_load("grasp_physics_timing.json")))
     parts.append(_variants_section(g, _load("bench_grasp_variants_cpu.json")))
     parts.append(_noslip_section(g, _load("bench_grasp_noslip_cpu.json"), _load("bench_grasp_noslip.json")))
+    parts.append(_backend_agreement_section(_load("grasp_backend_agreement.json")))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep.json")))
     parts.append(_solver_sweep_section(_load("grasp_solver_sweep_dataset.json"),
                                        "Solver settings vs verdicts on synthesized candidates"))
