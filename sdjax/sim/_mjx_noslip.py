@@ -13,7 +13,9 @@ The rule, for a pyramidal contact of condim 3 with edge rows (t1+, t1-, t2+, t2-
 
 over the pair with every other force held: with the pair's residual ``r = J qacc - aref`` at the current forces,
 ``K1 = A_aa + A_bb - 2 A_ab`` and ``K0 = mid (A_aa - A_bb) + (r_a - (A f)_a) - (r_b - (A f)_b)``, ``y = -K0 / K1``
-clamped to ``[-mid, mid]``; a step that would raise the pair's cost is undone, as in C MuJoCo. Joint limits and the
+clamped to ``[-mid, mid]`` (C MuJoCo's form; computed here as the equal ``y <- y - (r_a - r_b) / K1`` with
+``r_a - r_b = u . qacc - (aref_a - aref_b)``, ``u = J_a - J_b``, ``K1 = u . M^-1 u``); a step that would raise the
+pair's cost is undone, as in C MuJoCo. Joint limits and the
 other constraint rows keep the main solver's forces. The result replaces ``efc_force``, ``qfrc_constraint`` and
 ``qacc``, which the Euler integrator then reads (``mjx.euler``).
 
