@@ -158,16 +158,23 @@ def _contact_coverage_section(cv) -> str:
             + "\n\nCommands:\n" + _commands(rows) + "\n")
 
 
+def _bench_runs(files) -> tuple[list, dict]:
+    """The runs of several ``bench_grasp_eval.py`` result files (missing ones skipped) and their per-protocol
+    agreement entries keyed by (machine, protocol tag)."""
+    runs, agree = [], {}
+    for f in files:
+        if isinstance(f, dict):
+            runs += f.get("runs", [])
+            for tag, v in (f.get("backend_agreement_by_protocol") or {}).items():
+                agree[(v.get("machine"), tag)] = v
+    return runs, agree
+
+
 def _variants_section(*files) -> str:
     """MJX throughput of protocol variants (``PRESET:FIELD=VALUE...``) against their preset, with their verdicts,
     from several bench files (the CPU A/B is kept in its own file so that it never replaces the GPU set's agreement
     figures); a variant's agreement entry is matched by (machine, protocol)."""
-    every, agree = [], {}
-    for f in files:
-        if isinstance(f, dict):
-            every += f.get("runs", [])
-            for tag, v in (f.get("backend_agreement_by_protocol") or {}).items():
-                agree[(v.get("machine"), tag)] = v
+    every, agree = _bench_runs(files)
     runs = [r for r in every if r.get("backend") == "mjx" and ":" in r.get("protocol", "")]
     if not runs:
         return ""
@@ -202,12 +209,7 @@ def _noslip_section(preset, *files) -> str:
     """The noslip protocols (``noslip_iterations`` > 0) in MJX (``sdjax.sim._mjx_noslip``) and C MuJoCo: grasp
     tests/s and verdict agreement, from ``bench_grasp_noslip*.json``, beside the preset's MJX row of the same machine
     and batch from ``bench_grasp_eval.json`` (``preset``)."""
-    runs, agree = [], {}
-    for f in files:
-        if isinstance(f, dict):
-            runs += f.get("runs", [])
-            for tag, v in (f.get("backend_agreement_by_protocol") or {}).items():
-                agree[(v.get("machine"), tag)] = v
+    runs, agree = _bench_runs(files)
     mjx_rows = [r for r in runs if r.get("backend") == "mjx"]
     if not mjx_rows:
         return ""

@@ -40,7 +40,8 @@ from mujoco import mjx
 from mujoco.mjx._src import smooth
 
 _MINVAL = 1e-10
-"""Pairs whose ``K1`` falls below this keep ``y = 0`` (C MuJoCo: ``mjMINVAL``; float32 needs a larger floor)."""
+"""Pairs whose ``K1`` falls below this keep their split (C MuJoCo: ``mjMINVAL``, and it resets such a pair to
+``y = 0``; either way ``u = J_a - J_b`` is ~0, so qacc does not change; float32 needs a larger floor)."""
 
 
 def pyramid_rows(d: mjx.Data) -> np.ndarray:
